@@ -1,0 +1,231 @@
+"""Configuration records and the TOML file that sets them.
+
+A config file may hold any of these tables; every key is optional and defaults to SPEC's value::
+
+    [columns]            # names of the CSV columns (SPEC 2.1)
+    kitchen = "kitchen_name"
+    object_type = "object-type"
+    ...
+
+    [loader]
+    missing_marker = "NIL"
+
+    [fit]
+    minimum_sample_size = 10
+    k_min = 2
+    k_max = 9
+    storage_components = 1
+    random_state = 0
+    n_jobs = 2
+
+    [table]              # the destination table's rectangle in the map frame, for plots and checks
+    name = "IslandArea"
+    x_min = -1.32
+    x_max = -0.515
+    y_min = 0.565
+    y_max = 3.02
+
+    vocabulary = "vocabulary.toml"   # optional: replaces the planner-to-VR type mapping (SPEC 2.2)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from costmap_learning.errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+__all__ = ["ColumnNames", "Config", "FitConfig", "LoaderConfig", "TableRect", "load_config"]
+
+
+@dataclass(frozen=True)
+class ColumnNames:
+    """Names of the demonstration CSV's columns. The defaults are the KnowRob export's (SPEC 2.1)."""
+
+    kitchen: str = "kitchen_name"
+    human: str = "human_name"
+    context: str = "context"
+    table: str = "table_name"
+    object_type: str = "object-type"
+    from_location: str = "from-location"
+    from_x: str = "from-x"
+    from_y: str = "from-y"
+    from_yaw: str = "from-orient"
+    to_location: str = "to-location"
+    to_x: str = "to-x"
+    to_y: str = "to-y"
+    to_yaw: str = "to-orient"
+    arm: str = "arm"
+    episode: str = "episode"
+
+    @property
+    def required(self) -> tuple[str, ...]:
+        """The columns a file must have; ``arm`` and ``episode`` are optional."""
+        return tuple(
+            getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("arm", "episode")
+        )
+
+    @property
+    def numeric(self) -> tuple[str, ...]:
+        """The coordinate and yaw columns, which must hold numbers."""
+        return (self.from_x, self.from_y, self.from_yaw, self.to_x, self.to_y, self.to_yaw)
+
+
+@dataclass(frozen=True)
+class LoaderConfig:
+    """How demonstration files are read.
+
+    Parameters
+    ----------
+    columns : ColumnNames
+        The column names.
+    missing_marker : str
+        The string that marks a missing value. Empty cells count as missing too.
+    """
+
+    columns: ColumnNames = field(default_factory=ColumnNames)
+    missing_marker: str = "NIL"
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Parameters of the fit (SPEC 3).
+
+    Parameters
+    ----------
+    minimum_sample_size : int
+        Object types with fewer rows in a group are left out of it.
+    k_min, k_max : int
+        The range of destination component counts tried by the silhouette score.
+    storage_components : int
+        Component count of every storage costmap.
+    random_state : int
+        Seed of every k-means and Gaussian mixture fit; the same seed gives the same model.
+    n_jobs : int
+        Worker processes used when there are several groups.
+    """
+
+    minimum_sample_size: int = 10
+    k_min: int = 2
+    k_max: int = 9
+    storage_components: int = 1
+    random_state: int = 0
+    n_jobs: int = 2
+
+    def __post_init__(self) -> None:
+        if self.minimum_sample_size < 1:
+            raise ConfigError(f"minimum_sample_size must be >= 1, got {self.minimum_sample_size}")
+        if not 1 <= self.k_min <= self.k_max:
+            raise ConfigError(f"need 1 <= k_min <= k_max, got k_min={self.k_min}, k_max={self.k_max}")
+        if self.storage_components < 1:
+            raise ConfigError(f"storage_components must be >= 1, got {self.storage_components}")
+        if self.n_jobs < 1:
+            raise ConfigError(f"n_jobs must be >= 1, got {self.n_jobs}")
+
+    def fingerprint(self) -> str:
+        """A hash of every parameter that changes the fitted model (``n_jobs`` does not)."""
+        params = dataclasses.asdict(self)
+        params.pop("n_jobs")
+        return hashlib.sha256(json.dumps(params, sort_keys=True).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class TableRect:
+    """An axis-aligned table rectangle in the map frame, in metres. The default is IslandArea (SPEC 6)."""
+
+    name: str = "IslandArea"
+    x_min: float = -1.32
+    x_max: float = -0.515
+    y_min: float = 0.565
+    y_max: float = 3.02
+
+    def __post_init__(self) -> None:
+        if not (self.x_min < self.x_max and self.y_min < self.y_max):
+            raise ConfigError(f"table {self.name!r} needs x_min < x_max and y_min < y_max, got {self}")
+
+    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
+        """Whether (x, y) lies on the rectangle grown by ``margin`` metres."""
+        return (
+            self.x_min - margin <= x <= self.x_max + margin and self.y_min - margin <= y <= self.y_max + margin
+        )
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything a config file can set."""
+
+    loader: LoaderConfig = field(default_factory=LoaderConfig)
+    fit: FitConfig = field(default_factory=FitConfig)
+    table: TableRect = field(default_factory=TableRect)
+    vocabulary: Path | None = None
+
+
+def _build(cls: type[Any], table: Any, where: str) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table, got {type(table).__name__}")
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; known keys are {sorted(known)}")
+    for key, value in table.items():
+        default = getattr(cls(), key)
+        expected: type | tuple[type, ...] = (int, float) if isinstance(default, float) else type(default)
+        if isinstance(value, bool) and expected is not bool or not isinstance(value, expected):
+            raise ConfigError(f"{where}.{key}: expected {type(default).__name__}, got {value!r}")
+    return cls(**table)
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Read a TOML config file; ``None`` gives the defaults.
+
+    Raises
+    ------
+    ConfigError
+        If the file is missing, not TOML, or holds unknown keys or values of the wrong type.
+    """
+    if path is None:
+        return Config()
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
+    unknown = sorted(set(data) - {"columns", "loader", "fit", "table", "vocabulary"})
+    if unknown:
+        raise ConfigError(
+            f"config file {path}: unknown section(s) {unknown}; "
+            "known are columns, loader, fit, table, vocabulary"
+        )
+    loader_table = dict(data.get("loader", {}))
+    columns = _build(ColumnNames, data.get("columns", {}), f"{path} [columns]")
+    loader = _loader(columns, loader_table, path)
+    fit = _build(FitConfig, data.get("fit", {}), f"{path} [fit]")
+    table = _build(TableRect, data.get("table", {}), f"{path} [table]")
+    vocabulary = data.get("vocabulary")
+    if vocabulary is not None:
+        if not isinstance(vocabulary, str):
+            raise ConfigError(f"{path}: vocabulary must be a file path string, got {vocabulary!r}")
+        vocabulary = (path.parent / vocabulary).resolve()
+    return Config(loader=loader, fit=fit, table=table, vocabulary=vocabulary)
+
+
+def _loader(columns: ColumnNames, table: dict[str, Any], path: Path) -> LoaderConfig:
+    unknown = sorted(set(table) - {"missing_marker"})
+    if unknown:
+        raise ConfigError(f"{path} [loader]: unknown key(s) {unknown}; known keys are ['missing_marker']")
+    marker = table.get("missing_marker", "NIL")
+    if not isinstance(marker, str):
+        raise ConfigError(f"{path} [loader].missing_marker: expected a string, got {marker!r}")
+    return LoaderConfig(columns=columns, missing_marker=marker)

@@ -1,0 +1,236 @@
+"""Read demonstration CSVs in the KnowRob export format (SPEC 2.1).
+
+The loader turns every way a file can be wrong into a :class:`~costmap_learning.errors.DataFileError`
+naming the file, and every bad value into a :class:`~costmap_learning.errors.DataRowError` naming the line
+and the column. Rows with missing values are dropped and counted; yaws outside (-pi, pi] are wrapped and
+counted. The returned :class:`LoadReport` accounts for every row read.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import logging
+import math
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from costmap_learning.config import ColumnNames, LoaderConfig
+from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
+from costmap_learning.errors import DataFileError, DataRowError
+from costmap_learning.model.circular import wrap_angle
+
+__all__ = ["DEFAULT_DATA", "load_demonstrations", "parse_demonstrations", "read_data_file"]
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_DATA = Path(__file__).resolve().parent.parent / "resources" / "default_demonstrations.csv"
+"""The generated demonstrations the package ships and uses when no data file is given."""
+
+
+def read_data_file(path: str | Path) -> tuple[bytes, str]:
+    """Read a file's bytes and their sha256, turning OS errors into :class:`DataFileError`."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError as exc:
+        raise DataFileError(f"demonstration file {path} does not exist; give the path of a CSV file") from exc
+    except IsADirectoryError as exc:
+        raise DataFileError(f"demonstration file {path} is a directory; give the path of a CSV file") from exc
+    except OSError as exc:
+        raise DataFileError(f"cannot read demonstration file {path}: {exc.strerror or exc}") from exc
+    return raw, hashlib.sha256(raw).hexdigest()
+
+
+def load_demonstrations(
+    path: str | Path | None = None,
+    config: LoaderConfig | None = None,
+    *,
+    columns: ColumnNames | None = None,
+    missing_marker: str | None = None,
+    minimum_sample_size: int = 10,
+) -> tuple[Demonstrations, LoadReport]:
+    """Load a demonstration CSV.
+
+    Parameters
+    ----------
+    path : path, optional
+        The CSV file. ``None`` loads the bundled default data.
+    config : LoaderConfig, optional
+        Column names and missing-value marker; ``columns`` and ``missing_marker`` override it.
+    minimum_sample_size : int
+        Only used to list, in the report, the object types that the fit will leave out.
+
+    Returns
+    -------
+    demonstrations : Demonstrations
+    report : LoadReport
+
+    Raises
+    ------
+    DataFileError
+        Missing, empty or non-CSV file, or missing columns.
+    DataRowError
+        A coordinate or yaw that is not a finite number, or a row with the wrong number of fields.
+    """
+    path = DEFAULT_DATA if path is None else Path(path)
+    raw, _ = read_data_file(path)
+    return parse_demonstrations(
+        raw,
+        str(path),
+        config,
+        columns=columns,
+        missing_marker=missing_marker,
+        minimum_sample_size=minimum_sample_size,
+    )
+
+
+def parse_demonstrations(
+    raw: bytes,
+    source: str,
+    config: LoaderConfig | None = None,
+    *,
+    columns: ColumnNames | None = None,
+    missing_marker: str | None = None,
+    minimum_sample_size: int = 10,
+) -> tuple[Demonstrations, LoadReport]:
+    """Parse the bytes of a demonstration CSV; see :func:`load_demonstrations`. ``source`` names it in errors."""
+    config = config or LoaderConfig()
+    names = columns or config.columns
+    marker = config.missing_marker if missing_marker is None else missing_marker
+
+    if not raw.strip():
+        raise DataFileError(f"demonstration file {source} is empty; expected a CSV header and rows")
+    if b"\x00" in raw:
+        raise DataFileError(f"demonstration file {source} is binary, not CSV text")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise DataFileError(
+            f"demonstration file {source} is not UTF-8 text (byte {exc.start}); expected a CSV file"
+        ) from exc
+
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    try:
+        header = [h.strip() for h in next(reader)]
+        records = [(reader.line_num, row) for row in reader]
+    except csv.Error as exc:
+        raise DataFileError(f"demonstration file {source} is not valid CSV at line {reader.line_num}: {exc}") from exc
+
+    missing = [c for c in names.required if c not in header]
+    if missing:
+        raise DataFileError(
+            f"demonstration file {source} lacks column(s) {missing}; found {header}. "
+            "Rename them in the file or set the column names in the config's [columns] table."
+        )
+    index = {name: header.index(name) for name in header}
+    episode_col = index.get(names.episode)
+
+    records = [(n, row) for n, row in records if row and any(cell.strip() for cell in row)]
+    str_cols = {
+        "kitchen": names.kitchen,
+        "human": names.human,
+        "table": names.table,
+        "context": names.context,
+        "object_type": names.object_type,
+        "from_location": names.from_location,
+        "to_location": names.to_location,
+    }
+    num_cols = names.numeric
+    kept_str: dict[str, list[str]] = {k: [] for k in str_cols}
+    kept_num: dict[str, list[float]] = {c: [] for c in num_cols}
+    kept_lines: list[int] = []
+    kept_episode: list[str] = []
+    dropped_missing: Counter[str] = Counter()
+    dropped_lines: list[int] = []
+    wrapped = 0
+    yaw_cols = (names.from_yaw, names.to_yaw)
+
+    for line, row in records:
+        if len(row) != len(header):
+            raise DataRowError(
+                f"{source}, line {line}: expected {len(header)} fields as in the header, got {len(row)}",
+                line=line,
+                column="",
+            )
+        cells = {name: row[i].strip() for name, i in index.items()}
+        missing_col = next((c for c in names.required if cells[c] in ("", marker)), None)
+        if missing_col is not None:
+            dropped_missing[missing_col] += 1
+            dropped_lines.append(line)
+            continue
+        values: dict[str, float] = {}
+        for column in num_cols:
+            cell = cells[column]
+            try:
+                value = float(cell)
+            except ValueError:
+                value = math.nan
+            if not math.isfinite(value):
+                raise DataRowError(
+                    f"{source}, line {line}, column {column!r}: expected a finite number, got {cell!r}",
+                    line=line,
+                    column=column,
+                )
+            if column in yaw_cols and not -math.pi < value <= math.pi:
+                value = wrap_angle(value)
+                wrapped += 1
+            values[column] = value
+        for key, column in str_cols.items():
+            kept_str[key].append(cells[column])
+        for column in num_cols:
+            kept_num[column].append(values[column])
+        kept_lines.append(line)
+        if episode_col is not None:
+            kept_episode.append(cells[names.episode])
+
+    if not records:
+        raise DataFileError(f"demonstration file {source} has a header but no rows")
+
+    def strings(key: str) -> np.ndarray:
+        return np.array(kept_str[key], dtype=str)
+
+    def numbers(*cols: str) -> np.ndarray:
+        return np.array([kept_num[c] for c in cols], dtype=np.float64).T.reshape(len(kept_lines), len(cols))
+
+    demos = Demonstrations(
+        kitchen=strings("kitchen"),
+        human=strings("human"),
+        table=strings("table"),
+        context=strings("context"),
+        object_type=strings("object_type"),
+        from_location=strings("from_location"),
+        from_xy=numbers(names.from_x, names.from_y),
+        from_yaw=numbers(names.from_yaw)[:, 0],
+        to_location=strings("to_location"),
+        to_xy=numbers(names.to_x, names.to_y),
+        to_yaw=numbers(names.to_yaw)[:, 0],
+        line=np.array(kept_lines, dtype=np.int64),
+        episode=np.array(kept_episode, dtype=str) if episode_col is not None else None,
+    )
+    per_group: Counter[tuple[GroupKey, str]] = Counter(
+        ((k, h, t, c), o)
+        for k, h, t, c, o in zip(demos.kitchen, demos.human, demos.table, demos.context, demos.object_type,
+                                 strict=True)
+    )
+    below = tuple(
+        (group, otype, count)
+        for (group, otype), count in sorted(per_group.items())
+        if count < minimum_sample_size
+    )
+    report = LoadReport(
+        source=source,
+        rows_read=len(records),
+        rows_kept=demos.n_rows,
+        dropped_missing=dict(dropped_missing),
+        dropped_lines=tuple(dropped_lines),
+        yaws_wrapped=wrapped,
+        rows_per_type=dict(sorted(Counter(str(t) for t in demos.object_type).items())),
+        below_minimum=below,
+        minimum_sample_size=minimum_sample_size,
+    )
+    logger.info("loaded %s: %d of %d rows kept", source, report.rows_kept, report.rows_read)
+    return demos, report

@@ -1,0 +1,129 @@
+"""Immutable records of loaded demonstrations and of what the loader did with them."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["Demonstrations", "LoadReport"]
+
+GroupKey = tuple[str, str, str, str]
+"""(kitchen, human, table, context): one group of the model hierarchy."""
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """Kept demonstration rows, column by column. All arrays have length ``n_rows`` and are read-only.
+
+    Positions are in the map frame, metres; yaws in radians, wrapped into (-pi, pi].
+
+    Attributes
+    ----------
+    kitchen, human, table, context, object_type, from_location, to_location : ndarray of str, shape (n,)
+    from_xy, to_xy : ndarray of float, shape (n, 2)
+        Storage and destination positions.
+    from_yaw, to_yaw : ndarray of float, shape (n,)
+    line : ndarray of int, shape (n,)
+        The row's line number in the source file (header = 1).
+    episode : ndarray of str, shape (n,), or None when the file has no episode column.
+    """
+
+    kitchen: npt.NDArray[np.str_]
+    human: npt.NDArray[np.str_]
+    table: npt.NDArray[np.str_]
+    context: npt.NDArray[np.str_]
+    object_type: npt.NDArray[np.str_]
+    from_location: npt.NDArray[np.str_]
+    from_xy: npt.NDArray[np.float64]
+    from_yaw: npt.NDArray[np.float64]
+    to_location: npt.NDArray[np.str_]
+    to_xy: npt.NDArray[np.float64]
+    to_yaw: npt.NDArray[np.float64]
+    line: npt.NDArray[np.int64]
+    episode: npt.NDArray[np.str_] | None = None
+
+    def __post_init__(self) -> None:
+        for value in vars(self).values():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+
+    @property
+    def n_rows(self) -> int:
+        """Number of kept rows."""
+        return int(self.line.shape[0])
+
+    def group_keys(self) -> list[GroupKey]:
+        """The distinct (kitchen, human, table, context) groups, sorted."""
+        return sorted(set(zip(self.kitchen, self.human, self.table, self.context, strict=True)))
+
+    def select(self, mask: npt.NDArray[np.bool_]) -> Demonstrations:
+        """The rows where ``mask`` is true, as a new record."""
+        return Demonstrations(
+            **{
+                name: (value[mask] if isinstance(value, np.ndarray) else value)
+                for name, value in vars(self).items()
+            }
+        )
+
+
+@dataclass(frozen=True)
+class LoadReport:
+    """What the loader read, kept and dropped, and why. Nothing is dropped without a line here.
+
+    Attributes
+    ----------
+    source : str
+        The file that was read.
+    rows_read, rows_kept : int
+    dropped_missing : Mapping[str, int]
+        Per column, the rows dropped because that column held the missing-value marker (a row with
+        several missing values counts once, under its first missing column).
+    dropped_lines : tuple of int
+        Line numbers of the dropped rows.
+    yaws_wrapped : int
+        Yaw values outside (-pi, pi] that were wrapped into it.
+    rows_per_type : Mapping[str, int]
+        Kept rows per object type.
+    below_minimum : tuple of (group, object type, rows)
+        Object types that have fewer than ``minimum_sample_size`` rows in a group and are left out of it.
+    minimum_sample_size : int
+    """
+
+    source: str
+    rows_read: int
+    rows_kept: int
+    dropped_missing: Mapping[str, int] = field(default_factory=dict)
+    dropped_lines: tuple[int, ...] = ()
+    yaws_wrapped: int = 0
+    rows_per_type: Mapping[str, int] = field(default_factory=dict)
+    below_minimum: tuple[tuple[GroupKey, str, int], ...] = ()
+    minimum_sample_size: int = 10
+
+    @property
+    def rows_dropped(self) -> int:
+        """Rows read but not kept."""
+        return self.rows_read - self.rows_kept
+
+    def lines(self) -> list[str]:
+        """The report as human-readable lines, for the CLI."""
+        out = [
+            f"read {self.rows_read} rows from {self.source}: kept {self.rows_kept}, dropped {self.rows_dropped}"
+        ]
+        for column, count in sorted(self.dropped_missing.items()):
+            out.append(f"  dropped {count} row(s) with a missing value in {column!r}")
+        if self.dropped_lines:
+            shown = ", ".join(str(n) for n in self.dropped_lines[:20])
+            more = " ..." if len(self.dropped_lines) > 20 else ""
+            out.append(f"  dropped lines: {shown}{more}")
+        if self.yaws_wrapped:
+            out.append(f"  wrapped {self.yaws_wrapped} yaw value(s) into (-pi, pi]")
+        out.append("  rows per object type: " + ", ".join(f"{t} {n}" for t, n in sorted(self.rows_per_type.items())))
+        for group, object_type, count in self.below_minimum:
+            out.append(
+                f"  left out {object_type} in {'/'.join(group)}: {count} row(s) < minimum_sample_size "
+                f"{self.minimum_sample_size}"
+            )
+        return out

@@ -1,0 +1,141 @@
+"""Fit a :class:`PlacementModel` to demonstrations: the hierarchy kitchen → human → table → context → item.
+
+Groups are independent, so several are fitted in parallel worker processes. Every estimator gets the same
+integer ``random_state``, so the result does not depend on the order or the number of workers.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Callable, Iterable
+
+import numpy as np
+from joblib import Parallel, delayed
+from threadpoolctl import threadpool_limits
+
+from costmap_learning.config import FitConfig
+from costmap_learning.demonstrations.records import Demonstrations, GroupKey
+from costmap_learning.errors import DataFileError
+from costmap_learning.model.costmap import CostmapEstimator
+from costmap_learning.model.records import Group, Item, PlacementModel
+from costmap_learning.model.relations import nearest_components
+
+__all__ = ["fit_model", "most_frequent", "storage_locations"]
+
+logger = logging.getLogger(__name__)
+
+Progress = Callable[[GroupKey], None]
+"""Called once per fitted group, in group order."""
+
+
+def most_frequent(values: Iterable[str]) -> str:
+    """The most frequent value; on ties the alphabetically first, so the choice is deterministic."""
+    counts = Counter(values)
+    best = max(counts.values())
+    return min(v for v, c in counts.items() if c == best)
+
+
+def storage_locations(demos: Demonstrations) -> dict[tuple[str, str], str]:
+    """Symbolic storage location per (kitchen, object type), over all humans, tables and contexts."""
+    by_key: dict[tuple[str, str], list[str]] = {}
+    for kitchen, otype, loc in zip(demos.kitchen, demos.object_type, demos.from_location, strict=True):
+        by_key.setdefault((str(kitchen), str(otype)), []).append(str(loc))
+    return {key: most_frequent(locs) for key, locs in sorted(by_key.items())}
+
+
+def _fit_group(
+    key: GroupKey, demos: Demonstrations, storage: dict[tuple[str, str], str], config: FitConfig
+) -> Group:
+    items: dict[str, Item] = {}
+    left_out: dict[str, int] = {}
+    with threadpool_limits(limits=1):
+        for otype in sorted(set(str(t) for t in demos.object_type)):
+            rows = demos.object_type == otype
+            n = int(rows.sum())
+            if n < config.minimum_sample_size:
+                left_out[otype] = n
+                continue
+            destination = CostmapEstimator(
+                k_min=config.k_min, k_max=config.k_max, random_state=config.random_state
+            ).fit(demos.to_xy[rows], demos.to_yaw[rows])
+            store = CostmapEstimator(
+                n_components=config.storage_components, random_state=config.random_state
+            ).fit(demos.from_xy[rows], demos.from_yaw[rows])
+            items[otype] = Item(
+                object_type=otype,
+                storage=store.params(),
+                destination=destination.params(),
+                storage_location=storage[(key[0], otype)],
+                destination_location=most_frequent(str(v) for v in demos.to_location[rows]),
+            )
+    relations = {
+        (a, b): nearest_components(items[a].destination.means, items[b].destination.means)
+        for a in items
+        for b in items
+        if a != b
+    }
+    if left_out:
+        logger.info("group %s: left out %s (fewer than %d rows)", key, left_out, config.minimum_sample_size)
+    return Group(key=key, items=items, relations=relations, left_out=left_out)
+
+
+def fit_model(
+    demos: Demonstrations,
+    config: FitConfig | None = None,
+    *,
+    data_sha256: str = "",
+    source: str = "",
+    progress: Progress | None = None,
+) -> PlacementModel:
+    """Fit every group of the demonstrations.
+
+    Parameters
+    ----------
+    demos : Demonstrations
+        Loaded rows.
+    config : FitConfig, optional
+    data_sha256, source : str
+        Recorded in the model, to tie it to its data file.
+    progress : callable, optional
+        Called with each group's key as it finishes.
+
+    Returns
+    -------
+    PlacementModel
+
+    Raises
+    ------
+    DataFileError
+        If there are no rows, or no group has any object type with enough rows.
+    """
+    config = config or FitConfig()
+    if demos.n_rows == 0:
+        raise DataFileError(f"{source or 'the data'} has no usable rows (all were dropped); nothing to fit")
+    storage = storage_locations(demos)
+    keys = demos.group_keys()
+    subsets = []
+    for key in keys:
+        mask = (
+            (demos.kitchen == key[0]) & (demos.human == key[1]) & (demos.table == key[2])
+            & (demos.context == key[3])
+        )
+        subsets.append(demos.select(np.asarray(mask)))
+    n_jobs = min(config.n_jobs, len(keys))
+    if n_jobs > 1 and len(keys) >= 4:
+        results = Parallel(n_jobs=n_jobs, return_as="generator")(
+            delayed(_fit_group)(key, sub, storage, config) for key, sub in zip(keys, subsets, strict=True)
+        )
+    else:
+        results = (_fit_group(key, sub, storage, config) for key, sub in zip(keys, subsets, strict=True))
+    groups: dict[GroupKey, Group] = {}
+    for group in results:
+        groups[group.key] = group
+        if progress is not None:
+            progress(group.key)
+    if not any(g.items for g in groups.values()):
+        raise DataFileError(
+            f"{source or 'the data'}: no object type has at least minimum_sample_size="
+            f"{config.minimum_sample_size} rows in any group; lower minimum_sample_size or add demonstrations"
+        )
+    return PlacementModel(groups=groups, fit_config=config, data_sha256=data_sha256, source=source)

@@ -1,0 +1,247 @@
+"""Save and load fitted models as plain JSON with a schema version and a checksum. Nothing is pickled.
+
+The file is one JSON object::
+
+    {"format": "costmap_learning.model", "schema_version": 1, "package_version": "...",
+     "sha256": "<hash of the canonical JSON of payload>", "payload": {...}}
+
+Floats are written with Python's shortest round-trip repr, so loading gives bit-identical parameters. A file
+whose payload does not match its ``sha256``, whose schema version differs, that is truncated, or whose arrays
+have the wrong shapes is refused with :class:`~costmap_learning.errors.ModelFileError`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from costmap_learning._version import __version__
+from costmap_learning.config import FitConfig
+from costmap_learning.errors import ConfigError, ModelFileError
+from costmap_learning.model.records import SCHEMA_VERSION, CostmapParams, Group, Item, PlacementModel
+
+__all__ = ["FORMAT", "load_model", "model_from_dict", "model_to_dict", "save_model"]
+
+FORMAT = "costmap_learning.model"
+
+
+def _costmap_to_dict(c: CostmapParams) -> dict[str, Any]:
+    return {
+        "means": c.means.tolist(),
+        "covariances": c.covariances.tolist(),
+        "weights": c.weights.tolist(),
+        "orientation_means": c.orientation_means.tolist(),
+        "orientation_variances": c.orientation_variances.tolist(),
+        "points": c.points.tolist(),
+        "yaws": c.yaws.tolist(),
+        "labels": c.labels.tolist(),
+        "silhouette": [[k, s] for k, s in sorted(c.silhouette.items())],
+        "converged": c.converged,
+    }
+
+
+def _array(value: Any, shape: tuple[int | None, ...], what: str, dtype: type = np.float64) -> np.ndarray:
+    arr = np.asarray(value, dtype=dtype)
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):
+        raise ModelFileError(f"{what}: expected an array of shape {shape}, got {arr.shape}")
+    if dtype is np.float64 and not np.isfinite(arr).all():
+        raise ModelFileError(f"{what}: expected finite numbers")
+    return arr
+
+
+def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
+    means = _array(d["means"], (None, 2), f"{what}.means")
+    k = means.shape[0]
+    if k < 1:
+        raise ModelFileError(f"{what}: expected at least one component")
+    covariances = _array(d["covariances"], (k, 2, 2), f"{what}.covariances")
+    if np.any(np.linalg.eigvalsh(covariances) <= 0.0):
+        raise ModelFileError(f"{what}.covariances: expected positive definite matrices")
+    weights = _array(d["weights"], (k,), f"{what}.weights")
+    if np.any(weights < 0.0) or not math.isclose(float(weights.sum()), 1.0, abs_tol=1e-6):
+        raise ModelFileError(f"{what}.weights: expected non-negative weights summing to 1")
+    points = _array(d["points"], (None, 2), f"{what}.points")
+    n = points.shape[0]
+    labels = _array(d["labels"], (n,), f"{what}.labels", np.int64)
+    if n and (labels.min() < 0 or labels.max() >= k):
+        raise ModelFileError(f"{what}.labels: expected component indices in 0..{k - 1}")
+    return CostmapParams(
+        means=means,
+        covariances=covariances,
+        weights=weights,
+        orientation_means=_array(d["orientation_means"], (k,), f"{what}.orientation_means"),
+        orientation_variances=_array(d["orientation_variances"], (k,), f"{what}.orientation_variances"),
+        points=points,
+        yaws=_array(d["yaws"], (n,), f"{what}.yaws"),
+        labels=labels,
+        silhouette={int(kk): float(s) for kk, s in d["silhouette"]},
+        converged=bool(d["converged"]),
+    )
+
+
+def model_to_dict(model: PlacementModel) -> dict[str, Any]:
+    """The model as JSON-ready plain data (the ``payload`` of a model file)."""
+    return {
+        "fit_config": {
+            "minimum_sample_size": model.fit_config.minimum_sample_size,
+            "k_min": model.fit_config.k_min,
+            "k_max": model.fit_config.k_max,
+            "storage_components": model.fit_config.storage_components,
+            "random_state": model.fit_config.random_state,
+            "n_jobs": model.fit_config.n_jobs,
+        },
+        "data_sha256": model.data_sha256,
+        "source": model.source,
+        "groups": [
+            {
+                "key": list(group.key),
+                "left_out": dict(group.left_out),
+                "relations": [[a, b, list(links)] for (a, b), links in group.relations.items()],
+                "items": [
+                    {
+                        "object_type": item.object_type,
+                        "storage_location": item.storage_location,
+                        "destination_location": item.destination_location,
+                        "storage": _costmap_to_dict(item.storage),
+                        "destination": _costmap_to_dict(item.destination),
+                    }
+                    for item in group.items.values()
+                ],
+            }
+            for group in model.groups.values()
+        ],
+    }
+
+
+def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
+    """Rebuild a model from :func:`model_to_dict`'s output, checking every array's shape.
+
+    Raises
+    ------
+    ModelFileError
+        If a field is missing or of the wrong kind or shape.
+    """
+    try:
+        groups: dict[tuple[str, str, str, str], Group] = {}
+        for g in payload["groups"]:
+            key = tuple(str(v) for v in g["key"])
+            if len(key) != 4:
+                raise ModelFileError(f"group key {g['key']!r}: expected (kitchen, human, table, context)")
+            where = "/".join(key)
+            items = {}
+            for it in g["items"]:
+                otype = str(it["object_type"])
+                items[otype] = Item(
+                    object_type=otype,
+                    storage=_costmap_from_dict(it["storage"], f"{where}/{otype}.storage"),
+                    destination=_costmap_from_dict(it["destination"], f"{where}/{otype}.destination"),
+                    storage_location=str(it["storage_location"]),
+                    destination_location=str(it["destination_location"]),
+                )
+            relations = {}
+            for a, b, links in g["relations"]:
+                if a not in items or b not in items or a == b:
+                    raise ModelFileError(f"{where}: relation {a}->{b} names an unknown or the same type")
+                links = tuple(int(j) for j in links)
+                if len(links) != items[a].destination.n_components or any(
+                    not 0 <= j < items[b].destination.n_components for j in links
+                ):
+                    raise ModelFileError(f"{where}: relation {a}->{b} has component indices out of range")
+                relations[(str(a), str(b))] = links
+            groups[(key[0], key[1], key[2], key[3])] = Group(
+                key=(key[0], key[1], key[2], key[3]),
+                items=items,
+                relations=relations,
+                left_out={str(t): int(n) for t, n in g["left_out"].items()},
+            )
+        fit_config = FitConfig(**payload["fit_config"])
+        return PlacementModel(
+            groups=groups,
+            fit_config=fit_config,
+            data_sha256=str(payload["data_sha256"]),
+            source=str(payload["source"]),
+        )
+    except ModelFileError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, ConfigError) as exc:
+        raise ModelFileError(f"malformed model payload ({type(exc).__name__}: {exc})") from exc
+
+
+def _canonical(payload: dict[str, Any]) -> bytes:
+    return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+
+
+def save_model(model: PlacementModel, path: str | Path) -> Path:
+    """Write the model to ``path`` as JSON, atomically (a temporary file renamed into place)."""
+    path = Path(path)
+    payload = model_to_dict(model)
+    document = {
+        "format": FORMAT,
+        "schema_version": SCHEMA_VERSION,
+        "package_version": __version__,
+        "sha256": hashlib.sha256(_canonical(payload)).hexdigest(),
+        "payload": payload,
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(document, f, separators=(",", ":"), allow_nan=False)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_model(path: str | Path) -> PlacementModel:
+    """Load a model saved by :func:`save_model`.
+
+    Raises
+    ------
+    ModelFileError
+        If the file is missing, truncated, not a model, of another schema version, or its checksum does not
+        match its contents.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except OSError as exc:
+        raise ModelFileError(f"cannot read model file {path}: {exc.strerror or exc}") from exc
+    try:
+        document = json.loads(text)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelFileError(
+            f"model file {path} is not valid JSON (truncated or corrupt?): {exc}; refit with "
+            "`costmap-learning fit`"
+        ) from exc
+    if not isinstance(document, dict) or document.get("format") != FORMAT:
+        raise ModelFileError(f"{path} is not a costmap_learning model file")
+    if document.get("schema_version") != SCHEMA_VERSION:
+        raise ModelFileError(
+            f"model file {path} has schema version {document.get('schema_version')!r}, this package reads "
+            f"version {SCHEMA_VERSION}; refit it with `costmap-learning fit`"
+        )
+    payload = document.get("payload")
+    if not isinstance(payload, dict):
+        raise ModelFileError(f"model file {path} has no payload")
+    try:
+        digest = hashlib.sha256(_canonical(payload)).hexdigest()
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f"model file {path}: payload is not plain data: {exc}") from exc
+    if digest != document.get("sha256"):
+        raise ModelFileError(
+            f"model file {path} was modified after it was saved (checksum mismatch); refusing to serve it. "
+            "Refit with `costmap-learning fit`."
+        )
+    try:
+        return model_from_dict(payload)
+    except ModelFileError as exc:
+        raise ModelFileError(f"model file {path}: {exc}") from exc

@@ -1,0 +1,300 @@
+"""The costmap answer (SPEC 4.3): plain, immutable data that adapters translate without logic of their own.
+
+Frames and conventions
+----------------------
+All positions are in the frame of the demonstrations (the map frame of the kitchen), in metres; yaws are
+radians in (-pi, pi].
+
+Raster convention: cell ``values[row, col]`` covers
+``x in [bottom_left.x + col * resolution, bottom_left.x + (col + 1) * resolution)`` and
+``y in [bottom_left.y + row * resolution, bottom_left.y + (row + 1) * resolution)``. Rows run along +y,
+columns along +x; the array is stored row-major, so the flat index is ``row * columns + col``. Each value is the
+mixture density at the cell's centre, zero outside every component's 3-sigma box, scaled so the maximum is 1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from costmap_learning.errors import QueryError
+from costmap_learning.model.circular import wrap_angles
+
+__all__ = [
+    "Box",
+    "Component",
+    "CostmapAnswer",
+    "IgnoredObject",
+    "Orientation",
+    "Raster",
+    "Relation",
+    "Step",
+    "density_grid",
+]
+
+
+class Step(Enum):
+    """The step of the SPEC 4.2 algorithm that produced an answer."""
+
+    STORAGE = "storage"
+    ALL = "all"
+    CUT = "cut"
+    RELATIONAL = "relational"
+    FALLBACK = "fallback"
+
+
+class Box(NamedTuple):
+    """An axis-aligned box covering a component's 3-sigma ellipse: bottom-left corner, width and height, metres."""
+
+    x: float
+    y: float
+    width: float
+    height: float
+
+
+class Orientation(NamedTuple):
+    """A component's yaw model: circular mean in (-pi, pi] and wrapped-normal variance, rad^2."""
+
+    mean: float
+    variance: float
+
+
+class Component(NamedTuple):
+    """One returned mixture component.
+
+    Attributes
+    ----------
+    index : int
+        The component's index in the item's mixture.
+    mean : (float, float)
+    covariance : ((float, float), (float, float))
+    weight : float
+        Renormalised over the answer's components (or equal, on request).
+    box : Box
+    orientation : Orientation
+    """
+
+    index: int
+    mean: tuple[float, float]
+    covariance: tuple[tuple[float, float], tuple[float, float]]
+    weight: float
+    box: Box
+    orientation: Orientation
+
+
+class Relation(NamedTuple):
+    """A relation the algorithm followed: component ``base_component`` of ``base_type`` → ``target_component``."""
+
+    base_type: str
+    base_component: int
+    target_type: str
+    target_component: int
+
+
+class IgnoredObject(NamedTuple):
+    """A placed object that played no part in the answer, and why."""
+
+    object_type: str
+    x: float
+    y: float
+    reason: str
+
+
+def density_grid(
+    means: npt.NDArray[np.float64],
+    covariances: npt.NDArray[np.float64],
+    weights: npt.NDArray[np.float64],
+    boxes: npt.NDArray[np.float64],
+    resolution: float,
+) -> tuple[tuple[float, float], npt.NDArray[np.float64]]:
+    """Sample a Gaussian mixture on the grid covering the union of its boxes.
+
+    Parameters
+    ----------
+    means : ndarray, shape (k, 2)
+    covariances : ndarray, shape (k, 2, 2)
+    weights : ndarray, shape (k,)
+    boxes : ndarray, shape (k, 4)
+        (x, y, width, height) per component.
+    resolution : float
+        Cell size, metres.
+
+    Returns
+    -------
+    bottom_left : (float, float)
+    values : ndarray, shape (rows, columns)
+        See the module docstring for the convention; max 1.
+    """
+    x0 = float(boxes[:, 0].min())
+    y0 = float(boxes[:, 1].min())
+    columns = max(1, math.ceil(float((boxes[:, 0] + boxes[:, 2]).max() - x0) / resolution - 1e-9))
+    rows = max(1, math.ceil(float((boxes[:, 1] + boxes[:, 3]).max() - y0) / resolution - 1e-9))
+    xs = x0 + (np.arange(columns) + 0.5) * resolution
+    ys = y0 + (np.arange(rows) + 0.5) * resolution
+    values = np.zeros((rows, columns))
+    inside = np.zeros((rows, columns), dtype=bool)
+    for mean, cov, w, box in zip(means, covariances, weights, boxes, strict=True):
+        inv = np.linalg.inv(cov)
+        norm = w / (2.0 * math.pi * math.sqrt(float(np.linalg.det(cov))))
+        dx = (xs - mean[0])[None, :]
+        dy = (ys - mean[1])[:, None]
+        q = inv[0, 0] * dx * dx + (inv[0, 1] + inv[1, 0]) * dx * dy + inv[1, 1] * dy * dy
+        values += norm * np.exp(-0.5 * q)
+        in_x = (xs >= box[0]) & (xs <= box[0] + box[2])
+        in_y = (ys >= box[1]) & (ys <= box[1] + box[3])
+        inside |= in_y[:, None] & in_x[None, :]
+    values[~inside] = 0.0
+    peak = values.max()
+    if peak > 0.0:
+        values /= peak
+    return (x0, y0), values
+
+
+@dataclass(frozen=True, eq=False)
+class Raster:
+    """The answer's density on a grid; see the module docstring for the row and column convention.
+
+    Attributes
+    ----------
+    resolution : float
+    bottom_left : (float, float)
+    values : ndarray, shape (rows, columns), read-only, in [0, 1]
+    orientations : tuple of Orientation, one per component of the answer
+    """
+
+    resolution: float
+    bottom_left: tuple[float, float]
+    values: npt.NDArray[np.float64]
+    orientations: tuple[Orientation, ...]
+
+    @property
+    def rows(self) -> int:
+        """Cells along +y."""
+        return int(self.values.shape[0])
+
+    @property
+    def columns(self) -> int:
+        """Cells along +x."""
+        return int(self.values.shape[1])
+
+    def cell_of(self, x: float, y: float) -> tuple[int, int]:
+        """The (row, column) of the cell that contains (x, y); it may lie outside the grid."""
+        return (
+            math.floor((y - self.bottom_left[1]) / self.resolution),
+            math.floor((x - self.bottom_left[0]) / self.resolution),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: values flat, row-major."""
+        return {
+            "resolution": self.resolution,
+            "bottom_left": list(self.bottom_left),
+            "rows": self.rows,
+            "columns": self.columns,
+            "values": self.values.ravel().tolist(),
+            "orientations": [o._asdict() for o in self.orientations],
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class CostmapAnswer:
+    """A costmap for one object type, given what is already placed.
+
+    Attributes
+    ----------
+    object_type : str
+        The VR type that was answered for.
+    group : (kitchen, human, table, context)
+    step : Step
+    components : tuple of Component
+        In increasing order of their index in the item's mixture.
+    relations : tuple of Relation
+        The relations followed (relational step only).
+    ignored : tuple of IgnoredObject
+    """
+
+    object_type: str
+    group: tuple[str, str, str, str]
+    step: Step
+    components: tuple[Component, ...]
+    relations: tuple[Relation, ...] = ()
+    ignored: tuple[IgnoredObject, ...] = ()
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, CostmapAnswer):
+            return NotImplemented
+        return self.to_dict() == other.to_dict()
+
+    __hash__ = None  # type: ignore[assignment]
+
+    @property
+    def indices(self) -> tuple[int, ...]:
+        """The mixture indices of the returned components."""
+        return tuple(c.index for c in self.components)
+
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        means = np.array([c.mean for c in self.components], dtype=np.float64)
+        covs = np.array([c.covariance for c in self.components], dtype=np.float64)
+        weights = np.array([c.weight for c in self.components], dtype=np.float64)
+        boxes = np.array([tuple(c.box) for c in self.components], dtype=np.float64)
+        return means, covs, weights, boxes
+
+    def raster(self, resolution: float = 0.01) -> Raster:
+        """The density on a grid of ``resolution`` metres over the union of the boxes."""
+        if not (isinstance(resolution, (int, float)) and math.isfinite(resolution) and resolution > 0):
+            raise QueryError(f"raster resolution must be a positive number of metres, got {resolution!r}")
+        means, covs, weights, boxes = self._arrays()
+        cells = (boxes[:, 2].max() + boxes[:, 3].max()) / resolution
+        if cells > 20000:
+            raise QueryError(f"resolution {resolution} m gives too large a raster; use a coarser one")
+        bottom_left, values = density_grid(means, covs, weights, boxes, float(resolution))
+        values.setflags(write=False)
+        return Raster(float(resolution), bottom_left, values, tuple(c.orientation for c in self.components))
+
+    def sample(self, n: int, seed: int | None = None) -> npt.NDArray[np.float64]:
+        """Draw ``n`` poses: a component by weight, a position from its Gaussian, a yaw from its orientation model.
+
+        Returns
+        -------
+        ndarray, shape (n, 3)
+            Columns x, y, yaw; yaw wrapped into (-pi, pi]. The same seed gives the same poses.
+        """
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise QueryError(f"number of samples must be a non-negative integer, got {n!r}")
+        rng = np.random.default_rng(seed)
+        means, covs, weights, _ = self._arrays()
+        which = rng.choice(len(weights), size=int(n), p=weights / weights.sum())
+        chol = np.linalg.cholesky(covs)
+        z = rng.standard_normal((int(n), 2))
+        xy = means[which] + np.einsum("nij,nj->ni", chol[which], z)
+        o_mean = np.array([c.orientation.mean for c in self.components])[which]
+        o_std = np.sqrt(np.array([c.orientation.variance for c in self.components]))[which]
+        yaw = wrap_angles(o_mean + o_std * rng.standard_normal(int(n)))
+        return np.column_stack([xy, yaw])
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready plain data."""
+        kitchen, human, table, context = self.group
+        return {
+            "object_type": self.object_type,
+            "group": {"kitchen": kitchen, "human": human, "table": table, "context": context},
+            "step": self.step.value,
+            "components": [
+                {
+                    "index": c.index,
+                    "mean": list(c.mean),
+                    "covariance": [list(row) for row in c.covariance],
+                    "weight": c.weight,
+                    "box": {"bottom_left": [c.box.x, c.box.y], "width": c.box.width, "height": c.box.height},
+                    "orientation": {"mean": c.orientation.mean, "variance": c.orientation.variance},
+                }
+                for c in self.components
+            ],
+            "relations": [r._asdict() for r in self.relations],
+            "ignored": [i._asdict() for i in self.ignored],
+        }

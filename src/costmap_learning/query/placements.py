@@ -1,0 +1,411 @@
+"""Answer the planner's questions from a fitted model (SPEC 4): symbolic locations and costmaps.
+
+The costmap algorithm (SPEC 4.2) for a requested type o, given the placed objects:
+
+1. nothing (usable) is placed → every destination component of o (``Step.ALL``);
+2. every usable placed object is an o → *cut*: drop the components a placed o falls into (``Step.CUT``);
+3. otherwise *relational*: the base types (the other placed types) are tried one at a time, in a fixed
+   order: the type whose components lie nearest, on average, to the o components they relate to comes
+   first (it is the most tightly coupled to o, e.g. bowls for spoons); ties go to the alphabetically first
+   name. For a base type, every placed object of that type contributes the o component its own component
+   relates to; the components a placed o falls into are dropped; the first base type that leaves any
+   component gives the answer (``Step.RELATIONAL``);
+4. otherwise the cut of step 2, counting only placed o (``Step.FALLBACK``);
+5. nothing left → :class:`~costmap_learning.errors.NoFreePlacementError`.
+
+A placed object *falls into* the component of its type's destination mixture that is most probable at its
+position. Placed objects of a type the group does not know are ignored and listed in the answer.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from numbers import Real
+from typing import Any
+
+import numpy as np
+
+from costmap_learning.demonstrations.records import GroupKey
+from costmap_learning.errors import NoFreePlacementError, QueryError, UnknownNameError, UnknownObjectTypeError
+from costmap_learning.model.records import CostmapParams, Group, Item, PlacementModel
+from costmap_learning.query.answer import (
+    Box,
+    Component,
+    CostmapAnswer,
+    IgnoredObject,
+    Orientation,
+    Relation,
+    Step,
+)
+from costmap_learning.query.vocabulary import Vocabulary
+
+__all__ = ["URDF_LINKS", "Placements", "PlacedObject"]
+
+URDF_LINKS: Mapping[str, str] = {
+    "SinkDrawerLeftTop": "sink_area_left_upper_drawer_main",
+    "SinkDrawerLeftMiddle": "sink_area_left_bottom_drawer_main",
+    "IslandDrawerBottomLeft": "kitchen_island_left_lower_drawer_main",
+    "IslandDrawerBottomMiddle": "kitchen_island_middle_lower_drawer_main",
+    "OvenDrawerRight": "oven_area_area_right_drawer_main",
+    "FridgeDoorBottomShelf": "iai_fridge_main",
+    "FridgeGlassShelf": "iai_fridge_main",
+}
+"""CRAM's map from OWL furniture names to URDF links of the IAI kitchen (SPEC 2.2)."""
+
+
+@dataclass(frozen=True)
+class PlacedObject:
+    """An object already on the table: its type as the request named it, and its position (data frame)."""
+
+    object_type: str
+    x: float
+    y: float
+
+
+def components_of(params: CostmapParams) -> tuple[Component, ...]:
+    """The components of a fitted costmap, with their fitted weights and 3-sigma boxes."""
+    out = []
+    for j in range(params.n_components):
+        mx, my = (float(v) for v in params.means[j])
+        cov = params.covariances[j]
+        half_w = 3.0 * math.sqrt(float(cov[0, 0]))
+        half_h = 3.0 * math.sqrt(float(cov[1, 1]))
+        out.append(
+            Component(
+                index=j,
+                mean=(mx, my),
+                covariance=((float(cov[0, 0]), float(cov[0, 1])), (float(cov[1, 0]), float(cov[1, 1]))),
+                weight=float(params.weights[j]),
+                box=Box(mx - half_w, my - half_h, 2.0 * half_w, 2.0 * half_h),
+                orientation=Orientation(
+                    float(params.orientation_means[j]), float(params.orientation_variances[j])
+                ),
+            )
+        )
+    return tuple(out)
+
+
+def log_density_terms(params: CostmapParams) -> tuple[tuple[float, float, float, float, float, float], ...]:
+    """Per component (mean x, mean y, inverse-covariance a, b, c, log(weight) - log normaliser).
+
+    The log posterior of component j at (x, y), up to a constant, is
+    ``const_j - 0.5 * (a dx^2 + 2 b dx dy + c dy^2)`` with ``(dx, dy) = (x, y) - mean_j``.
+    """
+    terms = []
+    for j in range(params.n_components):
+        cov = params.covariances[j]
+        inv = np.linalg.inv(cov)
+        const = math.log(max(float(params.weights[j]), 1e-300)) - 0.5 * math.log(float(np.linalg.det(cov)))
+        terms.append(
+            (
+                float(params.means[j, 0]),
+                float(params.means[j, 1]),
+                float(inv[0, 0]),
+                float(0.5 * (inv[0, 1] + inv[1, 0])),
+                float(inv[1, 1]),
+                const,
+            )
+        )
+    return tuple(terms)
+
+
+def most_probable_component(
+    terms: Sequence[tuple[float, float, float, float, float, float]], x: float, y: float
+) -> int:
+    """The index of the component with the highest posterior at (x, y); ties go to the lower index."""
+    best, best_score = 0, -math.inf
+    for j, (mx, my, a, b, c, const) in enumerate(terms):
+        dx, dy = x - mx, y - my
+        score = const - 0.5 * (a * dx * dx + 2.0 * b * dx * dy + c * dy * dy)
+        if score > best_score:
+            best, best_score = j, score
+    return best
+
+
+@dataclass(frozen=True, eq=False)
+class _PreparedItem:
+    item: Item
+    destination: tuple[Component, ...]
+    storage: tuple[Component, ...]
+    terms: tuple[tuple[float, float, float, float, float, float], ...]
+    storage_names: frozenset[str]
+
+
+@dataclass(frozen=True, eq=False)
+class _PreparedGroup:
+    group: Group
+    items: Mapping[str, _PreparedItem]
+    known: Mapping[str, str]
+    base_order: Mapping[str, tuple[str, ...]]
+
+
+def _storage_names(location: str) -> frozenset[str]:
+    prefix = location.split("_", 1)[0]
+    names = {location, prefix}
+    if prefix in URDF_LINKS:
+        names.add(URDF_LINKS[prefix])
+    return frozenset(n.casefold() for n in names)
+
+
+def _prepare(group: Group) -> _PreparedGroup:
+    items = {
+        t: _PreparedItem(
+            item=it,
+            destination=components_of(it.destination),
+            storage=components_of(it.storage),
+            terms=log_density_terms(it.destination),
+            storage_names=_storage_names(it.storage_location),
+        )
+        for t, it in group.items.items()
+    }
+    base_order: dict[str, tuple[str, ...]] = {}
+    for o in group.items:
+        spread = {}
+        for t in group.items:
+            if t == o:
+                continue
+            links = group.relations[(t, o)]
+            means_t = group.items[t].destination.means
+            means_o = group.items[o].destination.means
+            spread[t] = float(np.mean([np.linalg.norm(means_t[i] - means_o[j]) for i, j in enumerate(links)]))
+        base_order[o] = tuple(sorted(spread, key=lambda t: (spread[t], t)))
+    return _PreparedGroup(group, items, {t.casefold(): t for t in group.items}, base_order)
+
+
+def _level(name: str, members: Iterable[str], level: str) -> str:
+    members = sorted(set(members))
+    for m in members:
+        if m.casefold() == name.casefold():
+            return m
+    if len(members) == 1:
+        return members[0]
+    given = f"unknown {level} {name!r}" if name else f"no {level} given"
+    raise UnknownNameError(f"{given}; the model has several, choose one of {members}")
+
+
+def _text(value: Any, what: str) -> str:
+    if value is None:
+        return ""
+    if not isinstance(value, str):
+        raise QueryError(f"{what} must be a string, got {type(value).__name__} {value!r}")
+    return value.strip()
+
+
+def _finite(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise QueryError(f"{what} must be a number (metres in the data's frame), got {value!r}")
+    f = float(value)
+    if not math.isfinite(f):
+        raise QueryError(f"{what} must be a finite number (metres in the data's frame), got {f}")
+    return f
+
+
+def parse_placed(placed: Iterable[Any] | None) -> tuple[PlacedObject, ...]:
+    """Validate placed objects given as ``(type, x, y)`` sequences or :class:`PlacedObject`.
+
+    Raises
+    ------
+    QueryError
+        If an entry is not a (type, x, y) triple, the type is not a non-empty string, or a coordinate is
+        not a finite number.
+    """
+    if placed is None:
+        return ()
+    if isinstance(placed, (str, bytes)) or not isinstance(placed, Iterable):
+        raise QueryError(f"placed must be a list of (type, x, y), got {type(placed).__name__}")
+    out = []
+    for i, entry in enumerate(placed):
+        if isinstance(entry, PlacedObject):
+            entry = (entry.object_type, entry.x, entry.y)
+        if isinstance(entry, (str, bytes)) or not isinstance(entry, Sequence) or len(entry) != 3:
+            raise QueryError(f"placed[{i}] must be a (type, x, y) triple, got {entry!r}")
+        otype = _text(entry[0], f"placed[{i}] type")
+        if not otype:
+            raise QueryError(f"placed[{i}] has an empty type; expected an object type such as BOWL")
+        out.append(PlacedObject(otype, _finite(entry[1], f"placed[{i}] ({otype}) x"),
+                                _finite(entry[2], f"placed[{i}] ({otype}) y")))
+    return tuple(out)
+
+
+class Placements:
+    """The query API over a fitted :class:`PlacementModel`.
+
+    Parameters
+    ----------
+    model : PlacementModel
+    vocabulary : Vocabulary, optional
+        Planner-to-VR type mapping; the SPEC 2.2 default when omitted.
+
+    Notes
+    -----
+    Everything a query needs is precomputed here, so a query touches no file and fits nothing. Instances
+    are immutable after construction and safe to share between threads.
+    """
+
+    def __init__(self, model: PlacementModel, vocabulary: Vocabulary | None = None) -> None:
+        self.model = model
+        self.vocabulary = vocabulary or Vocabulary()
+        self._groups = {key: _prepare(group) for key, group in model.groups.items()}
+        self._resolved: dict[tuple[str, str, str, str], GroupKey] = {}
+
+    # -- resolution -------------------------------------------------------------------------------------
+
+    def resolve_group(self, *, kitchen: str = "", human: str = "", table: str = "", context: str = "") -> GroupKey:
+        """The group a request means, with SPEC 4.2's one-member defaults.
+
+        Raises
+        ------
+        UnknownNameError
+            When a level has several members and the name matches none of them.
+        """
+        asked = (
+            _text(kitchen, "kitchen"), _text(human, "human"), _text(table, "table"), _text(context, "context")
+        )
+        hit = self._resolved.get(asked)
+        if hit is not None:
+            return hit
+        keys = list(self._groups)
+        chosen: list[str] = []
+        for level, (name, label) in enumerate(zip(asked, ("kitchen", "human", "table", "context"), strict=True)):
+            value = _level(name, (k[level] for k in keys), label)
+            chosen.append(value)
+            keys = [k for k in keys if k[level] == value]
+        key: GroupKey = (chosen[0], chosen[1], chosen[2], chosen[3])
+        if len(self._resolved) < 4096:
+            self._resolved[asked] = key
+        return key
+
+    def _item(self, group: _PreparedGroup, object_type: Any) -> _PreparedItem:
+        name = _text(object_type, "object_type")
+        resolved = self.vocabulary.resolve(name, group.known) if name else None
+        if resolved is None:
+            known = sorted(group.items)
+            planner = self.vocabulary.planner_types(known)
+            raise UnknownObjectTypeError(
+                f"unknown object type {name!r} in {'/'.join(group.group.key)}; known are {planner} "
+                f"(planner vocabulary) and {known} (VR vocabulary)"
+            )
+        return group.items[resolved]
+
+    # -- queries ----------------------------------------------------------------------------------------
+
+    def symbolic_location(
+        self,
+        object_type: str,
+        *,
+        context: str = "",
+        human: str = "",
+        kitchen: str = "",
+        table: str = "",
+        storage: bool = False,
+    ) -> str:
+        """The item's symbolic storage location (``storage=True``) or its destination (SPEC 4.1)."""
+        group = self._groups[self.resolve_group(kitchen=kitchen, human=human, table=table, context=context)]
+        item = self._item(group, object_type).item
+        return item.storage_location if storage else item.destination_location
+
+    def costmap(
+        self,
+        object_type: str,
+        *,
+        context: str = "",
+        human: str = "",
+        kitchen: str = "",
+        table: str = "",
+        location: str | None = None,
+        placed: Iterable[Any] | None = None,
+        equal_weights: bool = False,
+    ) -> CostmapAnswer:
+        """A costmap for ``object_type`` given the objects already ``placed`` (SPEC 4.2).
+
+        Parameters
+        ----------
+        object_type : str
+            Planner or VR type.
+        context, human, kitchen, table : str
+            The group; empty or unknown names resolve to the only member of a one-member level.
+        location : str, optional
+            When it names the item's storage location (full OWL name, its prefix before ``_``, or CRAM's URDF
+            link), the storage costmap is returned and ``placed`` plays no part.
+        placed : iterable of (type, x, y)
+            Objects already placed, in the data's frame.
+        equal_weights : bool
+            Give every returned component the same weight instead of the renormalised fitted ones.
+
+        Raises
+        ------
+        UnknownObjectTypeError, UnknownNameError, QueryError, NoFreePlacementError
+        """
+        key = self.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
+        group = self._groups[key]
+        target = self._item(group, object_type)
+        o = target.item.object_type
+        objects = parse_placed(placed)
+        loc = _text(location, "location")
+        if loc and loc.casefold() in target.storage_names:
+            return self._answer(o, key, Step.STORAGE, target.storage, range(len(target.storage)),
+                                equal_weights, (), ())
+
+        ignored: list[IgnoredObject] = []
+        own: set[int] = set()
+        base: dict[str, list[int]] = {}
+        for p in objects:
+            t = self.vocabulary.resolve(p.object_type, group.known)
+            if t is None:
+                ignored.append(IgnoredObject(p.object_type, p.x, p.y, "object type not known in this group"))
+                continue
+            j = most_probable_component(group.items[t].terms, p.x, p.y)
+            if t == o:
+                own.add(j)
+            else:
+                base.setdefault(t, []).append(j)
+
+        n = len(target.destination)
+        if not own and not base:
+            return self._answer(o, key, Step.ALL, target.destination, range(n), equal_weights, (), ignored)
+        if base:
+            for t in group.base_order[o]:
+                if t not in base:
+                    continue
+                links = group.group.relations[(t, o)]
+                followed = tuple(Relation(t, i, o, links[i]) for i in sorted(set(base[t])))
+                free = sorted({r.target_component for r in followed} - own)
+                if free:
+                    return self._answer(o, key, Step.RELATIONAL, target.destination, free, equal_weights,
+                                        followed, ignored)
+        free = [j for j in range(n) if j not in own]
+        if not free:
+            raise NoFreePlacementError(
+                f"no free placement left for {o} in {'/'.join(key)}: all {n} of its components are occupied "
+                "by placed objects of that type"
+            )
+        return self._answer(o, key, Step.FALLBACK if base else Step.CUT, target.destination, free,
+                            equal_weights, (), ignored)
+
+    @staticmethod
+    def _answer(
+        object_type: str,
+        key: GroupKey,
+        step: Step,
+        components: tuple[Component, ...],
+        chosen: Iterable[int],
+        equal_weights: bool,
+        relations: tuple[Relation, ...],
+        ignored: Iterable[IgnoredObject],
+    ) -> CostmapAnswer:
+        picked = [components[j] for j in chosen]
+        if equal_weights:
+            weights = [1.0 / len(picked)] * len(picked)
+        else:
+            total = sum(c.weight for c in picked)
+            weights = [c.weight / total for c in picked]
+        return CostmapAnswer(
+            object_type=object_type,
+            group=key,
+            step=step,
+            components=tuple(c._replace(weight=w) for c, w in zip(picked, weights, strict=True)),
+            relations=relations,
+            ignored=tuple(ignored),
+        )
