@@ -21,7 +21,7 @@ import numpy as np
 from costmap_learning.config import ColumnNames, LoaderConfig
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
 from costmap_learning.errors import DataFileError, DataRowError
-from costmap_learning.model.circular import wrap_angle
+from costmap_learning.circular import wrap_angle
 
 __all__ = ["DEFAULT_DATA", "load_demonstrations", "parse_demonstrations", "read_data_file"]
 

@@ -57,7 +57,12 @@ class Demonstrations:
 
     def group_keys(self) -> list[GroupKey]:
         """The distinct (kitchen, human, table, context) groups, sorted."""
-        return sorted(set(zip(self.kitchen, self.human, self.table, self.context, strict=True)))
+        return sorted(
+            {
+                (str(k), str(h), str(t), str(c))
+                for k, h, t, c in zip(self.kitchen, self.human, self.table, self.context, strict=True)
+            }
+        )
 
     def select(self, mask: npt.NDArray[np.bool_]) -> Demonstrations:
         """The rows where ``mask`` is true, as a new record."""

@@ -29,7 +29,7 @@ __all__ = ["CacheInfo", "cache_key", "default_cache_dir", "fit_from_file", "load
 
 logger = logging.getLogger(__name__)
 
-Progress = Callable[[tuple[str, str, str, str]], None]
+Progress = Callable[[tuple[str, str, str, str], int, int], None]
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
 from costmap_learning.errors import NotFittedError, QueryError
-from costmap_learning.model.circular import circular_mean_variance
+from costmap_learning.circular import circular_mean_variance
 from costmap_learning.model.records import CostmapParams
 from costmap_learning.model.selection import select_n_components, silhouette_scores
 

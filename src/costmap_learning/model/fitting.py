@@ -25,8 +25,8 @@ __all__ = ["fit_model", "most_frequent", "storage_locations"]
 
 logger = logging.getLogger(__name__)
 
-Progress = Callable[[GroupKey], None]
-"""Called once per fitted group, in group order."""
+Progress = Callable[[GroupKey, int, int], None]
+"""Called once per fitted group, in group order, with (key, groups done, groups in all)."""
 
 
 def most_frequent(values: Iterable[str]) -> str:
@@ -98,7 +98,7 @@ def fit_model(
     data_sha256, source : str
         Recorded in the model, to tie it to its data file.
     progress : callable, optional
-        Called with each group's key as it finishes.
+        Called with (key, groups done, groups in all) as each group finishes.
 
     Returns
     -------
@@ -129,10 +129,10 @@ def fit_model(
     else:
         results = (_fit_group(key, sub, storage, config) for key, sub in zip(keys, subsets, strict=True))
     groups: dict[GroupKey, Group] = {}
-    for group in results:
+    for done, group in enumerate(results, 1):
         groups[group.key] = group
         if progress is not None:
-            progress(group.key)
+            progress(group.key, done, len(keys))
     if not any(g.items for g in groups.values()):
         raise DataFileError(
             f"{source or 'the data'}: no object type has at least minimum_sample_size="

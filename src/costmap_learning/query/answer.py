@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from costmap_learning.errors import QueryError
-from costmap_learning.model.circular import wrap_angles
+from costmap_learning.circular import wrap_angles
 
 __all__ = [
     "Box",
@@ -264,6 +264,12 @@ class CostmapAnswer:
         ndarray, shape (n, 3)
             Columns x, y, yaw; yaw wrapped into (-pi, pi]. The same seed gives the same poses.
         """
+        return self.sample_with_components(n, seed)[0]
+
+    def sample_with_components(
+        self, n: int, seed: int | None = None
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+        """Like :meth:`sample`, and also the mixture index of the component each pose was drawn from."""
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise QueryError(f"number of samples must be a non-negative integer, got {n!r}")
         rng = np.random.default_rng(seed)
@@ -275,7 +281,7 @@ class CostmapAnswer:
         o_mean = np.array([c.orientation.mean for c in self.components])[which]
         o_std = np.sqrt(np.array([c.orientation.variance for c in self.components]))[which]
         yaw = wrap_angles(o_mean + o_std * rng.standard_normal(int(n)))
-        return np.column_stack([xy, yaw])
+        return np.column_stack([xy, yaw]), np.array(self.indices, dtype=np.int64)[which]
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready plain data."""

@@ -277,6 +277,22 @@ class Placements:
             self._resolved[asked] = key
         return key
 
+    def matching_groups(
+        self, *, kitchen: str = "", human: str = "", table: str = "", context: str = ""
+    ) -> list[GroupKey]:
+        """Every group whose names match the given ones (empty names match all).
+
+        When nothing matches, the names are resolved as a query would (one-member defaults), which raises
+        :class:`UnknownNameError` for an unknown name at a level with several members.
+        """
+        asked = [_text(v, n) for v, n in ((kitchen, "kitchen"), (human, "human"), (table, "table"),
+                                         (context, "context"))]
+        keys = [
+            k for k in self._groups
+            if all(not name or name.casefold() == k[i].casefold() for i, name in enumerate(asked))
+        ]
+        return keys or [self.resolve_group(kitchen=kitchen, human=human, table=table, context=context)]
+
     def _item(self, group: _PreparedGroup, object_type: Any) -> _PreparedItem:
         name = _text(object_type, "object_type")
         resolved = self.vocabulary.resolve(name, group.known) if name else None
