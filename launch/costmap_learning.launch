@@ -19,16 +19,19 @@
   <arg name="equal_weights" default="false" doc="answer with equal component weights"/>
   <arg name="publish_grid" default="true" doc="publish the last answer on ~costmap_grid and ~samples"/>
   <arg name="node_name" default="costmap_learning_node"/>
+  <arg name="ns" default="/" doc="namespace of the node and its services; CRAM expects /"/>
   <arg name="output" default="screen"/>
   <arg name="launch_prefix" default=""/>
 
-  <node pkg="costmap_learning" type="costmap_learning_node" name="$(arg node_name)"
-        output="$(arg output)" launch-prefix="$(arg launch_prefix)" required="true">
-    <param name="data" type="str" value="$(arg data)"/>
-    <param name="model" type="str" value="$(arg model)"/>
-    <param name="config" type="str" value="$(arg config)"/>
-    <param name="minimum_sample_size" type="str" value="$(arg minimum_sample_size)"/>
-    <param name="equal_weights" type="bool" value="$(arg equal_weights)"/>
-    <param name="publish_grid" type="bool" value="$(arg publish_grid)"/>
-  </node>
+  <group ns="$(arg ns)">
+    <node pkg="costmap_learning" type="costmap_learning_node" name="$(arg node_name)"
+          output="$(arg output)" launch-prefix="$(arg launch_prefix)" required="true">
+      <param name="data" type="str" value="$(arg data)"/>
+      <param name="model" type="str" value="$(arg model)"/>
+      <param name="config" type="str" value="$(arg config)"/>
+      <param name="minimum_sample_size" type="str" value="$(arg minimum_sample_size)"/>
+      <param name="equal_weights" type="bool" value="$(arg equal_weights)"/>
+      <param name="publish_grid" type="bool" value="$(arg publish_grid)"/>
+    </node>
+  </group>
 </launch>

@@ -112,10 +112,12 @@ def parse_demonstrations(
         raise DataFileError(
             f"demonstration file {source} is not UTF-8 text (byte {exc.start}); expected a CSV file"
         ) from exc
+    if not text.strip():  # e.g. only a byte-order mark
+        raise DataFileError(f"demonstration file {source} is empty; expected a CSV header and rows")
 
     reader = csv.reader(io.StringIO(text, newline=""), strict=True)
     try:
-        header = [h.strip() for h in next(reader)]
+        header = [h.strip() for h in next(reader, [])]
         records = [(reader.line_num, row) for row in reader]
     except csv.Error as exc:
         raise DataFileError(f"demonstration file {source} is not valid CSV at line {reader.line_num}: {exc}") from exc

@@ -1,11 +1,11 @@
 """Save and load fitted models as plain JSON with a schema version and a checksum. Nothing is pickled.
 
-The file is one JSON object::
+The file has two lines of JSON: a header, then the payload::
 
-    {"format": "costmap_learning.model", "schema_version": 1, "package_version": "...",
-     "sha256": "<hash of the canonical JSON of payload>", "payload": {...}}
+    {"format": "costmap_learning.model", "schema_version": 1, "package_version": "...", "sha256": "..."}
+    {"groups": [...], "fit_config": {...}, ...}
 
-Floats are written with Python's shortest round-trip repr, so loading gives bit-identical parameters. A file
+``sha256`` is the hash of the payload line's bytes, so a check needs no re-serialisation. Floats are written with Python's shortest round-trip repr, so loading gives bit-identical parameters. A file
 whose payload does not match its ``sha256``, whose schema version differs, that is truncated, or whose arrays
 have the wrong shapes is refused with :class:`~costmap_learning.errors.ModelFileError`.
 """
@@ -174,26 +174,22 @@ def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
         raise ModelFileError(f"malformed model payload ({type(exc).__name__}: {exc})") from exc
 
 
-def _canonical(payload: dict[str, Any]) -> bytes:
-    return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
-
-
 def save_model(model: PlacementModel, path: str | Path) -> Path:
     """Write the model to ``path`` as JSON, atomically (a temporary file renamed into place)."""
     path = Path(path)
-    payload = model_to_dict(model)
-    document = {
+    payload = json.dumps(model_to_dict(model), separators=(",", ":"), allow_nan=False).encode()
+    header = {
         "format": FORMAT,
         "schema_version": SCHEMA_VERSION,
         "package_version": __version__,
-        "sha256": hashlib.sha256(_canonical(payload)).hexdigest(),
-        "payload": payload,
+        "sha256": hashlib.sha256(payload).hexdigest(),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(document, f, separators=(",", ":"), allow_nan=False)
+        with os.fdopen(fd, "wb") as f:
+            f.write(json.dumps(header).encode() + b"\n" + payload + b"\n")
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -215,32 +211,30 @@ def load_model(path: str | Path) -> PlacementModel:
         text = path.read_bytes()
     except OSError as exc:
         raise ModelFileError(f"cannot read model file {path}: {exc.strerror or exc}") from exc
+    head, _, body = text.partition(b"\n")
     try:
-        document = json.loads(text)
+        header = json.loads(head)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ModelFileError(
-            f"model file {path} is not valid JSON (truncated or corrupt?): {exc}; refit with "
-            "`costmap-learning fit`"
-        ) from exc
-    if not isinstance(document, dict) or document.get("format") != FORMAT:
+        raise ModelFileError(f"{path} is not a costmap_learning model file (bad header: {exc})") from exc
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise ModelFileError(f"{path} is not a costmap_learning model file")
-    if document.get("schema_version") != SCHEMA_VERSION:
+    if header.get("schema_version") != SCHEMA_VERSION:
         raise ModelFileError(
-            f"model file {path} has schema version {document.get('schema_version')!r}, this package reads "
+            f"model file {path} has schema version {header.get('schema_version')!r}, this package reads "
             f"version {SCHEMA_VERSION}; refit it with `costmap-learning fit`"
         )
-    payload = document.get("payload")
-    if not isinstance(payload, dict):
-        raise ModelFileError(f"model file {path} has no payload")
-    try:
-        digest = hashlib.sha256(_canonical(payload)).hexdigest()
-    except (TypeError, ValueError) as exc:
-        raise ModelFileError(f"model file {path}: payload is not plain data: {exc}") from exc
-    if digest != document.get("sha256"):
+    body = body.rstrip(b"\n")
+    if hashlib.sha256(body).hexdigest() != header.get("sha256"):
         raise ModelFileError(
-            f"model file {path} was modified after it was saved (checksum mismatch); refusing to serve it. "
-            "Refit with `costmap-learning fit`."
+            f"model file {path} is truncated or was modified after it was saved (checksum mismatch); "
+            "refusing to serve it. Refit with `costmap-learning fit`."
         )
+    try:
+        payload = json.loads(body)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelFileError(f"model file {path}: payload is not valid JSON: {exc}") from exc
+    if not isinstance(payload, dict):
+        raise ModelFileError(f"model file {path} has no payload object")
     try:
         return model_from_dict(payload)
     except ModelFileError as exc:

@@ -16,12 +16,11 @@ import shutil
 import signal
 import socket
 import subprocess
-import sys
 import sysconfig
 import tempfile
 import time
 import xmlrpc.client
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -61,8 +60,38 @@ def master_is_up(uri: str) -> bool:
         return False
 
 
+def _proc_stat(pid: int | str) -> list[str] | None:
+    """Fields of /proc/PID/stat after the command name (state, ppid, ..., starttime at index 19)."""
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
+def descendants(pid: int) -> dict[int, str]:
+    """The living descendants of *pid*, mapped to their start times (empty where there is no /proc)."""
+    children: dict[int, list[tuple[int, str]]] = {}
+    for entry in Path("/proc").glob("[0-9]*"):
+        fields = _proc_stat(entry.name)
+        if fields is not None:
+            children.setdefault(int(fields[1]), []).append((int(entry.name), fields[19]))
+    found: dict[int, str] = {}
+    queue = [pid]
+    while queue:
+        for child, started in children.get(queue.pop(), []):
+            found[child] = started
+            queue.append(child)
+    return found
+
+
 def stop_process_group(process: subprocess.Popen[bytes], timeout: float = STOP_TIMEOUT) -> None:
-    """Stop *process* and its group: SIGINT, SIGTERM, SIGKILL, waiting at most *timeout* for each."""
+    """Stop *process* and its group: SIGINT, SIGTERM, SIGKILL, waiting at most *timeout* for each.
+
+    roslaunch (and so roscore) starts rosmaster and rosout in sessions of their own, so their PIDs are
+    collected first, and any that outlive the leader are killed one by one (only if the PID still names
+    the same process, judged by its start time).
+    """
+    children = descendants(process.pid)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
         if process.poll() is not None:
             break
@@ -75,11 +104,19 @@ def stop_process_group(process: subprocess.Popen[bytes], timeout: float = STOP_T
             break
         except subprocess.TimeoutExpired:
             continue
-    # Children that outlived the leader (rosout, rosmaster) share its group.
-    try:
-        os.killpg(process.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
+    deadline = time.monotonic() + timeout
+    alive = set(children)
+    while time.monotonic() < deadline:
+        alive = {pid for pid, started in children.items() if (_proc_stat(pid) or [None] * 20)[19] == started}
+        alive = {pid for pid in alive if (_proc_stat(pid) or ["Z"])[0] != "Z"}
+        if not alive:
+            return
+        time.sleep(0.1)
+    for pid in alive:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
 
 
 def ros_environment(port: int, home: Path) -> dict[str, str]:
@@ -151,6 +188,6 @@ def roscore() -> Iterator[dict[str, str]]:
 
 
 @pytest.fixture(scope="session")
-def python_executable() -> str:
-    """The interpreter running the tests, which also runs the node under test."""
-    return sys.executable
+def stop_process() -> Callable[[subprocess.Popen[bytes]], None]:
+    """:func:`stop_process_group`, for tests that start nodes or roslaunch in a session of their own."""
+    return stop_process_group

@@ -15,8 +15,8 @@ the cache has no valid entry), logs "ready" and then serves three services in it
 
 Every :class:`~costmap_learning.errors.CostmapLearningError` a query raises becomes a
 ``rospy.ServiceException`` carrying the package's message, and a warning in the log; the node keeps
-serving. The handlers only translate messages: the answers come from :class:`~costmap_learning.query.Placements`.
-They ask the ROS master nothing per request.
+serving. The handlers only translate messages: the answers come from
+:class:`~costmap_learning.query.Placements`. They ask the ROS master nothing per request.
 
 Private parameters (all optional)
 ---------------------------------
@@ -62,7 +62,6 @@ import sys  # noqa: E402
 import threading  # noqa: E402
 from collections.abc import Callable, Mapping, Sequence  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
-from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import rospy  # noqa: E402
@@ -300,30 +299,23 @@ def _costmap_query(request: Any, equal_weights: bool) -> dict[str, Any]:
 
 def costmap_response(answer: CostmapAnswer) -> GetCostmapResponse:
     """An answer in GetCostmap's layout (SPEC 5.1)."""
-    means: list[float] = []
-    covs: list[float] = []
-    angles: list[float] = []
-    for c in answer.components:
-        means += c.mean
-        covs += (*c.covariance[0], *c.covariance[1])
-        angles += (c.orientation.mean, c.orientation.variance)
+    comps = answer.components
+    # Positional arguments in the field order of GetCostmap.srv: this runs on every request.
     return GetCostmapResponse(
-        means=means,
-        covs=covs,
-        weights=[c.weight for c in answer.components],
-        bottem_lefts=[Point(c.box.x, c.box.y, 0.0) for c in answer.components],
-        widths=[c.box.width for c in answer.components],
-        heights=[c.box.height for c in answer.components],
-        angles=angles,
+        [v for c in comps for v in c.mean],  # means: x0, y0, x1, y1, ...
+        [v for c in comps for row in c.covariance for v in row],  # covs: row-major 2x2 per component
+        [c.weight for c in comps],  # weights
+        [Point(c.box.x, c.box.y, 0.0) for c in comps],  # bottem_lefts
+        [c.box.width for c in comps],  # widths
+        [c.box.height for c in comps],  # heights
+        [v for c in comps for v in (c.orientation.mean, c.orientation.variance)],  # angles: mean0, var0, ...
     )
 
 
 def grid_response(answer: CostmapAnswer, resolution: float) -> GetCostmapGridResponse:
     """An answer's raster in GetCostmapGrid's layout (see ``srv/GetCostmapGrid.srv``)."""
     raster = answer.raster(resolution)
-    angles: list[float] = []
-    for orientation in raster.orientations:
-        angles += (orientation.mean, orientation.variance)
+    angles = [v for o in raster.orientations for v in (o.mean, o.variance)]
     return GetCostmapGridResponse(
         resolution=raster.resolution,
         bottom_left=Point(raster.bottom_left[0], raster.bottom_left[1], 0.0),
@@ -376,7 +368,9 @@ class PlacementServices:
         """Handle a GetCostmapGrid request; resolution 0 means the default 0.01 m."""
         resolution = request.resolution if request.resolution != 0.0 else DEFAULT_RESOLUTION
         if not (math.isfinite(resolution) and resolution > 0):
-            raise QueryError(f"resolution must be a positive number of metres or 0 (default), got {resolution}")
+            raise QueryError(
+                f"resolution must be a positive number of metres or 0 (default), got {resolution}"
+            )
         return grid_response(self._answer(request), resolution)
 
     def get_symbolic_location(self, request: Any) -> GetSymbolicLocationResponse:
@@ -393,7 +387,7 @@ class PlacementServices:
 
 
 def guarded(name: str, handler: Callable[[Any], Any]) -> Callable[[Any], Any]:
-    """Wrap a handler so that the package's errors reach the client as ServiceException and the log as warnings."""
+    """Wrap a handler: the package's errors reach the client as ServiceException and the log as warnings."""
 
     def serve(request: Any) -> Any:
         try:
@@ -424,6 +418,8 @@ class AnswerPublisher:
         self._latest: CostmapAnswer | None = None
         self._pending = False
         self._condition = threading.Condition()
+        self._grid: Any = None
+        self._markers: Any = None
         listener = _Resend(self)
         self._grid = rospy.Publisher(
             "~costmap_grid", OccupancyGrid, queue_size=1, latch=True, subscriber_listener=listener
@@ -435,11 +431,14 @@ class AnswerPublisher:
         self._thread.start()
 
     def offer(self, answer: CostmapAnswer | None = None) -> None:
-        """Queue ``answer`` (``None``: the last one again) for publishing."""
+        """Keep ``answer`` (``None``: the last one again) and wake the publisher if anyone subscribes."""
         with self._condition:
             if answer is not None:
                 self._latest = answer
-            if self._latest is not None:
+            listening = any(
+                p is not None and p.get_num_connections() > 0 for p in (self._grid, self._markers)
+            )
+            if self._latest is not None and listening:
                 self._pending = True
                 self._condition.notify()
 
@@ -485,7 +484,9 @@ class AnswerPublisher:
         stamp = rospy.Time.now()
         markers = [Marker(action=Marker.DELETEALL)]
         for i, (x, y, yaw) in enumerate(answer.sample(self.samples, seed=0)):
-            marker = Marker(type=Marker.ARROW, action=Marker.ADD, id=i, ns=f"costmap_learning/{answer.object_type}")
+            marker = Marker(
+                type=Marker.ARROW, action=Marker.ADD, id=i, ns=f"costmap_learning/{answer.object_type}"
+            )
             marker.header.stamp = stamp
             marker.header.frame_id = self.frame_id
             marker.pose.position = Point(float(x), float(y), 0.0)

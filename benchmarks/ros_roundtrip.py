@@ -1,0 +1,229 @@
+"""Round trips through the ROS node, next to the transport's floor, and the node's start-to-ready time.
+
+Starts its own roscore on a free port of 127.0.0.1, then:
+
+1. the node, twice on one fresh cache directory: cold (the model is fitted) and warm (loaded from the
+   cache); start-to-ready is the time from spawning the process until all three services answer a
+   lookup on the master, and the node's own "start to ready" log figure is printed beside it;
+2. a trivial node in a separate process that serves the same GetSymbolicLocation type with a constant
+   answer: the floor of rospy's transport;
+3. p50 and p99 of calls through a persistent ServiceProxy: the floor, get_symbolic_location, get_costmap
+   with nothing placed and with 4 placed objects, each with its ratio to the floor.
+
+Run::
+
+    PYTHONPATH=src .venv/bin/python benchmarks/ros_roundtrip.py [--data CSV] [--calls 2000]
+
+``--data`` defaults to ../shared/data/vr_table_setting_thomas.csv when present, else the bundled data.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
+import xmlrpc.client
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+REAL_DATA = REPO / ".." / "shared" / "data" / "vr_table_setting_thomas.csv"
+
+TRIVIAL_NODE = """
+import rospy
+from costmap_learning.srv import GetSymbolicLocation, GetSymbolicLocationResponse
+rospy.init_node("trivial_floor")
+answer = GetSymbolicLocationResponse(location="IslandArea")
+rospy.Service("trivial", GetSymbolicLocation, lambda request: answer)
+rospy.spin()
+"""
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def master_up(uri: str) -> bool:
+    try:
+        return bool(xmlrpc.client.ServerProxy(uri).getSystemState("/bench")[0] == 1)
+    except (OSError, xmlrpc.client.Error):
+        return False
+
+
+def stop(process: subprocess.Popen[bytes]) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        if process.poll() is not None:
+            return
+        try:
+            os.killpg(process.pid, sig)
+            process.wait(timeout=10)
+        except ProcessLookupError:
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def spawn(command: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
+    with log.open("wb") as out:
+        return subprocess.Popen(
+            command,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+
+
+def wait_services(
+    names: list[str], process: subprocess.Popen[bytes], log: Path, timeout: float = 120.0
+) -> None:
+    import rospy
+
+    deadline = time.monotonic() + timeout
+    pending = list(names)
+    while pending:
+        if process.poll() is not None:
+            sys.exit(f"process exited with {process.returncode}:\n{log.read_text(errors='replace')}")
+        if time.monotonic() > deadline:
+            sys.exit(f"services {pending} did not appear:\n{log.read_text(errors='replace')}")
+        try:
+            rospy.wait_for_service(pending[0], timeout=0.05)
+            pending.pop(0)
+        except rospy.ROSException:
+            pass
+
+
+def percentiles(samples: list[float]) -> tuple[float, float]:
+    ordered = sorted(samples)
+    return statistics.median(ordered), ordered[min(len(ordered) - 1, round(0.99 * (len(ordered) - 1)))]
+
+
+def time_calls(proxy: object, request: object, calls: int, warmup: int = 200) -> list[float]:
+    for _ in range(warmup):
+        proxy(request)  # type: ignore[operator]
+    out = []
+    for _ in range(calls):
+        start = time.perf_counter()
+        proxy(request)  # type: ignore[operator]
+        out.append(time.perf_counter() - start)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", type=Path, default=REAL_DATA if REAL_DATA.is_file() else None)
+    parser.add_argument("--calls", type=int, default=2000)
+    args = parser.parse_args()
+    if shutil.which("roscore") is None:
+        sys.exit("roscore not found; install Debian's ros-core")
+
+    home = Path(tempfile.mkdtemp(prefix="costmap_learning_bench_"))
+    port = free_port()
+    paths = [str(REPO / "src"), sysconfig.get_paths()["purelib"], os.environ.get("PYTHONPATH", "")]
+    env = dict(
+        os.environ,
+        ROS_MASTER_URI=f"http://127.0.0.1:{port}",
+        ROS_IP="127.0.0.1",
+        ROS_HOSTNAME="127.0.0.1",
+        ROS_HOME=str(home / "ros"),
+        ROS_LOG_DIR=str(home / "ros" / "log"),
+        XDG_CACHE_HOME=str(home / "cache"),
+        PYTHONPATH=os.pathsep.join(p for p in paths if p),
+    )
+    os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
+    processes: list[subprocess.Popen[bytes]] = []
+    try:
+        master = spawn(["roscore", "-p", str(port)], env, home / "roscore.log")
+        processes.append(master)
+        deadline = time.monotonic() + 30
+        while not master_up(env["ROS_MASTER_URI"]):
+            if time.monotonic() > deadline or master.poll() is not None:
+                sys.exit((home / "roscore.log").read_text(errors="replace"))
+            time.sleep(0.05)
+
+        import rospy
+
+        from costmap_learning.srv import (
+            GetCostmap,
+            GetCostmapRequest,
+            GetSymbolicLocation,
+            GetSymbolicLocationRequest,
+        )
+
+        data = str(args.data) if args.data else "(bundled data)"
+        node_cmd = [sys.executable, "-m", "costmap_learning.adapters.ros.node"]
+        if args.data:
+            node_cmd.append(f"_data:={args.data}")
+        services = ["/get_costmap", "/get_symbolic_location", "/get_costmap_grid"]
+        print(f"data: {data}")
+        print(f"{'start to ready':<36}{'spawn to services':>20}{'node log':>12}")
+        node = None
+        for label in ("cold (empty cache)", "warm (cached model)"):
+            if node is not None:
+                stop(node)
+                processes.remove(node)
+                time.sleep(0.5)  # let the master drop the old registrations
+            log = home / f"node-{label.split()[0]}.log"
+            start = time.perf_counter()
+            node = spawn(node_cmd, env, log)
+            processes.append(node)
+            wait_services(services, node, log)
+            elapsed = time.perf_counter() - start
+            found = re.search(r"start to ready (\d+\.\d+) s", log.read_text(errors="replace"))
+            print(f"{label:<36}{elapsed:>18.2f} s{(found.group(1) + ' s') if found else '?':>12}")
+
+        trivial_log = home / "trivial.log"
+        trivial = spawn([sys.executable, "-c", TRIVIAL_NODE], env, trivial_log)
+        processes.append(trivial)
+        wait_services(["/trivial"], trivial, trivial_log)
+
+        symbolic = rospy.ServiceProxy("/get_symbolic_location", GetSymbolicLocation, persistent=True)
+        costmap = rospy.ServiceProxy("/get_costmap", GetCostmap, persistent=True)
+        floor_proxy = rospy.ServiceProxy("/trivial", GetSymbolicLocation, persistent=True)
+        spoon = costmap(GetCostmapRequest(object_type="SPOON"))
+        bowl = costmap(GetCostmapRequest(object_type="BOWL"))
+        plate = costmap(GetCostmapRequest(object_type="PLATE"))
+        cup = costmap(GetCostmapRequest(object_type="CUP"))
+        placed = [("BOWL", bowl), ("PLATE", plate), ("CUP", cup), ("SPOON", spoon)]
+        four = GetCostmapRequest(
+            object_type="SPOON",
+            placed_object_types=[name for name, _ in placed],
+            placed_x_object_positions=[r.means[0] for _, r in placed],
+            placed_y_object_positions=[r.means[1] for _, r in placed],
+        )
+        cases = [
+            ("trivial service (floor)", floor_proxy, GetSymbolicLocationRequest(object_type="BOWL")),
+            ("get_symbolic_location", symbolic, GetSymbolicLocationRequest(object_type="BOWL", storage=True)),
+            ("get_costmap, nothing placed", costmap, GetCostmapRequest(object_type="SPOON")),
+            ("get_costmap, 4 placed objects", costmap, four),
+        ]
+        print(f"\nround trip, persistent ServiceProxy, {args.calls} calls after 200 warm-up")
+        print(f"{'':<36}{'p50 ms':>10}{'p99 ms':>10}{'p50/floor':>11}{'p99/floor':>11}")
+        floor = None
+        for label, proxy, request in cases:
+            p50, p99 = percentiles(time_calls(proxy, request, args.calls))
+            if floor is None:
+                floor = (p50, p99)
+            ratios = f"{p50 / floor[0]:>10.1f}x{p99 / floor[1]:>10.1f}x"
+            print(f"{label:<36}{p50 * 1e3:>10.3f}{p99 * 1e3:>10.3f}{ratios}")
+        for proxy in (symbolic, costmap, floor_proxy):
+            proxy.close()
+    finally:
+        for process in reversed(processes):
+            stop(process)
+        shutil.rmtree(home, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

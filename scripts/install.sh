@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Install everything costmap_learning and its tests need on Debian 12, into ./.venv.
+#
+# - Debian's ROS 1 packages (ros_comm 1.15) for /usr/bin/python3, used by the ROS node and its tests;
+# - a virtual environment made from /usr/bin/python3 with --system-site-packages, so it sees rospy, with
+#   the package installed editable plus its test tools.
+# Safe to run again; it only adds what is missing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+
+APT_PACKAGES=(
+  python3 python3-venv python3-pip
+  ros-core python3-rospy python3-rosservice python3-genpy python3-roslaunch
+  python3-geometry-msgs python3-std-msgs python3-nav-msgs python3-visualization-msgs
+)
+missing=()
+for pkg in "${APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+done
+if [ "${#missing[@]}" -gt 0 ]; then
+  echo "installing Debian packages: ${missing[*]}"
+  $SUDO apt-get update -q
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"
+fi
+
+if [ ! -x .venv/bin/python ]; then
+  /usr/bin/python3 -m venv --system-site-packages .venv
+fi
+.venv/bin/python -m pip install -q --upgrade "pip>=23"
+.venv/bin/python -m pip install -q -e ".[test]"
+echo "installed into $(pwd)/.venv"

@@ -1,0 +1,191 @@
+"""Shared drawing primitives of the plots: figures, the table outline, sigma ellipses, model look-ups.
+
+Every plot is drawn in the frame of the demonstrations (the map frame), in metres, with x to the right and
+y up, the same frame the query API answers in. Artists that tests count carry a ``gid``:
+
+- ``table``: the table outline;
+- ``ellipse:<type>:<component>:<n>sigma``: the n-sigma ellipse of one component;
+- ``placed``: the markers of the placed objects;
+- ``samples``: the quiver of sampled poses (one arrow per sample);
+- ``orientation``: the quiver of the component mean yaws.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import to_rgba
+from matplotlib.figure import Figure
+from matplotlib.patches import Ellipse, Rectangle
+
+from costmap_learning.config import TableRect
+from costmap_learning.demonstrations.records import GroupKey
+from costmap_learning.errors import QueryError, UnknownObjectTypeError
+from costmap_learning.model.records import Item, PlacementModel
+from costmap_learning.query.placements import Placements
+
+__all__ = [
+    "ARROW_LENGTH",
+    "SIGMAS",
+    "arrow_components",
+    "as_placements",
+    "component_colour",
+    "draw_component_ellipses",
+    "draw_table",
+    "ellipse_geometry",
+    "group_title",
+    "new_figure",
+    "resolve_item",
+    "set_limits",
+    "type_colour",
+]
+
+SIGMAS = (1, 2, 3)
+"""The Mahalanobis radii of the ellipses drawn around every component."""
+
+ARROW_LENGTH = 0.08
+"""Length of a yaw arrow, metres."""
+
+_TAB10 = (
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
+    "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
+)
+_TAB20 = (
+    *_TAB10,
+    "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5",
+    "#c49c94", "#f7b6d2", "#c7c7c7", "#dbdb8d", "#9edae5",
+)
+
+
+def new_figure(width: float, height: float) -> Figure:
+    """A figure on the Agg canvas, so it renders and saves without a display (no pyplot involved)."""
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def component_colour(index: int) -> tuple[float, float, float, float]:
+    """The colour of mixture component ``index``, the same in every plot."""
+    return to_rgba(_TAB10[index % len(_TAB10)])
+
+
+def type_colour(position: int) -> tuple[float, float, float, float]:
+    """The colour of the ``position``-th object type of a group."""
+    return to_rgba(_TAB20[position % len(_TAB20)])
+
+
+def as_placements(source: Placements | PlacementModel) -> Placements:
+    """The query API over ``source``; a model is wrapped with the default vocabulary."""
+    if isinstance(source, Placements):
+        return source
+    if isinstance(source, PlacementModel):
+        return Placements(source)
+    raise QueryError(f"expected a Placements or a PlacementModel, got {type(source).__name__}")
+
+
+def resolve_item(placements: Placements, key: GroupKey, object_type: str) -> Item:
+    """The item of ``object_type`` (planner or VR name) in group ``key``.
+
+    Raises
+    ------
+    UnknownObjectTypeError
+        If the group has no such type; the message lists the known ones.
+    """
+    group = placements.model.groups[key]
+    name = object_type.strip() if isinstance(object_type, str) else ""
+    found = placements.vocabulary.resolve(name, {t.casefold(): t for t in group.items}) if name else None
+    if found is None:
+        known = sorted(group.items)
+        raise UnknownObjectTypeError(
+            f"unknown object type {object_type!r} in {'/'.join(key)}; known are "
+            f"{placements.vocabulary.planner_types(known)} (planner vocabulary) and {known} (VR vocabulary)"
+        )
+    return group.items[found]
+
+
+def group_title(key: GroupKey) -> str:
+    """``kitchen / human / table / context``."""
+    return " / ".join(key)
+
+
+def ellipse_geometry(covariance: npt.ArrayLike, n_sigma: float) -> tuple[float, float, float]:
+    """Width, height and angle (degrees) of the ``n_sigma`` Mahalanobis ellipse of a 2-D covariance.
+
+    Parameters
+    ----------
+    covariance : array_like, shape (2, 2)
+    n_sigma : float
+
+    Returns
+    -------
+    width, height : float
+        Full axis lengths, metres; width along the major axis.
+    angle : float
+        Counter-clockwise angle of the major axis from +x, degrees.
+    """
+    values, vectors = np.linalg.eigh(np.asarray(covariance, dtype=np.float64))
+    values = np.clip(values, 0.0, None)
+    major = vectors[:, 1]
+    angle = math.degrees(math.atan2(float(major[1]), float(major[0])))
+    return 2.0 * n_sigma * math.sqrt(values[1]), 2.0 * n_sigma * math.sqrt(values[0]), angle
+
+
+def draw_component_ellipses(
+    ax: Axes,
+    object_type: str,
+    index: int,
+    mean: Sequence[float],
+    covariance: npt.ArrayLike,
+    colour: tuple[float, float, float, float],
+    *,
+    sigmas: Sequence[int] = SIGMAS,
+    label: str | None = None,
+) -> list[Ellipse]:
+    """Draw the ellipses of one component (1, 2 and 3 sigma by default), the inner ones bolder."""
+    drawn = []
+    for n in sigmas:
+        width, height, angle = ellipse_geometry(covariance, n)
+        patch = Ellipse(
+            (float(mean[0]), float(mean[1])), width, height, angle=angle, fill=False, edgecolor=colour,
+            linewidth=2.0 - 0.4 * n, linestyle="-" if n == 1 else ("--" if n == 2 else ":"),
+            label=label if n == sigmas[0] else None,
+        )
+        patch.set_gid(f"ellipse:{object_type}:{index}:{n}sigma")
+        ax.add_patch(patch)
+        drawn.append(patch)
+    return drawn
+
+
+def draw_table(ax: Axes, table: TableRect) -> Rectangle:
+    """The table outline, with its name in the top-left corner."""
+    rect = Rectangle(
+        (table.x_min, table.y_min), table.x_max - table.x_min, table.y_max - table.y_min, fill=True,
+        facecolor="#f3efe6", edgecolor="#5a4632", linewidth=1.5, zorder=0, label=f"table {table.name}",
+    )
+    rect.set_gid("table")
+    ax.add_patch(rect)
+    ax.annotate(
+        table.name, (table.x_min, table.y_max), xytext=(3, -3), textcoords="offset points", ha="left",
+        va="top", fontsize=7, color="#5a4632",
+    )
+    return rect
+
+
+def set_limits(ax: Axes, xs: Sequence[float], ys: Sequence[float], margin: float = 0.08) -> None:
+    """Equal-aspect limits covering every given coordinate with ``margin`` metres to spare."""
+    ax.set_xlim(min(xs) - margin, max(xs) + margin)
+    ax.set_ylim(min(ys) - margin, max(ys) + margin)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x (m, map frame)")
+    ax.set_ylabel("y (m, map frame)")
+
+
+def arrow_components(yaws: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The (u, v) of arrows of length :data:`ARROW_LENGTH` pointing along ``yaws`` (shape (n,) each)."""
+    yaw = np.asarray(yaws, dtype=np.float64)
+    return ARROW_LENGTH * np.cos(yaw), ARROW_LENGTH * np.sin(yaw)

@@ -1,0 +1,154 @@
+"""The fitted model on the real data (SPEC 3) and invariants of every fit."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from costmap_learning.circular import circular_difference, circular_mean_variance, wrap_angle
+from costmap_learning.config import Config, FitConfig
+from costmap_learning.demonstrations.csv_loader import load_demonstrations
+from costmap_learning.errors import DataFileError, NotFittedError
+from costmap_learning.model.cache import fit_from_file
+from costmap_learning.model.costmap import CostmapEstimator
+from costmap_learning.model.fitting import fit_model
+from costmap_learning.model.records import PlacementModel
+
+ISLAND = (-1.32, -0.515, 0.565, 3.02)
+
+
+def _only_group(model: PlacementModel):  # type: ignore[no-untyped-def]
+    assert len(model.groups) == 1
+    return next(iter(model.groups.values()))
+
+
+def test_storage_location_is_the_only_from_location(real_data: Path, real_model: PlacementModel) -> None:
+    demos, _ = load_demonstrations(real_data)
+    group = _only_group(real_model)
+    for otype, item in group.items.items():
+        locations = set(demos.from_location[demos.object_type == otype])
+        assert locations == {item.storage_location}
+
+
+def test_every_destination_is_island_area(real_model: PlacementModel) -> None:
+    for item in _only_group(real_model).items.values():
+        assert item.destination_location == "IslandArea"
+
+
+def test_destination_component_counts_in_range(real_model: PlacementModel) -> None:
+    for item in _only_group(real_model).items.values():
+        assert 2 <= item.destination.n_components <= 9
+        scores = item.destination.silhouette
+        assert item.destination.n_components == max(scores, key=lambda k: (scores[k], -k))
+        assert item.storage.n_components == 1
+
+
+def test_spoon_yaw_wraps_on_far_side(real_model: PlacementModel) -> None:
+    spoon = _only_group(real_model).items["SpoonSoup"].destination
+    far = [j for j in range(spoon.n_components) if spoon.means[j, 0] < -1.0]
+    near = [j for j in range(spoon.n_components) if spoon.means[j, 0] > -0.8 and spoon.means[j, 1] > 0.9]
+    assert far and near
+    for j in far:
+        assert abs(abs(spoon.orientation_means[j]) - math.pi) < 0.3
+        assert spoon.orientation_variances[j] < 0.1
+    for j in near:
+        assert abs(spoon.orientation_means[j]) < 0.3
+
+
+def test_relations_complete_and_not_reflexive(real_model: PlacementModel) -> None:
+    group = _only_group(real_model)
+    types = list(group.items)
+    assert set(group.relations) == {(a, b) for a in types for b in types if a != b}
+    for (a, b), links in group.relations.items():
+        means_a = group.items[a].destination.means
+        means_b = group.items[b].destination.means
+        assert len(links) == len(means_a)
+        for i, j in enumerate(links):
+            d = np.linalg.norm(means_b - means_a[i], axis=1)
+            assert d[j] == d.min()
+    assert any(b == "BaerenMarkeFrischeAlpenmilch38" for _, b in group.relations)
+
+
+def test_mixture_invariants(real_model: PlacementModel) -> None:
+    for item in _only_group(real_model).items.values():
+        for params in (item.storage, item.destination):
+            assert math.isclose(float(params.weights.sum()), 1.0, rel_tol=1e-9)
+            assert np.all(np.linalg.eigvalsh(params.covariances) > 0)
+            assert np.all((params.orientation_means > -math.pi) & (params.orientation_means <= math.pi))
+            assert np.all(params.orientation_variances > 0)
+            assert params.labels.shape == (params.points.shape[0],)
+
+
+def test_orientation_is_circular_mean_of_assigned_yaws(real_model: PlacementModel) -> None:
+    spoon = _only_group(real_model).items["SpoonSoup"].destination
+    for j in range(spoon.n_components):
+        mine = spoon.yaws[spoon.labels == j]
+        mean, var = circular_mean_variance(mine)
+        assert spoon.orientation_means[j] == mean and spoon.orientation_variances[j] == var
+
+
+def test_same_random_state_same_model(real_data: Path, real_model: PlacementModel) -> None:
+    again, _ = fit_from_file(real_data, Config())
+    assert again.same_as(real_model)
+
+
+def test_parallel_fit_equals_serial(bundled_model: PlacementModel) -> None:
+    demos, _ = load_demonstrations(None)
+    serial = fit_model(demos, FitConfig(n_jobs=1), data_sha256=bundled_model.data_sha256,
+                       source=bundled_model.source)
+    parallel = fit_model(demos, FitConfig(n_jobs=2), data_sha256=bundled_model.data_sha256,
+                         source=bundled_model.source)
+    assert serial.groups.keys() == parallel.groups.keys()
+    assert all(serial.groups[k].same_as(parallel.groups[k]) for k in serial.groups)
+
+
+def test_bundled_data_shape(bundled_model: PlacementModel) -> None:
+    keys = list(bundled_model.groups)
+    assert len({k[1] for k in keys}) >= 2 and len({k[3] for k in keys}) >= 2
+    for group in bundled_model.groups.values():
+        assert group.items["BowlLarge"].destination.n_components == 3
+
+
+def test_minimum_sample_size_leaves_types_out(real_data: Path) -> None:
+    model, report = fit_from_file(real_data, Config(fit=FitConfig(minimum_sample_size=20)))
+    group = _only_group(model)
+    assert set(group.left_out) == {"HohesCOrange", "SpoonDessert"}
+    assert not set(group.left_out) & set(group.items)
+    assert {t for _, t, _ in report.below_minimum} == {"HohesCOrange", "SpoonDessert"}
+
+
+def test_nothing_fittable_is_a_clear_error(real_data: Path) -> None:
+    with pytest.raises(DataFileError, match="minimum_sample_size"):
+        fit_from_file(real_data, Config(fit=FitConfig(minimum_sample_size=1000)))
+
+
+def test_unfitted_estimator_raises() -> None:
+    with pytest.raises(NotFittedError, match="not fitted"):
+        CostmapEstimator().params()
+
+
+def test_estimator_recovers_clusters(rng: np.random.Generator) -> None:
+    centres = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    xy = np.concatenate([c + 0.03 * rng.standard_normal((30, 2)) for c in centres])
+    yaw = np.concatenate([np.full(30, a) + 0.05 * rng.standard_normal(30) for a in (0.0, math.pi, -1.5)])
+    yaw = np.array([wrap_angle(a) for a in yaw])
+    est = CostmapEstimator(random_state=0).fit(xy, yaw)
+    assert est.n_components_ == 3
+    for centre, expected in zip(centres, (0.0, math.pi, -1.5), strict=True):
+        j = int(np.argmin(np.linalg.norm(est.means_ - centre, axis=1)))
+        assert np.linalg.norm(est.means_[j] - centre) < 0.05
+        assert abs(float(circular_difference(est.orientation_means_[j], expected))) < 0.1
+        assert est.orientation_variances_[j] < 0.02
+
+
+def test_circular_statistics() -> None:
+    mean, var = circular_mean_variance([3.1, -3.1])
+    assert abs(abs(mean) - math.pi) < 1e-9
+    assert var < 0.01
+    assert circular_mean_variance([1.0])[1] > 0
+    assert wrap_angle(-math.pi) == math.pi
+    assert Counter(round(wrap_angle(a), 9) for a in (math.pi, 3 * math.pi, -math.pi)) == {round(math.pi, 9): 3}

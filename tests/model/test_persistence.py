@@ -1,0 +1,393 @@
+"""Saving and loading fitted models: identical parameters and answers; every damaged file is refused."""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from costmap_learning.errors import CostmapLearningError, ModelFileError
+from costmap_learning.model.persistence import FORMAT, load_model, model_from_dict, model_to_dict, save_model
+from costmap_learning.model.records import SCHEMA_VERSION, PlacementModel
+from costmap_learning.query import Placements
+
+
+def read_document(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A model file's two JSON lines: the header and the payload."""
+    head, _, body = path.read_bytes().partition(b"\n")
+    return json.loads(head), json.loads(body)
+
+
+def write_document(path: Path, header: dict[str, Any], payload: Any, *, rehash: bool = True) -> None:
+    """Write a model file; when ``rehash``, its checksum is the sha256 of the payload line, as save_model does."""
+    body = json.dumps(payload, separators=(",", ":")).encode()
+    if rehash:
+        header = {**header, "sha256": hashlib.sha256(body).hexdigest()}
+    path.write_bytes(json.dumps(header).encode() + b"\n" + body + b"\n")
+
+
+def valid_header() -> dict[str, Any]:
+    return {"format": FORMAT, "schema_version": SCHEMA_VERSION, "package_version": "0", "sha256": ""}
+
+
+@pytest.fixture(params=["real", "bundled"])
+def model(request: pytest.FixtureRequest) -> PlacementModel:
+    """The real model (skipped without the real data) and the bundled one."""
+    return request.getfixturevalue(f"{request.param}_model")
+
+
+@pytest.fixture
+def saved(bundled_model: PlacementModel, tmp_path: Path) -> Path:
+    """The bundled model saved to a file."""
+    return save_model(bundled_model, tmp_path / "model.json")
+
+
+def all_answers(placements: Placements) -> list[Any]:
+    """Every symbolic location and costmap of every item, with nothing placed and with one object placed."""
+    out: list[Any] = []
+    for key, group in placements.model.groups.items():
+        names = {"kitchen": key[0], "human": key[1], "table": key[2], "context": key[3]}
+        types = list(group.items)
+        for i, otype in enumerate(types):
+            out.append(placements.symbolic_location(otype, storage=True, **names))
+            out.append(placements.symbolic_location(otype, storage=False, **names))
+            out.append(placements.costmap(otype, **names).to_dict())
+            storage = placements.symbolic_location(otype, storage=True, **names)
+            out.append(placements.costmap(otype, location=storage, **names).to_dict())
+            other = types[(i + 1) % len(types)]
+            x, y = group.items[other].destination.means[0]
+            out.append(placements.costmap(otype, placed=[(other, x, y)], **names).to_dict())
+    return out
+
+
+# -- round trip -----------------------------------------------------------------------------------------
+
+
+def test_round_trip_same_model(model: PlacementModel, tmp_path: Path) -> None:
+    path = save_model(model, tmp_path / "sub" / "dir" / "model.json")
+    assert path == tmp_path / "sub" / "dir" / "model.json"
+    loaded = load_model(path)
+    assert loaded.same_as(model)
+    assert model.same_as(loaded)
+    assert loaded.fit_config == model.fit_config
+    assert loaded.data_sha256 == model.data_sha256
+    assert list(loaded.groups) == list(model.groups)
+    for key, group in model.groups.items():
+        assert list(loaded.groups[key].items) == list(group.items)
+        assert dict(loaded.groups[key].relations) == dict(group.relations)
+        for otype, item in group.items.items():
+            other = loaded.groups[key].items[otype]
+            # bit-identical floats, not merely close
+            assert np.array_equal(other.destination.means, item.destination.means)
+            assert np.array_equal(other.destination.covariances, item.destination.covariances)
+            assert np.array_equal(other.destination.orientation_means, item.destination.orientation_means)
+            assert np.array_equal(other.storage.orientation_variances, item.storage.orientation_variances)
+            assert other.destination.labels.dtype == item.destination.labels.dtype
+
+
+def test_round_trip_same_answers(model: PlacementModel, tmp_path: Path) -> None:
+    loaded = load_model(save_model(model, tmp_path / "model.json"))
+    before, after = Placements(model), Placements(loaded)
+    assert all_answers(after) == all_answers(before)
+    key = next(iter(model.groups))
+    names = {"kitchen": key[0], "human": key[1], "table": key[2], "context": key[3]}
+    otype = next(iter(model.groups[key].items))
+    a, b = before.costmap(otype, **names), after.costmap(otype, **names)
+    assert np.array_equal(a.raster(0.02).values, b.raster(0.02).values)
+    assert np.array_equal(a.sample(50, seed=3), b.sample(50, seed=3))
+
+
+def test_save_load_save_is_byte_identical(model: PlacementModel, tmp_path: Path) -> None:
+    first = save_model(model, tmp_path / "a.json")
+    second = save_model(load_model(first), tmp_path / "b.json")
+    doc_a = json.loads(first.read_text(encoding="utf-8"))
+    doc_b = json.loads(second.read_text(encoding="utf-8"))
+    doc_a["payload"].pop("source"), doc_b["payload"].pop("source")
+    assert doc_a == doc_b
+
+
+def test_file_is_plain_json_with_schema_and_checksum(saved: Path, bundled_model: PlacementModel) -> None:
+    raw = saved.read_bytes()
+    assert raw.lstrip().startswith(b"{")
+    document = json.loads(raw)
+    assert document["format"] == FORMAT
+    assert document["schema_version"] == SCHEMA_VERSION
+    assert isinstance(document["package_version"], str)
+    assert re.fullmatch(r"[0-9a-f]{64}", document["sha256"])
+    assert document["sha256"] == canonical_sha256(document["payload"])
+    assert document["payload"] == json.loads(json.dumps(model_to_dict(bundled_model)))
+    assert document["payload"]["data_sha256"] == bundled_model.data_sha256
+
+
+def test_save_leaves_no_temporary_files(saved: Path, bundled_model: PlacementModel) -> None:
+    save_model(bundled_model, saved)  # overwrite in place
+    assert sorted(p.name for p in saved.parent.iterdir()) == ["model.json"]
+
+
+def test_model_from_dict_round_trip(bundled_model: PlacementModel) -> None:
+    assert model_from_dict(json.loads(json.dumps(model_to_dict(bundled_model)))).same_as(bundled_model)
+
+
+# -- damaged files ---------------------------------------------------------------------------------------
+
+
+def test_tampered_mean_is_refused(saved: Path) -> None:
+    text = saved.read_text(encoding="utf-8")
+    match = re.search(r'"means":\[\[-?\d+\.(\d+)', text)
+    assert match is not None
+    pos = match.start(1) + 2
+    digit = text[pos]
+    tampered = text[:pos] + ("1" if digit != "1" else "2") + text[pos + 1 :]
+    json.loads(tampered)  # still valid JSON
+    saved.write_text(tampered, encoding="utf-8")
+    with pytest.raises(ModelFileError, match="checksum") as info:
+        load_model(saved)
+    assert "refit" in str(info.value).lower() or "Refit" in str(info.value)
+
+
+def test_changed_payload_without_rehash_is_refused(saved: Path) -> None:
+    document = json.loads(saved.read_text(encoding="utf-8"))
+    document["payload"]["groups"][0]["items"][0]["destination_location"] = "Floor"
+    rewrite(saved, document, rehash=False)
+    with pytest.raises(ModelFileError, match="checksum mismatch"):
+        load_model(saved)
+
+
+def test_changed_checksum_is_refused(saved: Path) -> None:
+    document = json.loads(saved.read_text(encoding="utf-8"))
+    document["sha256"] = "0" * 64
+    rewrite(saved, document, rehash=False)
+    with pytest.raises(ModelFileError, match="checksum"):
+        load_model(saved)
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.1, 0.5, 0.99])
+def test_truncated_file_is_refused(saved: Path, fraction: float) -> None:
+    raw = saved.read_bytes()
+    saved.write_bytes(raw[: int(len(raw) * fraction)])
+    with pytest.raises(ModelFileError, match=r"not valid JSON \(truncated or corrupt\?\)"):
+        load_model(saved)
+
+
+def test_binary_file_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "model.json"
+    path.write_bytes(b"\x80\x04\x95\x00\x00\xff\xfe")
+    with pytest.raises(ModelFileError, match="not valid JSON"):
+        load_model(path)
+
+
+def test_missing_file_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ModelFileError, match=r"cannot read model file .*absent\.json"):
+        load_model(tmp_path / "absent.json")
+
+
+@pytest.mark.parametrize("version", [0, SCHEMA_VERSION + 1, str(SCHEMA_VERSION), None])
+def test_wrong_schema_version_is_refused(saved: Path, version: Any) -> None:
+    document = json.loads(saved.read_text(encoding="utf-8"))
+    document["schema_version"] = version
+    rewrite(saved, document)
+    with pytest.raises(ModelFileError, match=rf"has schema version {re.escape(repr(version))}, this package reads"):
+        load_model(saved)
+
+
+def test_missing_schema_version_is_refused(saved: Path) -> None:
+    document = json.loads(saved.read_text(encoding="utf-8"))
+    del document["schema_version"]
+    rewrite(saved, document)
+    with pytest.raises(ModelFileError, match="schema version None"):
+        load_model(saved)
+
+
+@pytest.mark.parametrize(
+    "document",
+    [[], [1, 2], "model", 3, None, {}, {"format": "other"}, {"schema_version": 1, "payload": {}}],
+)
+def test_not_a_model_file(tmp_path: Path, document: Any) -> None:
+    path = tmp_path / "other.json"
+    path.write_text(json.dumps(document), encoding="utf-8")
+    with pytest.raises(ModelFileError, match="is not a costmap_learning model file"):
+        load_model(path)
+
+
+@pytest.mark.parametrize("payload", [None, [], "x"])
+def test_model_file_without_payload(tmp_path: Path, payload: Any) -> None:
+    path = tmp_path / "empty.json"
+    path.write_text(json.dumps({"format": FORMAT, "schema_version": SCHEMA_VERSION, "payload": payload}))
+    with pytest.raises(ModelFileError, match="has no payload"):
+        load_model(path)
+
+
+def test_nan_in_payload_is_refused(saved: Path) -> None:
+    text = saved.read_text(encoding="utf-8")
+    text = re.sub(r'"means":\[\[-?\d+\.\d+', '"means":[[NaN', text, count=1)
+    saved.write_text(text, encoding="utf-8")
+    with pytest.raises(ModelFileError, match="payload is not plain data"):
+        load_model(saved)
+
+
+def _first_item(payload: dict[str, Any]) -> dict[str, Any]:
+    return payload["groups"][0]["items"][0]
+
+
+def _break_means_shape(p: dict[str, Any]) -> None:
+    d = _first_item(p)["destination"]
+    d["means"] = [[*m, 0.0] for m in d["means"]]
+
+
+def _ragged_means(p: dict[str, Any]) -> None:
+    _first_item(p)["destination"]["means"][0] = [1.0]
+
+
+def _break_covariance_shape(p: dict[str, Any]) -> None:
+    _first_item(p)["destination"]["covariances"].pop()
+
+
+def _break_covariance_definiteness(p: dict[str, Any]) -> None:
+    _first_item(p)["storage"]["covariances"][0] = [[1.0, 0.0], [0.0, -1.0]]
+
+
+def _break_weights(p: dict[str, Any]) -> None:
+    _first_item(p)["destination"]["weights"][0] += 0.5
+
+
+def _break_labels(p: dict[str, Any]) -> None:
+    d = _first_item(p)["destination"]
+    d["labels"][0] = len(d["weights"])
+
+
+def _break_yaws_length(p: dict[str, Any]) -> None:
+    _first_item(p)["destination"]["yaws"].append(0.0)
+
+
+def _break_empty_mixture(p: dict[str, Any]) -> None:
+    d = _first_item(p)["storage"]
+    for name in ("means", "covariances", "weights", "orientation_means", "orientation_variances"):
+        d[name] = []
+
+
+def _break_relation_index(p: dict[str, Any]) -> None:
+    p["groups"][0]["relations"][0][2][0] = 99
+
+
+def _break_relation_type(p: dict[str, Any]) -> None:
+    relation = p["groups"][0]["relations"][0]
+    relation[1] = relation[0]
+
+
+def _break_group_key(p: dict[str, Any]) -> None:
+    p["groups"][0]["key"] = ["KITCHEN", "ALICE"]
+
+
+def _drop_field(p: dict[str, Any]) -> None:
+    del _first_item(p)["destination"]["orientation_means"]
+
+
+def _break_fit_config(p: dict[str, Any]) -> None:
+    p["fit_config"]["k_min"] = 0
+
+
+def _unknown_fit_parameter(p: dict[str, Any]) -> None:
+    p["fit_config"]["bandwidth"] = 1
+
+
+def _groups_not_a_list(p: dict[str, Any]) -> None:
+    p["groups"] = 3
+
+
+def _string_in_means(p: dict[str, Any]) -> None:
+    _first_item(p)["destination"]["means"][0][0] = "left"
+
+
+@pytest.mark.parametrize(
+    ("damage", "pattern"),
+    [
+        (_break_means_shape, r"destination\.means: expected an array of shape \(None, 2\), got \(\d+, 3\)"),
+        (_ragged_means, r"malformed model payload \(ValueError"),
+        (_break_covariance_shape, r"destination\.covariances: expected an array of shape"),
+        (_break_covariance_definiteness, r"storage\.covariances: expected positive definite"),
+        (_break_weights, r"destination\.weights: expected non-negative weights summing to 1"),
+        (_break_labels, r"destination\.labels: expected component indices"),
+        (_break_yaws_length, r"destination\.yaws: expected an array of shape"),
+        (_break_empty_mixture, r"storage\.means: expected an array of shape \(None, 2\), got \(0,\)"),
+        (_break_relation_index, r"has component indices out of range"),
+        (_break_relation_type, r"names an unknown or the same type"),
+        (_break_group_key, r"expected \(kitchen, human, table, context\)"),
+        (_drop_field, r"malformed model payload \(KeyError: 'orientation_means'\)"),
+        (_break_fit_config, r"malformed model payload \(ConfigError: need 1 <= k_min"),
+        (_unknown_fit_parameter, r"malformed model payload \(TypeError"),
+        (_groups_not_a_list, r"malformed model payload \(TypeError"),
+        (_string_in_means, r"malformed model payload \(ValueError"),
+    ],
+)
+def test_consistent_but_malformed_payload(saved: Path, damage: Any, pattern: str) -> None:
+    document = json.loads(saved.read_text(encoding="utf-8"))
+    damage(document["payload"])
+    rewrite(saved, document)
+    with pytest.raises(ModelFileError, match=pattern) as info:
+        load_model(saved)
+    assert str(saved) in str(info.value)
+
+
+# -- arbitrary damage, only our error -------------------------------------------------------------------
+
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False) | st.text(),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
+    max_leaves=8,
+)
+
+
+def _paths(node: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    """Paths to every node of a JSON tree, truncating long lists to their first two entries."""
+    out = [prefix]
+    if isinstance(node, dict):
+        for k, v in node.items():
+            out += _paths(v, (*prefix, k))
+    elif isinstance(node, list):
+        for i, v in enumerate(node[:2]):
+            out += _paths(v, (*prefix, i))
+    return out
+
+
+@pytest.fixture(scope="module")
+def small_payload() -> dict[str, Any]:
+    """A saved model's payload with one group of two items, so damage is cheap to check."""
+    from costmap_learning.config import FitConfig
+    from costmap_learning.model.fitting import fit_model
+    from costmap_learning.demonstrations import load_demonstrations
+
+    demos, _ = load_demonstrations(None)
+    mask = (demos.human == demos.human[0]) & (demos.context == demos.context[0])
+    mask &= np.isin(demos.object_type, ["BowlLarge", "SpoonSoup"])
+    model = fit_model(demos.select(mask), FitConfig(n_jobs=1), data_sha256="0" * 64, source="test")
+    return json.loads(json.dumps(model_to_dict(model)))
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
+          database=None)
+@given(data=st.data())
+def test_arbitrary_damage_gives_only_model_file_error(
+    small_payload: dict[str, Any], tmp_path: Path, data: st.DataObject
+) -> None:
+    payload = copy.deepcopy(small_payload)
+    paths = _paths(payload)
+    path = data.draw(st.sampled_from(paths[1:]))
+    value = data.draw(JSON_VALUES)
+    node = payload
+    for step in path[:-1]:
+        node = node[step]
+    node[path[-1]] = value
+    file = tmp_path / "damaged.json"
+    rewrite(file, {"format": FORMAT, "schema_version": SCHEMA_VERSION, "payload": payload})
+    try:
+        load_model(file)
+    except CostmapLearningError as exc:
+        assert isinstance(exc, ModelFileError)

@@ -1,0 +1,310 @@
+"""The SPEC 4.2 costmap algorithm and symbolic locations, on the real data, written generically."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from costmap_learning.circular import circular_mean_variance, circular_difference
+from costmap_learning.demonstrations.csv_loader import load_demonstrations
+from costmap_learning.errors import (
+    CostmapLearningError,
+    NoFreePlacementError,
+    QueryError,
+    UnknownNameError,
+    UnknownObjectTypeError,
+)
+from costmap_learning.model.records import PlacementModel
+from costmap_learning.query import Placements, Step, Vocabulary
+from costmap_learning.query.placements import log_density_terms, most_probable_component
+
+ISLAND = (-1.32, -0.515, 0.565, 3.02)
+
+
+def _group(model: PlacementModel):  # type: ignore[no-untyped-def]
+    return next(iter(model.groups.values()))
+
+
+def test_nothing_placed_returns_every_component(real_placements: Placements, real_model: PlacementModel) -> None:
+    for otype, item in _group(real_model).items.items():
+        answer = real_placements.costmap(otype)
+        assert answer.step is Step.ALL
+        assert answer.indices == tuple(range(item.destination.n_components))
+        assert math.isclose(sum(c.weight for c in answer.components), 1.0)
+
+
+def test_cut_drops_exactly_the_occupied_component(real_placements: Placements, real_model: PlacementModel) -> None:
+    spoon = _group(real_model).items["SpoonSoup"].destination
+    for j in range(spoon.n_components):
+        x, y = spoon.means[j]
+        answer = real_placements.costmap("SpoonSoup", placed=[("SpoonSoup", x, y)])
+        assert answer.step is Step.CUT
+        assert answer.indices == tuple(i for i in range(spoon.n_components) if i != j)
+        assert math.isclose(sum(c.weight for c in answer.components), 1.0)
+
+
+def test_bowl_gives_its_related_spoon(real_placements: Placements, real_model: PlacementModel) -> None:
+    group = _group(real_model)
+    bowl = group.items["BowlLarge"].destination
+    spoon = group.items["SpoonSoup"].destination
+    for i in range(bowl.n_components):
+        x, y = bowl.means[i]
+        answer = real_placements.costmap("SPOON", placed=[("BOWL", x, y)])
+        related = group.relations[("BowlLarge", "SpoonSoup")][i]
+        assert answer.step is Step.RELATIONAL
+        assert answer.indices == (related,)
+        assert answer.relations[0].base_type == "BowlLarge" and answer.relations[0].base_component == i
+        assert np.linalg.norm(spoon.means[related] - bowl.means[i]) < 0.3
+
+
+def test_second_bowl_without_spoon(real_placements: Placements, real_model: PlacementModel) -> None:
+    group = _group(real_model)
+    bowl = group.items["BowlLarge"].destination
+    spoon = group.items["SpoonSoup"].destination
+    links = group.relations[("BowlLarge", "SpoonSoup")]
+    pairs = [(a, b) for a in range(bowl.n_components) for b in range(bowl.n_components)
+             if a != b and links[a] != links[b]]
+    assert pairs
+    for first, second in pairs:
+        placed = [
+            ("BowlLarge", *bowl.means[first]),
+            ("SpoonSoup", *spoon.means[links[first]]),
+            ("BowlLarge", *bowl.means[second]),
+        ]
+        answer = real_placements.costmap("SPOON", placed=placed)
+        assert answer.step is Step.RELATIONAL
+        assert answer.indices == (links[second],)
+
+
+def test_two_bowls_without_spoons_give_two_components(
+    real_placements: Placements, real_model: PlacementModel
+) -> None:
+    group = _group(real_model)
+    bowl = group.items["BowlLarge"].destination
+    links = group.relations[("BowlLarge", "SpoonSoup")]
+    a, b = next((a, b) for a in range(bowl.n_components) for b in range(a + 1, bowl.n_components)
+                if links[a] != links[b])
+    answer = real_placements.costmap("SPOON", placed=[("BOWL", *bowl.means[a]), ("BOWL", *bowl.means[b])])
+    assert answer.indices == tuple(sorted({links[a], links[b]}))
+    assert len(set(answer.indices)) == len(answer.indices)
+
+
+def test_no_component_twice(real_placements: Placements, real_model: PlacementModel) -> None:
+    group = _group(real_model)
+    bowl = group.items["BowlLarge"].destination
+    placed = [("BOWL", *m) for m in bowl.means]
+    for otype in group.items:
+        if otype == "BowlLarge":
+            continue
+        answer = real_placements.costmap(otype, placed=placed)
+        assert len(set(answer.indices)) == len(answer.indices)
+
+
+def test_every_spoon_occupied_is_no_free_placement(
+    real_placements: Placements, real_model: PlacementModel
+) -> None:
+    spoon = _group(real_model).items["SpoonSoup"].destination
+    placed = [("SPOON", *m) for m in spoon.means]
+    with pytest.raises(NoFreePlacementError, match="no free placement left for SpoonSoup"):
+        real_placements.costmap("SPOON", placed=placed)
+    bowl = _group(real_model).items["BowlLarge"].destination
+    with pytest.raises(NoFreePlacementError, match="no free placement"):
+        real_placements.costmap("SPOON", placed=[*placed, ("BOWL", *bowl.means[0])])
+
+
+def test_fallback_when_related_components_are_taken(
+    real_placements: Placements, real_model: PlacementModel
+) -> None:
+    group = _group(real_model)
+    bowl = group.items["BowlLarge"].destination
+    spoon = group.items["SpoonSoup"].destination
+    related = group.relations[("BowlLarge", "SpoonSoup")][0]
+    answer = real_placements.costmap(
+        "SPOON", placed=[("BOWL", *bowl.means[0]), ("SPOON", *spoon.means[related])]
+    )
+    assert answer.step is Step.FALLBACK
+    assert answer.indices == tuple(j for j in range(spoon.n_components) if j != related)
+
+
+def test_milk_has_relations_both_ways(real_placements: Placements, real_model: PlacementModel) -> None:
+    milk = _group(real_model).items["BaerenMarkeFrischeAlpenmilch38"].destination
+    answer = real_placements.costmap("MILK", placed=[("CUP", -0.9, 1.0)])
+    assert answer.step is Step.RELATIONAL
+    assert answer.components
+    answer = real_placements.costmap("CUP", placed=[("MILK", *milk.means[0])])
+    assert answer.step is Step.RELATIONAL
+
+
+def test_requested_type_need_not_be_placed(real_placements: Placements) -> None:
+    answer = real_placements.costmap("KNIFE", placed=[("PLATE", -0.7, 1.1), ("CUP", -0.9, 1.0)])
+    assert answer.step is Step.RELATIONAL
+
+
+def test_unknown_placed_type_is_ignored_and_listed(real_placements: Placements) -> None:
+    answer = real_placements.costmap("SPOON", placed=[("Teapot", -0.7, 1.1)])
+    assert answer.step is Step.ALL
+    assert [i.object_type for i in answer.ignored] == ["Teapot"]
+    assert "not known" in answer.ignored[0].reason
+
+
+def test_storage_location(real_data: Path, real_placements: Placements) -> None:
+    demos, _ = load_demonstrations(real_data)
+    for otype in set(demos.object_type):
+        location = real_placements.symbolic_location(otype, storage=True)
+        answer = real_placements.costmap(otype, location=location, placed=[("BOWL", -0.7, 1.1)])
+        assert answer.step is Step.STORAGE
+        assert len(answer.components) == 1
+        stored = demos.from_xy[demos.object_type == otype]
+        x, y = answer.components[0].mean
+        assert stored[:, 0].min() <= x <= stored[:, 0].max()
+        assert stored[:, 1].min() <= y <= stored[:, 1].max()
+        prefix = location.split("_")[0]
+        assert real_placements.costmap(otype, location=prefix).step is Step.STORAGE
+    assert real_placements.symbolic_location("SPOON") == "IslandArea"
+    link = real_placements.costmap("SPOON", location="sink_area_left_upper_drawer_main")
+    assert link.step is Step.STORAGE
+
+
+def test_samples_lie_on_the_table_with_component_yaws(real_placements: Placements) -> None:
+    for otype in ("SPOON", "BOWL", "CUP", "KNIFE"):
+        answer = real_placements.costmap(otype)
+        poses, which = answer.sample_with_components(2000, seed=7)
+        x, y = poses[:, 0], poses[:, 1]
+        on = (x >= ISLAND[0]) & (x <= ISLAND[1]) & (y >= ISLAND[2]) & (y <= ISLAND[3])
+        assert on.mean() >= 0.95
+        for c in answer.components:
+            mine = poses[which == c.index, 2]
+            if len(mine) < 30:
+                continue
+            mean, _ = circular_mean_variance(mine)
+            assert abs(float(circular_difference(mean, c.orientation.mean))) < 0.1
+        assert np.all((poses[:, 2] > -math.pi) & (poses[:, 2] <= math.pi))
+    assert np.array_equal(answer.sample(50, seed=3), answer.sample(50, seed=3))
+
+
+def test_same_query_same_answer_in_both_vocabularies(real_placements: Placements) -> None:
+    placed_planner = [("BOWL", -0.75, 1.06), ("CUP", -0.9, 1.0), ("SPOON", -0.68, 1.94)]
+    placed_vr = [("BowlLarge", -0.75, 1.06), ("Cup", -0.9, 1.0), ("SpoonSoup", -0.68, 1.94)]
+    a = real_placements.costmap("SPOON", placed=placed_planner)
+    b = real_placements.costmap("SPOON", placed=placed_planner)
+    c = real_placements.costmap("SpoonSoup", placed=placed_vr)
+    assert a == b == c
+    assert a.to_dict() == c.to_dict()
+    assert real_placements.symbolic_location("BOWL", storage=True) == real_placements.symbolic_location(
+        "bowllarge", storage=True
+    )
+
+
+def test_equal_weights(real_placements: Placements) -> None:
+    answer = real_placements.costmap("SPOON", equal_weights=True)
+    assert len({c.weight for c in answer.components}) == 1
+
+
+def test_boxes_cover_three_sigma(real_placements: Placements) -> None:
+    for c in real_placements.costmap("SPOON").components:
+        assert math.isclose(c.box.width, 6 * math.sqrt(c.covariance[0][0]))
+        assert math.isclose(c.box.x + c.box.width / 2, c.mean[0])
+        assert math.isclose(c.box.y + c.box.height / 2, c.mean[1])
+
+
+def test_replaced_vocabulary(real_placements: Placements, tmp_path: Path) -> None:
+    path = tmp_path / "vocab.toml"
+    path.write_text('[types]\nLOEFFEL = ["SpoonSoup"]\n')
+    custom = Placements(real_placements.model, Vocabulary.from_file(path))
+    assert custom.costmap("LOEFFEL") == real_placements.costmap("SpoonSoup")
+    with pytest.raises(UnknownObjectTypeError, match="LOEFFEL"):
+        custom.costmap("SPOON")
+
+
+def test_errors(real_placements: Placements) -> None:
+    with pytest.raises(UnknownObjectTypeError, match=r"unknown object type 'TEAPOT'.*BOWL.*SpoonSoup"):
+        real_placements.costmap("TEAPOT")
+    with pytest.raises(QueryError, match="finite"):
+        real_placements.costmap("SPOON", placed=[("BOWL", math.nan, 1.0)])
+    with pytest.raises(QueryError, match="finite"):
+        real_placements.costmap("SPOON", placed=[("BOWL", 0.0, math.inf)])
+    with pytest.raises(QueryError, match=r"placed\[0\] must be a \(type, x, y\) triple"):
+        real_placements.costmap("SPOON", placed=[("BOWL", 1.0)])
+    with pytest.raises(QueryError, match="must be a number"):
+        real_placements.costmap("SPOON", placed=[("BOWL", "a", 1.0)])
+    with pytest.raises(QueryError, match="list of"):
+        real_placements.costmap("SPOON", placed="BOWL")
+
+
+def test_one_member_defaults(real_placements: Placements) -> None:
+    a = real_placements.costmap("SPOON", kitchen="NOWHERE", human="", context="ANY", table="x")
+    assert a == real_placements.costmap("SPOON")
+
+
+def test_unknown_name_where_several_exist(bundled_placements: Placements) -> None:
+    with pytest.raises(UnknownNameError, match=r"unknown human 'CAROL'.*\['ALICE', 'BOB'\]"):
+        bundled_placements.costmap("SPOON", human="CAROL", context="BREAKFAST")
+    with pytest.raises(UnknownNameError, match=r"no context given.*BREAKFAST"):
+        bundled_placements.symbolic_location("SPOON", human="ALICE")
+    answer = bundled_placements.costmap("SPOON", human="alice", context="breakfast")
+    assert answer.group[1:] == ("ALICE", "rectangular_table", "BREAKFAST")
+
+
+def test_most_probable_component_matches_sklearn_posterior(real_model: PlacementModel, rng: np.random.Generator) -> None:
+    from sklearn.mixture import GaussianMixture
+
+    params = _group(real_model).items["SpoonSoup"].destination
+    gm = GaussianMixture(params.n_components, covariance_type="full")
+    gm.weights_, gm.means_, gm.covariances_ = params.weights, params.means, params.covariances
+    gm.precisions_cholesky_ = np.linalg.cholesky(np.linalg.inv(params.covariances))
+    points = rng.uniform([-1.3, 0.6], [-0.5, 3.0], size=(300, 2))
+    terms = log_density_terms(params)
+    ours = [most_probable_component(terms, x, y) for x, y in points]
+    assert ours == gm.predict(points).tolist()
+
+
+_names = st.one_of(st.text(max_size=12), st.sampled_from(["SPOON", "BOWL", "Cup", "MILK", "", "SpoonSoup"]))
+_numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6),
+                     st.sampled_from([-0.7, 1.1, -1.2, 0.9]))
+_placed_item = st.one_of(
+    st.tuples(_names, _numbers, _numbers),
+    st.tuples(_names, _numbers),
+    st.lists(st.one_of(_names, _numbers, st.none()), max_size=4),
+    st.none(),
+    _names,
+)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    otype=_names,
+    placed=st.one_of(st.lists(_placed_item, max_size=6), st.none(), _names),
+    location=st.one_of(st.none(), _names),
+    human=_names,
+    context=_names,
+    equal=st.booleans(),
+)
+def test_arbitrary_queries_give_only_package_errors(
+    real_placements: Placements, otype: str, placed: object, location: object, human: str, context: str,
+    equal: bool,
+) -> None:
+    try:
+        answer = real_placements.costmap(
+            otype, placed=placed, location=location, human=human, context=context,  # type: ignore[arg-type]
+            equal_weights=equal,
+        )
+    except CostmapLearningError:
+        return
+    assert answer.components
+    assert math.isclose(sum(c.weight for c in answer.components), 1.0)
+    assert len(set(answer.indices)) == len(answer.indices)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(otype=st.one_of(_names, st.integers(), st.none()), storage=st.booleans(), kitchen=st.one_of(_names, st.none()))
+def test_arbitrary_location_queries(real_placements: Placements, otype: object, storage: bool, kitchen: object) -> None:
+    try:
+        result = real_placements.symbolic_location(otype, storage=storage, kitchen=kitchen)  # type: ignore[arg-type]
+    except CostmapLearningError:
+        return
+    assert isinstance(result, str) and result

@@ -1,0 +1,244 @@
+"""Config records and the TOML file that sets them."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from costmap_learning.config import ColumnNames, Config, FitConfig, LoaderConfig, TableRect, load_config
+from costmap_learning.errors import ConfigError, CostmapLearningError
+
+FULL_TOML = """
+vocabulary = "vocab.toml"
+
+[columns]
+kitchen = "env"
+human = "person"
+context = "occasion"
+table = "table"
+object_type = "type"
+from_location = "source"
+from_x = "sx"
+from_y = "sy"
+from_yaw = "syaw"
+to_location = "target"
+to_x = "tx"
+to_y = "ty"
+to_yaw = "tyaw"
+arm = "hand"
+episode = "run"
+
+[loader]
+missing_marker = "?"
+
+[fit]
+minimum_sample_size = 5
+k_min = 3
+k_max = 6
+storage_components = 2
+random_state = 42
+n_jobs = 1
+
+[table]
+name = "Desk"
+x_min = 0
+x_max = 1.5
+y_min = -1.0
+y_max = 0.5
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "config.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_defaults() -> None:
+    config = load_config(None)
+    assert config == Config()
+    assert config.loader == LoaderConfig()
+    assert config.loader.missing_marker == "NIL"
+    assert config.loader.columns.object_type == "object-type"
+    assert config.loader.columns.to_yaw == "to-orient"
+    assert config.fit == FitConfig(minimum_sample_size=10, k_min=2, k_max=9, storage_components=1)
+    assert config.table == TableRect("IslandArea", -1.32, -0.515, 0.565, 3.02)
+    assert config.vocabulary is None
+
+
+def test_empty_file_gives_defaults(tmp_path: Path) -> None:
+    assert load_config(write(tmp_path, "")) == Config()
+
+
+def test_column_names_required_and_numeric() -> None:
+    names = ColumnNames()
+    assert "arm" not in names.required and "episode" not in names.required
+    assert len(names.required) == 13
+    assert names.numeric == ("from-x", "from-y", "from-orient", "to-x", "to-y", "to-orient")
+
+
+def test_full_file(tmp_path: Path) -> None:
+    config = load_config(write(tmp_path, FULL_TOML))
+    assert config.loader.columns == ColumnNames(
+        kitchen="env",
+        human="person",
+        context="occasion",
+        table="table",
+        object_type="type",
+        from_location="source",
+        from_x="sx",
+        from_y="sy",
+        from_yaw="syaw",
+        to_location="target",
+        to_x="tx",
+        to_y="ty",
+        to_yaw="tyaw",
+        arm="hand",
+        episode="run",
+    )
+    assert config.loader.missing_marker == "?"
+    assert config.fit == FitConfig(
+        minimum_sample_size=5, k_min=3, k_max=6, storage_components=2, random_state=42, n_jobs=1
+    )
+    assert config.table == TableRect(name="Desk", x_min=0.0, x_max=1.5, y_min=-1.0, y_max=0.5)
+    # the vocabulary path is relative to the config file
+    assert config.vocabulary == (tmp_path / "vocab.toml").resolve()
+
+
+def test_partial_file_keeps_other_defaults(tmp_path: Path) -> None:
+    config = load_config(write(tmp_path, "[fit]\nrandom_state = 7\n"))
+    assert config.fit == FitConfig(random_state=7)
+    assert config.loader == LoaderConfig()
+    assert config.table == TableRect()
+
+
+def test_unknown_section(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"unknown section\(s\) \['colums'\]; known are columns"):
+        load_config(write(tmp_path, '[colums]\nkitchen = "env"\n'))
+
+
+@pytest.mark.parametrize(
+    ("text", "pattern"),
+    [
+        ("[fit]\nseed = 1\n", r"\[fit\]: unknown key\(s\) \['seed'\]; known keys are \[.*'random_state'"),
+        ('[columns]\nobject = "x"\n', r"\[columns\]: unknown key\(s\) \['object'\]"),
+        ("[table]\nwidth = 1.0\n", r"\[table\]: unknown key\(s\) \['width'\]"),
+        ('[loader]\nmarker = "?"\n', r"\[loader\]: unknown key\(s\) \['marker'\]"),
+    ],
+)
+def test_unknown_key(tmp_path: Path, text: str, pattern: str) -> None:
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(write(tmp_path, text))
+
+
+@pytest.mark.parametrize(
+    ("text", "pattern"),
+    [
+        ('[fit]\nk_max = "9"\n', r"\[fit\]\.k_max: expected int, got '9'"),
+        ("[fit]\nrandom_state = 1.5\n", r"\[fit\]\.random_state: expected int, got 1\.5"),
+        ("[fit]\nn_jobs = true\n", r"\[fit\]\.n_jobs: expected int, got True"),
+        ("[columns]\nkitchen = 3\n", r"\[columns\]\.kitchen: expected str, got 3"),
+        ('[table]\nx_min = "left"\n', r"\[table\]\.x_min: expected float, got 'left'"),
+        ("[table]\ny_max = false\n", r"\[table\]\.y_max: expected float, got False"),
+        ("[loader]\nmissing_marker = 0\n", r"missing_marker: expected a string, got 0"),
+        ("vocabulary = 3\n", r"vocabulary must be a file path string, got 3"),
+        ("fit = 3\n", r"\[fit\]: expected a table, got int"),
+    ],
+)
+def test_wrong_value_type(tmp_path: Path, text: str, pattern: str) -> None:
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(write(tmp_path, text))
+
+
+@pytest.mark.parametrize(
+    ("text", "pattern"),
+    [
+        ("[fit]\nk_min = 5\nk_max = 3\n", r"need 1 <= k_min <= k_max, got k_min=5, k_max=3"),
+        ("[fit]\nminimum_sample_size = 0\n", r"minimum_sample_size must be >= 1, got 0"),
+        ("[table]\nx_min = 1.0\nx_max = 0.0\n", r"needs x_min < x_max and y_min < y_max"),
+    ],
+)
+def test_invalid_values_in_file(tmp_path: Path, text: str, pattern: str) -> None:
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(write(tmp_path, text))
+
+
+@pytest.mark.parametrize("text", ["[fit\n", "k = \n", "[fit]\nk_min = 2\nk_min = 3\n", "a = 'unterminated\n"])
+def test_bad_toml(tmp_path: Path, text: str) -> None:
+    with pytest.raises(ConfigError, match=r"config\.toml is not valid TOML"):
+        load_config(write(tmp_path, text))
+
+
+def test_non_utf8_is_bad_toml(tmp_path: Path) -> None:
+    path = tmp_path / "config.toml"
+    path.write_bytes(b'[loader]\nmissing_marker = "\xff"\n')
+    with pytest.raises(ConfigError, match="is not valid TOML"):
+        load_config(path)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"cannot read config file .*nope\.toml"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_directory_is_not_a_config(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="cannot read config file"):
+        load_config(tmp_path)
+
+
+def test_config_error_is_ours() -> None:
+    assert issubclass(ConfigError, CostmapLearningError)
+    assert issubclass(ConfigError, ValueError)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"minimum_sample_size": 0}, r"minimum_sample_size must be >= 1, got 0"),
+        ({"k_min": 0}, r"need 1 <= k_min <= k_max, got k_min=0, k_max=9"),
+        ({"k_min": 4, "k_max": 3}, r"got k_min=4, k_max=3"),
+        ({"storage_components": 0}, r"storage_components must be >= 1, got 0"),
+        ({"n_jobs": 0}, r"n_jobs must be >= 1, got 0"),
+    ],
+)
+def test_fit_config_validation(kwargs: dict[str, int], pattern: str) -> None:
+    with pytest.raises(ConfigError, match=pattern):
+        FitConfig(**kwargs)
+
+
+def test_fit_config_edge_values_are_valid() -> None:
+    config = FitConfig(minimum_sample_size=1, k_min=3, k_max=3, storage_components=1, n_jobs=1)
+    assert config.k_min == config.k_max == 3
+
+
+def test_fit_config_is_frozen() -> None:
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        FitConfig().k_max = 4  # type: ignore[misc]
+
+
+def test_fingerprint_ignores_n_jobs() -> None:
+    assert FitConfig(n_jobs=1).fingerprint() == FitConfig(n_jobs=8).fingerprint()
+
+
+@pytest.mark.parametrize(
+    "change",
+    [{"random_state": 1}, {"minimum_sample_size": 11}, {"k_min": 3}, {"k_max": 8}, {"storage_components": 2}],
+)
+def test_fingerprint_changes_with_model_parameters(change: dict[str, int]) -> None:
+    assert FitConfig(**change).fingerprint() != FitConfig().fingerprint()
+
+
+def test_fingerprint_is_stable() -> None:
+    first = FitConfig(random_state=3).fingerprint()
+    assert first == FitConfig(random_state=3).fingerprint()
+    assert len(first) == 64 and int(first, 16) >= 0
+
+
+def test_table_rect_contains() -> None:
+    table = TableRect()
+    assert table.contains(-0.9, 1.5)
+    assert table.contains(-1.32, 0.565)
+    assert not table.contains(-0.5, 1.5)
+    assert table.contains(-0.5, 1.5, margin=0.02)
