@@ -16,12 +16,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import REAL_DATA  # noqa: E402
+from _common import REAL_DATA
 
-from costmap_learning.config import Config, FitConfig  # noqa: E402
-from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config  # noqa: E402
-from costmap_learning.model.cache import fit_from_file  # noqa: E402
-from costmap_learning.model.persistence import load_model, save_model  # noqa: E402
+from costmap_learning.config import Config, FitConfig
+from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
+from costmap_learning.model.cache import fit_from_file
+from costmap_learning.model.persistence import load_model, save_model
 
 
 def main() -> None:

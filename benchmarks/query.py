@@ -10,10 +10,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import REAL_DATA, report, time_calls  # noqa: E402
+from _common import REAL_DATA, report, time_calls
 
-from costmap_learning.model.cache import fit_from_file  # noqa: E402
-from costmap_learning.query import Placements  # noqa: E402
+from costmap_learning.model.cache import fit_from_file
+from costmap_learning.query import Placements
 
 N = 2000
 

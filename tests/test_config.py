@@ -171,6 +171,11 @@ def test_bad_toml(tmp_path: Path, text: str) -> None:
         load_config(write(tmp_path, text))
 
 
+def test_deeply_nested_toml_is_bad_toml(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="is not valid TOML"):
+        load_config(write(tmp_path, "a = " + "[" * 100_000))
+
+
 def test_non_utf8_is_bad_toml(tmp_path: Path) -> None:
     path = tmp_path / "config.toml"
     path.write_bytes(b'[loader]\nmissing_marker = "\xff"\n')

@@ -156,7 +156,8 @@ class TableRect:
     def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
         """Whether (x, y) lies on the rectangle grown by ``margin`` metres."""
         return (
-            self.x_min - margin <= x <= self.x_max + margin and self.y_min - margin <= y <= self.y_max + margin
+            self.x_min - margin <= x <= self.x_max + margin
+            and self.y_min - margin <= y <= self.y_max + margin
         )
 
 
@@ -180,7 +181,7 @@ def _build(cls: type[Any], table: Any, where: str) -> Any:
     for key, value in table.items():
         default = getattr(cls(), key)
         expected: type | tuple[type, ...] = (int, float) if isinstance(default, float) else type(default)
-        if isinstance(value, bool) and expected is not bool or not isinstance(value, expected):
+        if (isinstance(value, bool) and expected is not bool) or not isinstance(value, expected):
             raise ConfigError(f"{where}.{key}: expected {type(default).__name__}, got {value!r}")
     return cls(**table)
 
@@ -200,7 +201,7 @@ def load_config(path: str | Path | None) -> Config:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
     unknown = sorted(set(data) - {"columns", "loader", "fit", "table", "vocabulary"})
     if unknown:

@@ -105,26 +105,27 @@ def test_round_trip_same_answers(model: PlacementModel, tmp_path: Path) -> None:
     assert np.array_equal(a.sample(50, seed=3), b.sample(50, seed=3))
 
 
-def test_save_load_save_is_byte_identical(model: PlacementModel, tmp_path: Path) -> None:
+def test_save_load_save_gives_the_same_payload(model: PlacementModel, tmp_path: Path) -> None:
     first = save_model(model, tmp_path / "a.json")
     second = save_model(load_model(first), tmp_path / "b.json")
-    doc_a = json.loads(first.read_text(encoding="utf-8"))
-    doc_b = json.loads(second.read_text(encoding="utf-8"))
-    doc_a["payload"].pop("source"), doc_b["payload"].pop("source")
-    assert doc_a == doc_b
+    (head_a, payload_a), (head_b, payload_b) = read_document(first), read_document(second)
+    assert payload_a.pop("source") == str(model.source)
+    payload_b.pop("source")
+    assert payload_a == payload_b
 
 
 def test_file_is_plain_json_with_schema_and_checksum(saved: Path, bundled_model: PlacementModel) -> None:
     raw = saved.read_bytes()
-    assert raw.lstrip().startswith(b"{")
-    document = json.loads(raw)
-    assert document["format"] == FORMAT
-    assert document["schema_version"] == SCHEMA_VERSION
-    assert isinstance(document["package_version"], str)
-    assert re.fullmatch(r"[0-9a-f]{64}", document["sha256"])
-    assert document["sha256"] == canonical_sha256(document["payload"])
-    assert document["payload"] == json.loads(json.dumps(model_to_dict(bundled_model)))
-    assert document["payload"]["data_sha256"] == bundled_model.data_sha256
+    assert raw.startswith(b"{")
+    header, payload = read_document(saved)
+    assert header["format"] == FORMAT
+    assert header["schema_version"] == SCHEMA_VERSION
+    assert isinstance(header["package_version"], str)
+    assert re.fullmatch(r"[0-9a-f]{64}", header["sha256"])
+    body = raw.partition(b"\n")[2].rstrip(b"\n")
+    assert header["sha256"] == hashlib.sha256(body).hexdigest()
+    assert payload == json.loads(json.dumps(model_to_dict(bundled_model)))
+    assert payload["data_sha256"] == bundled_model.data_sha256
 
 
 def test_save_leaves_no_temporary_files(saved: Path, bundled_model: PlacementModel) -> None:
@@ -144,43 +145,50 @@ def test_tampered_mean_is_refused(saved: Path) -> None:
     match = re.search(r'"means":\[\[-?\d+\.(\d+)', text)
     assert match is not None
     pos = match.start(1) + 2
-    digit = text[pos]
-    tampered = text[:pos] + ("1" if digit != "1" else "2") + text[pos + 1 :]
-    json.loads(tampered)  # still valid JSON
+    tampered = text[:pos] + ("1" if text[pos] != "1" else "2") + text[pos + 1 :]
+    assert tampered != text
+    for line in tampered.splitlines():
+        json.loads(line)  # still valid JSON
     saved.write_text(tampered, encoding="utf-8")
-    with pytest.raises(ModelFileError, match="checksum") as info:
+    with pytest.raises(ModelFileError, match=r"checksum mismatch\); refusing to serve it\. Refit"):
         load_model(saved)
-    assert "refit" in str(info.value).lower() or "Refit" in str(info.value)
 
 
 def test_changed_payload_without_rehash_is_refused(saved: Path) -> None:
-    document = json.loads(saved.read_text(encoding="utf-8"))
-    document["payload"]["groups"][0]["items"][0]["destination_location"] = "Floor"
-    rewrite(saved, document, rehash=False)
+    header, payload = read_document(saved)
+    payload["groups"][0]["items"][0]["destination_location"] = "Floor"
+    write_document(saved, header, payload, rehash=False)
     with pytest.raises(ModelFileError, match="checksum mismatch"):
         load_model(saved)
 
 
 def test_changed_checksum_is_refused(saved: Path) -> None:
-    document = json.loads(saved.read_text(encoding="utf-8"))
-    document["sha256"] = "0" * 64
-    rewrite(saved, document, rehash=False)
+    header, payload = read_document(saved)
+    header["sha256"] = "0" * 64
+    write_document(saved, header, payload, rehash=False)
     with pytest.raises(ModelFileError, match="checksum"):
         load_model(saved)
 
 
-@pytest.mark.parametrize("fraction", [0.0, 0.1, 0.5, 0.99])
+@pytest.mark.parametrize("fraction", [0.1, 0.5, 0.99])
 def test_truncated_file_is_refused(saved: Path, fraction: float) -> None:
     raw = saved.read_bytes()
     saved.write_bytes(raw[: int(len(raw) * fraction)])
-    with pytest.raises(ModelFileError, match=r"not valid JSON \(truncated or corrupt\?\)"):
+    with pytest.raises(ModelFileError, match=r"is truncated or was modified"):
+        load_model(saved)
+
+
+@pytest.mark.parametrize("keep", [0, 1, 20])
+def test_truncated_header_is_refused(saved: Path, keep: int) -> None:
+    saved.write_bytes(saved.read_bytes()[:keep])
+    with pytest.raises(ModelFileError, match=r"is not a costmap_learning model file"):
         load_model(saved)
 
 
 def test_binary_file_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "model.json"
     path.write_bytes(b"\x80\x04\x95\x00\x00\xff\xfe")
-    with pytest.raises(ModelFileError, match="not valid JSON"):
+    with pytest.raises(ModelFileError, match="not a costmap_learning model file"):
         load_model(path)
 
 
@@ -191,17 +199,17 @@ def test_missing_file_is_refused(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("version", [0, SCHEMA_VERSION + 1, str(SCHEMA_VERSION), None])
 def test_wrong_schema_version_is_refused(saved: Path, version: Any) -> None:
-    document = json.loads(saved.read_text(encoding="utf-8"))
-    document["schema_version"] = version
-    rewrite(saved, document)
+    header, payload = read_document(saved)
+    header["schema_version"] = version
+    write_document(saved, header, payload)
     with pytest.raises(ModelFileError, match=rf"has schema version {re.escape(repr(version))}, this package reads"):
         load_model(saved)
 
 
 def test_missing_schema_version_is_refused(saved: Path) -> None:
-    document = json.loads(saved.read_text(encoding="utf-8"))
-    del document["schema_version"]
-    rewrite(saved, document)
+    header, payload = read_document(saved)
+    del header["schema_version"]
+    write_document(saved, header, payload)
     with pytest.raises(ModelFileError, match="schema version None"):
         load_model(saved)
 
@@ -217,19 +225,53 @@ def test_not_a_model_file(tmp_path: Path, document: Any) -> None:
         load_model(path)
 
 
-@pytest.mark.parametrize("payload", [None, [], "x"])
-def test_model_file_without_payload(tmp_path: Path, payload: Any) -> None:
+def test_csv_is_not_a_model_file(tmp_path: Path) -> None:
+    path = tmp_path / "demos.csv"
+    path.write_text("kitchen_name,human_name\nKITCHEN,THOMAS\n", encoding="utf-8")
+    with pytest.raises(ModelFileError, match="is not a costmap_learning model file"):
+        load_model(path)
+
+
+@pytest.mark.parametrize("payload", [None, [], "x", 3])
+def test_payload_not_an_object(tmp_path: Path, payload: Any) -> None:
     path = tmp_path / "empty.json"
-    path.write_text(json.dumps({"format": FORMAT, "schema_version": SCHEMA_VERSION, "payload": payload}))
-    with pytest.raises(ModelFileError, match="has no payload"):
+    write_document(path, valid_header(), payload)
+    with pytest.raises(ModelFileError, match="has no payload object"):
+        load_model(path)
+
+
+def test_payload_not_json(tmp_path: Path) -> None:
+    path = tmp_path / "model.json"
+    body = b"{not json"
+    header = {**valid_header(), "sha256": hashlib.sha256(body).hexdigest()}
+    path.write_bytes(json.dumps(header).encode() + b"\n" + body + b"\n")
+    with pytest.raises(ModelFileError, match="payload is not valid JSON"):
+        load_model(path)
+
+
+def test_deeply_nested_header_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "deep.json"
+    path.write_bytes(b"[" * 100_000)
+    with pytest.raises(ModelFileError, match="is not a costmap_learning model file"):
+        load_model(path)
+
+
+def test_deeply_nested_payload_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "deep.json"
+    body = b"[" * 100_000 + b"]" * 100_000
+    header = {**valid_header(), "sha256": hashlib.sha256(body).hexdigest()}
+    path.write_bytes(json.dumps(header).encode() + b"\n" + body + b"\n")
+    with pytest.raises(ModelFileError, match="payload is not valid JSON"):
         load_model(path)
 
 
 def test_nan_in_payload_is_refused(saved: Path) -> None:
-    text = saved.read_text(encoding="utf-8")
-    text = re.sub(r'"means":\[\[-?\d+\.\d+', '"means":[[NaN', text, count=1)
-    saved.write_text(text, encoding="utf-8")
-    with pytest.raises(ModelFileError, match="payload is not plain data"):
+    header, _ = read_document(saved)
+    body = saved.read_bytes().partition(b"\n")[2]
+    body = re.sub(rb'"means":\[\[-?\d+\.\d+', b'"means":[[NaN', body, count=1).rstrip(b"\n")
+    header["sha256"] = hashlib.sha256(body).hexdigest()
+    saved.write_bytes(json.dumps(header).encode() + b"\n" + body + b"\n")
+    with pytest.raises(ModelFileError, match=r"\.means: expected finite numbers"):
         load_model(saved)
 
 
@@ -328,9 +370,9 @@ def _string_in_means(p: dict[str, Any]) -> None:
     ],
 )
 def test_consistent_but_malformed_payload(saved: Path, damage: Any, pattern: str) -> None:
-    document = json.loads(saved.read_text(encoding="utf-8"))
-    damage(document["payload"])
-    rewrite(saved, document)
+    header, payload = read_document(saved)
+    damage(payload)
+    write_document(saved, header, payload)
     with pytest.raises(ModelFileError, match=pattern) as info:
         load_model(saved)
     assert str(saved) in str(info.value)
@@ -386,7 +428,7 @@ def test_arbitrary_damage_gives_only_model_file_error(
         node = node[step]
     node[path[-1]] = value
     file = tmp_path / "damaged.json"
-    rewrite(file, {"format": FORMAT, "schema_version": SCHEMA_VERSION, "payload": payload})
+    write_document(file, valid_header(), payload)
     try:
         load_model(file)
     except CostmapLearningError as exc:

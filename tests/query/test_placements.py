@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from costmap_learning.circular import circular_mean_variance, circular_difference
+from costmap_learning.circular import circular_difference, circular_mean_variance
 from costmap_learning.demonstrations.csv_loader import load_demonstrations
 from costmap_learning.errors import (
     CostmapLearningError,
@@ -30,7 +30,9 @@ def _group(model: PlacementModel):  # type: ignore[no-untyped-def]
     return next(iter(model.groups.values()))
 
 
-def test_nothing_placed_returns_every_component(real_placements: Placements, real_model: PlacementModel) -> None:
+def test_nothing_placed_returns_every_component(
+    real_placements: Placements, real_model: PlacementModel
+) -> None:
     for otype, item in _group(real_model).items.items():
         answer = real_placements.costmap(otype)
         assert answer.step is Step.ALL
@@ -38,7 +40,9 @@ def test_nothing_placed_returns_every_component(real_placements: Placements, rea
         assert math.isclose(sum(c.weight for c in answer.components), 1.0)
 
 
-def test_cut_drops_exactly_the_occupied_component(real_placements: Placements, real_model: PlacementModel) -> None:
+def test_cut_drops_exactly_the_occupied_component(
+    real_placements: Placements, real_model: PlacementModel
+) -> None:
     spoon = _group(real_model).items["SpoonSoup"].destination
     for j in range(spoon.n_components):
         x, y = spoon.means[j]
@@ -67,8 +71,12 @@ def test_second_bowl_without_spoon(real_placements: Placements, real_model: Plac
     bowl = group.items["BowlLarge"].destination
     spoon = group.items["SpoonSoup"].destination
     links = group.relations[("BowlLarge", "SpoonSoup")]
-    pairs = [(a, b) for a in range(bowl.n_components) for b in range(bowl.n_components)
-             if a != b and links[a] != links[b]]
+    pairs = [
+        (a, b)
+        for a in range(bowl.n_components)
+        for b in range(bowl.n_components)
+        if a != b and links[a] != links[b]
+    ]
     assert pairs
     for first, second in pairs:
         placed = [
@@ -87,8 +95,12 @@ def test_two_bowls_without_spoons_give_two_components(
     group = _group(real_model)
     bowl = group.items["BowlLarge"].destination
     links = group.relations[("BowlLarge", "SpoonSoup")]
-    a, b = next((a, b) for a in range(bowl.n_components) for b in range(a + 1, bowl.n_components)
-                if links[a] != links[b])
+    a, b = next(
+        (a, b)
+        for a in range(bowl.n_components)
+        for b in range(a + 1, bowl.n_components)
+        if links[a] != links[b]
+    )
     answer = real_placements.costmap("SPOON", placed=[("BOWL", *bowl.means[a]), ("BOWL", *bowl.means[b])])
     assert answer.indices == tuple(sorted({links[a], links[b]}))
     assert len(set(answer.indices)) == len(answer.indices)
@@ -250,7 +262,9 @@ def test_unknown_name_where_several_exist(bundled_placements: Placements) -> Non
     assert answer.group[1:] == ("ALICE", "rectangular_table", "BREAKFAST")
 
 
-def test_most_probable_component_matches_sklearn_posterior(real_model: PlacementModel, rng: np.random.Generator) -> None:
+def test_most_probable_component_matches_sklearn_posterior(
+    real_model: PlacementModel, rng: np.random.Generator
+) -> None:
     from sklearn.mixture import GaussianMixture
 
     params = _group(real_model).items["SpoonSoup"].destination
@@ -264,8 +278,11 @@ def test_most_probable_component_matches_sklearn_posterior(real_model: Placement
 
 
 _names = st.one_of(st.text(max_size=12), st.sampled_from(["SPOON", "BOWL", "Cup", "MILK", "", "SpoonSoup"]))
-_numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6),
-                     st.sampled_from([-0.7, 1.1, -1.2, 0.9]))
+_numbers = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(10**6), 10**6),
+    st.sampled_from([-0.7, 1.1, -1.2, 0.9]),
+)
 _placed_item = st.one_of(
     st.tuples(_names, _numbers, _numbers),
     st.tuples(_names, _numbers),
@@ -285,12 +302,21 @@ _placed_item = st.one_of(
     equal=st.booleans(),
 )
 def test_arbitrary_queries_give_only_package_errors(
-    real_placements: Placements, otype: str, placed: object, location: object, human: str, context: str,
+    real_placements: Placements,
+    otype: str,
+    placed: object,
+    location: object,
+    human: str,
+    context: str,
     equal: bool,
 ) -> None:
     try:
         answer = real_placements.costmap(
-            otype, placed=placed, location=location, human=human, context=context,  # type: ignore[arg-type]
+            otype,
+            placed=placed,
+            location=location,
+            human=human,
+            context=context,  # type: ignore[arg-type]
             equal_weights=equal,
         )
     except CostmapLearningError:
@@ -301,8 +327,14 @@ def test_arbitrary_queries_give_only_package_errors(
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(otype=st.one_of(_names, st.integers(), st.none()), storage=st.booleans(), kitchen=st.one_of(_names, st.none()))
-def test_arbitrary_location_queries(real_placements: Placements, otype: object, storage: bool, kitchen: object) -> None:
+@given(
+    otype=st.one_of(_names, st.integers(), st.none()),
+    storage=st.booleans(),
+    kitchen=st.one_of(_names, st.none()),
+)
+def test_arbitrary_location_queries(
+    real_placements: Placements, otype: object, storage: bool, kitchen: object
+) -> None:
     try:
         result = real_placements.symbolic_location(otype, storage=storage, kitchen=kitchen)  # type: ignore[arg-type]
     except CostmapLearningError:

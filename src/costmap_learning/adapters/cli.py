@@ -96,10 +96,10 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
     """Fit a CSV, print the load and fit report, and save the model."""
     from tqdm import tqdm
 
+    from costmap_learning.adapters.text import fit_report_lines
     from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
     from costmap_learning.model.cache import fit_from_file
     from costmap_learning.model.persistence import save_model
-    from costmap_learning.adapters.text import fit_report_lines
 
     config = _config(args)
     path = args.csv or DEFAULT_DATA
@@ -132,9 +132,9 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
 
 def cmd_inspect(args: argparse.Namespace, out: TextIO) -> int:
     """Print one table per group of a model file or a CSV."""
+    from costmap_learning.adapters.text import inspect_lines
     from costmap_learning.model.cache import load_or_fit
     from costmap_learning.model.persistence import load_model
-    from costmap_learning.adapters.text import inspect_lines
 
     if args.source is not None and _is_model_file(args.source):
         model = load_model(args.source)
@@ -204,7 +204,9 @@ def _print_setting(setting: Any, out: TextIO) -> None:
             print(f"     stopped {otype}: {why}", file=out)
     print("finished table:", file=out)
     for s in sorted(setting.steps, key=lambda s: (s.object_type, s.y, s.x)):
-        print(f"  {s.object_type:<32} x={s.x:+.3f} y={s.y:+.3f} yaw={math.degrees(s.yaw):+7.1f} deg", file=out)
+        print(
+            f"  {s.object_type:<32} x={s.x:+.3f} y={s.y:+.3f} yaw={math.degrees(s.yaw):+7.1f} deg", file=out
+        )
     print(file=out)
 
 
@@ -287,7 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = qsub.add_parser("costmap", help="a costmap given the objects already placed")
     p.add_argument("object_type")
-    p.add_argument("--placed", action="append", default=[], metavar="TYPE:x,y", help="an object already placed")
+    p.add_argument(
+        "--placed", action="append", default=[], metavar="TYPE:x,y", help="an object already placed"
+    )
     p.add_argument("--location", default=None, help="the storage location name gives the storage costmap")
     p.add_argument("--storage", action="store_true", help="the storage costmap (same as --location STORAGE)")
     p.add_argument("--raster", action="store_true", help="add the raster of SPEC 4.3")
@@ -300,7 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_query_costmap)
 
     p = sub.add_parser(
-        "demo", help="set a breakfast table one object at a time (every matching group when names are omitted)"
+        "demo",
+        help="set a breakfast table one object at a time (every matching group when names are omitted)",
     )
     p.add_argument("--seed", type=int, default=0)
     _add_source(p)
@@ -324,7 +329,9 @@ def main(argv: Sequence[str] | None = None, out: TextIO | None = None) -> int:
     out = out or sys.stdout
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s"
+    )
     try:
         return int(args.func(args, out))
     except CostmapLearningError as exc:

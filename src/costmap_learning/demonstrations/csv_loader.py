@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from costmap_learning.circular import wrap_angle
 from costmap_learning.config import ColumnNames, LoaderConfig
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
 from costmap_learning.errors import DataFileError, DataRowError
-from costmap_learning.circular import wrap_angle
 
 __all__ = ["DEFAULT_DATA", "load_demonstrations", "parse_demonstrations", "read_data_file"]
 
@@ -120,7 +120,9 @@ def parse_demonstrations(
         header = [h.strip() for h in next(reader, [])]
         records = [(reader.line_num, row) for row in reader]
     except csv.Error as exc:
-        raise DataFileError(f"demonstration file {source} is not valid CSV at line {reader.line_num}: {exc}") from exc
+        raise DataFileError(
+            f"demonstration file {source} is not valid CSV at line {reader.line_num}: {exc}"
+        ) from exc
 
     missing = [c for c in names.required if c not in header]
     if missing:
@@ -215,8 +217,9 @@ def parse_demonstrations(
     )
     per_group: Counter[tuple[GroupKey, str]] = Counter(
         ((k, h, t, c), o)
-        for k, h, t, c, o in zip(demos.kitchen, demos.human, demos.table, demos.context, demos.object_type,
-                                 strict=True)
+        for k, h, t, c, o in zip(
+            demos.kitchen, demos.human, demos.table, demos.context, demos.object_type, strict=True
+        )
     )
     below = tuple(
         (group, otype, count)

@@ -125,7 +125,9 @@ class LoadReport:
             out.append(f"  dropped lines: {shown}{more}")
         if self.yaws_wrapped:
             out.append(f"  wrapped {self.yaws_wrapped} yaw value(s) into (-pi, pi]")
-        out.append("  rows per object type: " + ", ".join(f"{t} {n}" for t, n in sorted(self.rows_per_type.items())))
+        out.append(
+            "  rows per object type: " + ", ".join(f"{t} {n}" for t, n in sorted(self.rows_per_type.items()))
+        )
         for group, object_type, count in self.below_minimum:
             out.append(
                 f"  left out {object_type} in {'/'.join(group)}: {count} row(s) < minimum_sample_size "

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import logging
 import warnings
+
 import numpy as np
 import numpy.typing as npt
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
-from costmap_learning.errors import NotFittedError, QueryError
 from costmap_learning.circular import circular_mean_variance
+from costmap_learning.errors import NotFittedError, QueryError
 from costmap_learning.model.records import CostmapParams
 from costmap_learning.model.selection import select_n_components, silhouette_scores
 
@@ -52,7 +53,9 @@ class CostmapEstimator:
         if points.ndim != 2 or points.shape[1] != 2:
             raise QueryError(f"expected positions of shape (n, 2), got {points.shape}")
         if yaws.shape != (points.shape[0],):
-            raise QueryError(f"expected {points.shape[0]} yaws to match the positions, got shape {yaws.shape}")
+            raise QueryError(
+                f"expected {points.shape[0]} yaws to match the positions, got shape {yaws.shape}"
+            )
         if points.shape[0] == 0 or not (np.isfinite(points).all() and np.isfinite(yaws).all()):
             raise QueryError("expected at least one row and only finite positions and yaws")
 

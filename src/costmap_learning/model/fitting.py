@@ -117,7 +117,9 @@ def fit_model(
     subsets = []
     for key in keys:
         mask = (
-            (demos.kitchen == key[0]) & (demos.human == key[1]) & (demos.table == key[2])
+            (demos.kitchen == key[0])
+            & (demos.human == key[1])
+            & (demos.table == key[2])
             & (demos.context == key[3])
         )
         subsets.append(demos.select(np.asarray(mask)))

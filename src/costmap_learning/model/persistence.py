@@ -5,8 +5,8 @@ The file has two lines of JSON: a header, then the payload::
     {"format": "costmap_learning.model", "schema_version": 1, "package_version": "...", "sha256": "..."}
     {"groups": [...], "fit_config": {...}, ...}
 
-``sha256`` is the hash of the payload line's bytes, so a check needs no re-serialisation. Floats are written with Python's shortest round-trip repr, so loading gives bit-identical parameters. A file
-whose payload does not match its ``sha256``, whose schema version differs, that is truncated, or whose arrays
+``sha256`` is the hash of the payload line's bytes, so a check needs no re-serialisation. Floats are
+written with Python's shortest round-trip repr, so loading gives bit-identical parameters. A file whose payload does not match its ``sha256``, whose schema version differs, that is truncated, or whose arrays
 have the wrong shapes is refused with :class:`~costmap_learning.errors.ModelFileError`.
 """
 
@@ -48,7 +48,7 @@ def _costmap_to_dict(c: CostmapParams) -> dict[str, Any]:
 
 
 def _array(value: Any, shape: tuple[int | None, ...], what: str, dtype: type = np.float64) -> np.ndarray:
-    arr = np.asarray(value, dtype=dtype)
+    arr: np.ndarray = np.asarray(value, dtype=dtype)
     if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):
         raise ModelFileError(f"{what}: expected an array of shape {shape}, got {arr.shape}")
     if dtype is np.float64 and not np.isfinite(arr).all():
@@ -214,7 +214,7 @@ def load_model(path: str | Path) -> PlacementModel:
     head, _, body = text.partition(b"\n")
     try:
         header = json.loads(head)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ModelFileError(f"{path} is not a costmap_learning model file (bad header: {exc})") from exc
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise ModelFileError(f"{path} is not a costmap_learning model file")
@@ -231,7 +231,7 @@ def load_model(path: str | Path) -> PlacementModel:
         )
     try:
         payload = json.loads(body)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ModelFileError(f"model file {path}: payload is not valid JSON: {exc}") from exc
     if not isinstance(payload, dict):
         raise ModelFileError(f"model file {path} has no payload object")

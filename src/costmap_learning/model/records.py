@@ -73,8 +73,14 @@ class CostmapParams:
             and all(
                 np.array_equal(getattr(self, name), getattr(other, name))
                 for name in (
-                    "means", "covariances", "weights", "orientation_means", "orientation_variances",
-                    "points", "yaws", "labels",
+                    "means",
+                    "covariances",
+                    "weights",
+                    "orientation_means",
+                    "orientation_variances",
+                    "points",
+                    "yaws",
+                    "labels",
                 )
             )
         )

@@ -8,9 +8,7 @@ import numpy.typing as npt
 __all__ = ["nearest_components"]
 
 
-def nearest_components(
-    means_a: npt.NDArray[np.float64], means_b: npt.NDArray[np.float64]
-) -> tuple[int, ...]:
+def nearest_components(means_a: npt.NDArray[np.float64], means_b: npt.NDArray[np.float64]) -> tuple[int, ...]:
     """Link each component of A to the component of B whose mean is nearest (Euclidean).
 
     Parameters

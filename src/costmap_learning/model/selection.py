@@ -10,7 +10,7 @@ from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.metrics import silhouette_score
 
-__all__ = ["silhouette_scores", "select_n_components"]
+__all__ = ["select_n_components", "silhouette_scores"]
 
 
 def silhouette_scores(

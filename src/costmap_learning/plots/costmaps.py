@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
 from costmap_learning.config import TableRect
 from costmap_learning.errors import QueryError
@@ -21,7 +22,6 @@ from costmap_learning.plots.drawing import (
     new_figure,
     resolve_item,
     set_limits,
-    type_colour,
 )
 from costmap_learning.query.answer import CostmapAnswer, Step
 from costmap_learning.query.placements import Placements, parse_placed
@@ -63,7 +63,8 @@ def _colour_bar(fig: Figure, ax: Axes, image: Any, label: str, slot: int) -> Non
 
 
 def _draw_points(
-    ax: Axes, params: CostmapParams, returned: set[int], object_type: str, colour: Any = None
+    ax: Axes, params: CostmapParams, returned: set[int], object_type: str, colour: Any = None,
+    labelled: bool = True,
 ) -> tuple[list[float], list[float]]:
     """Training points, coloured by their component; points of components not returned are faded."""
     for j in range(params.n_components):
@@ -75,7 +76,10 @@ def _draw_points(
         ax.scatter(
             params.points[rows, 0], params.points[rows, 1], s=14, color=c, alpha=0.9 if kept else 0.3,
             edgecolors="white", linewidths=0.4, zorder=3,
-            label=f"{object_type} component {j} ({int(rows.sum())} rows){'' if kept else ', not returned'}",
+            label=(
+                f"{object_type} component {j} ({int(rows.sum())} rows){'' if kept else ', not returned'}"
+                if labelled else None
+            ),
         )
     return params.points[:, 0].tolist(), params.points[:, 1].tolist()
 
@@ -147,70 +151,101 @@ def plot_costmap(
     params = item.storage if answer.step is Step.STORAGE else item.destination
     rect = table_rect or TableRect()
 
-    fig = new_figure(5.4, 9.0)
-    ax = fig.add_subplot()
+    on_table = answer.step is not Step.STORAGE
+    placed_xy = [(p.object_type, p.x, p.y) for p in objects]
+    returned = set(answer.indices)
+
+    fig = new_figure(9.0, 7.2)
+    grid = fig.add_gridspec(1, 2, width_ratios=(1.0, 2.3))
+    overview = fig.add_subplot(grid[0])
+    overview.set_gid("overview")
+    ax = fig.add_subplot(grid[1])
+    ax.set_gid("costmap")
+
+    # the overview: where the answer lies among everything learned for the item
+    xs, ys = _draw_points(overview, params, returned, item.object_type, labelled=False)
+    if on_table:
+        draw_table(overview, rect)
+        xs += [rect.x_min, rect.x_max]
+        ys += [rect.y_min, rect.y_max]
+    for c in answer.components:
+        box = Rectangle((c.box.x, c.box.y), c.box.width, c.box.height, fill=False, linestyle="--",
+                        edgecolor=component_colour(c.index), linewidth=1.0, zorder=4)
+        box.set_gid(f"box:{c.index}")
+        overview.add_patch(box)
+        xs += [c.box.x, c.box.x + c.box.width]
+        ys += [c.box.y, c.box.y + c.box.height]
+    if placed_xy:
+        _draw_placed(overview, placed_xy, labelled=False)
+        xs += [p[1] for p in placed_xy]
+        ys += [p[2] for p in placed_xy]
+    set_limits(overview, xs, ys, margin=0.05)
+    overview.set_title("everything learned; dashed: 3σ boxes returned", fontsize=8)
+
+    # the answer, zoomed onto its boxes
     image, extent = _draw_heat(ax, answer, resolution, "YlOrRd", 0.85)
     _colour_bar(fig, ax, image, "costmap value (density / max)", 0)
     xs, ys = [extent[0], extent[1]], [extent[2], extent[3]]
-    if answer.step is not Step.STORAGE:
+    if on_table:
         draw_table(ax, rect)
-        xs += [rect.x_min, rect.x_max]
-        ys += [rect.y_min, rect.y_max]
-    returned = set(answer.indices)
-    px, py = _draw_points(ax, params, returned, item.object_type)
-    xs += px
-    ys += py
+    _draw_points(ax, params, returned, item.object_type)
     for c in answer.components:
         colour = component_colour(c.index)
-        draw_component_ellipses(ax, item.object_type, c.index, c.mean, c.covariance, colour)
+        draw_component_ellipses(ax, item.object_type, c.index, c.mean, c.covariance, colour,
+                                label=f"component {c.index}: 1σ, 2σ, 3σ" if c.index == min(returned) else None)
         ax.annotate(
-            f"{c.index}: w={c.weight:.2f}", c.mean, xytext=(6, 6), textcoords="offset points", fontsize=7,
-            color="black", zorder=6,
+            f"component {c.index}\nw={c.weight:.2f}", c.mean, xytext=(8, 8), textcoords="offset points",
+            fontsize=7, color="black", zorder=8,
         )
+    # arrows scale with the zoomed view, so they read the same for a cup's and a plate's costmap
+    length = 0.07 * max(extent[1] - extent[0], extent[3] - extent[2], 0.1)
     means = np.array([c.mean for c in answer.components])
-    u, v = arrow_components([c.orientation.mean for c in answer.components])
+    u, v = arrow_components([c.orientation.mean for c in answer.components], 1.5 * length)
     mean_yaws = ax.quiver(
-        means[:, 0], means[:, 1], u, v, angles="xy", scale_units="xy", scale=1.0, color="black", width=0.008,
-        zorder=6, label="mean yaw of a returned component",
+        means[:, 0], means[:, 1], u, v, angles="xy", scale_units="xy", scale=1.0, color="black",
+        width=0.006, zorder=7, label="mean yaw of a component",
     )
     mean_yaws.set_gid("orientation")
-    if objects:
-        _draw_placed(ax, [(p.object_type, p.x, p.y) for p in objects])
-        xs += [p.x for p in objects]
-        ys += [p.y for p in objects]
+    if placed_xy:
+        _draw_placed(ax, placed_xy)
+        xs += [p[1] for p in placed_xy]
+        ys += [p[2] for p in placed_xy]
     if n_samples:
         poses = answer.sample(n_samples, seed)
-        u, v = arrow_components(poses[:, 2])
+        u, v = arrow_components(poses[:, 2], length)
         quiver = ax.quiver(
             poses[:, 0], poses[:, 1], u, v, angles="xy", scale_units="xy", scale=1.0, color="#1b3a8a",
-            width=0.003, alpha=0.7, zorder=5, label=f"{n_samples} sampled poses (seed {seed})",
+            width=0.003, alpha=0.7, zorder=6, label=f"{n_samples} sampled poses (seed {seed})",
         )
         quiver.set_gid("samples")
         xs += poses[:, 0].tolist()
         ys += poses[:, 1].tolist()
-    set_limits(ax, xs, ys)
-    kind = "storage" if answer.step is Step.STORAGE else "destination"
+    set_limits(ax, xs, ys, margin=0.05)
+    ax.set_title("the answer", fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.1), fontsize=7, ncols=2, frameon=False)
+
+    kind = "destination" if on_table else "storage"
     title = (
-        f"{answer.object_type} {kind} costmap, step: {answer.step.value}\n{_STEP_TEXT[answer.step]}\n"
+        f"{answer.object_type} {kind} costmap, step: {answer.step.value}: {_STEP_TEXT[answer.step]}\n"
         f"{group_title(key)}"
     )
     if answer.relations:
-        title += "\nrelations: " + ", ".join(
-            f"{r.base_type}[{r.base_component}]→[{r.target_component}]" for r in answer.relations
+        title += "\nrelations followed: " + ", ".join(
+            f"{r.base_type}[{r.base_component}] → {r.target_type}[{r.target_component}]" for r in answer.relations
         )
     if answer.ignored:
-        title += "\nignored: " + ", ".join(i.object_type for i in answer.ignored)
-    ax.set_title(title, fontsize=8)
-    ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.08), fontsize=6, ncols=2, frameon=False)
+        title += "\nignored (unknown type): " + ", ".join(i.object_type for i in answer.ignored)
+    fig.suptitle(title, fontsize=9)
     return fig
 
 
-def _draw_placed(ax: Axes, placed: Sequence[tuple[str, float, float]]) -> None:
+def _draw_placed(ax: Axes, placed: Sequence[tuple[str, float, float]], labelled: bool = True) -> None:
+    """The placed objects as black crosses, each labelled with its type."""
     xs = [p[1] for p in placed]
     ys = [p[2] for p in placed]
     markers = ax.scatter(
-        xs, ys, marker="X", s=90, color="#222222", edgecolors="white", linewidths=1.0, zorder=7,
-        label="placed objects",
+        xs, ys, marker="X", s=90 if labelled else 40, color="#222222", edgecolors="white", linewidths=1.0,
+        zorder=9, label="placed objects",
     )
     markers.set_gid("placed")
     for otype, x, y in placed:
@@ -261,9 +296,9 @@ def plot_overlay(
     ax = fig.add_subplot()
     draw_table(ax, rect)
     xs, ys = [rect.x_min, rect.x_max], [rect.y_min, rect.y_max]
-    cmaps = ("Blues", "Oranges")
+    cmaps = (("Blues", "#1f5fa8"), ("Oranges", "#d9620b"))
     steps = []
-    for n, (name, item, cmap) in enumerate(zip((type_a, type_b), items, cmaps, strict=True)):
+    for n, (name, item, (cmap, colour)) in enumerate(zip((type_a, type_b), items, cmaps, strict=True)):
         answer = placements.costmap(
             name, placed=objects, kitchen=kitchen, human=human, table=table, context=context
         )
@@ -272,10 +307,11 @@ def plot_overlay(
         _colour_bar(fig, ax, image, f"{item.object_type} costmap value", n)
         xs += [extent[0], extent[1]]
         ys += [extent[2], extent[3]]
-        colour = type_colour(2 * n)
-        px, py = _draw_points(ax, item.destination, set(answer.indices), item.object_type, colour)
-        xs += px
-        ys += py
+        d = item.destination
+        ax.scatter(d.points[:, 0], d.points[:, 1], s=12, color=colour, alpha=0.8, edgecolors="white",
+                   linewidths=0.4, zorder=3, label=f"{item.object_type} training points ({item.n_samples})")
+        xs += d.points[:, 0].tolist()
+        ys += d.points[:, 1].tolist()
         for c in answer.components:
             draw_component_ellipses(
                 ax, item.object_type, c.index, c.mean, c.covariance, colour,

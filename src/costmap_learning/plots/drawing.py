@@ -185,7 +185,9 @@ def set_limits(ax: Axes, xs: Sequence[float], ys: Sequence[float], margin: float
     ax.set_ylabel("y (m, map frame)")
 
 
-def arrow_components(yaws: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """The (u, v) of arrows of length :data:`ARROW_LENGTH` pointing along ``yaws`` (shape (n,) each)."""
+def arrow_components(
+    yaws: npt.ArrayLike, length: float = ARROW_LENGTH
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The (u, v) of arrows of ``length`` metres pointing along ``yaws`` (shape (n,) each)."""
     yaw = np.asarray(yaws, dtype=np.float64)
-    return ARROW_LENGTH * np.cos(yaw), ARROW_LENGTH * np.sin(yaw)
+    return length * np.cos(yaw), length * np.sin(yaw)

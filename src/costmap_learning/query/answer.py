@@ -22,8 +22,8 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from costmap_learning.errors import QueryError
 from costmap_learning.circular import wrap_angles
+from costmap_learning.errors import QueryError
 
 __all__ = [
     "Box",
@@ -64,7 +64,8 @@ class Orientation(NamedTuple):
     variance: float
 
 
-class Component(NamedTuple):
+@dataclass(frozen=True, slots=True)
+class Component:
     """One returned mixture component.
 
     Attributes

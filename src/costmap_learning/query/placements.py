@@ -41,7 +41,7 @@ from costmap_learning.query.answer import (
 )
 from costmap_learning.query.vocabulary import Vocabulary
 
-__all__ = ["URDF_LINKS", "Placements", "PlacedObject"]
+__all__ = ["URDF_LINKS", "PlacedObject", "Placements"]
 
 URDF_LINKS: Mapping[str, str] = {
     "SinkDrawerLeftTop": "sink_area_left_upper_drawer_main",
@@ -224,8 +224,13 @@ def parse_placed(placed: Iterable[Any] | None) -> tuple[PlacedObject, ...]:
         otype = _text(entry[0], f"placed[{i}] type")
         if not otype:
             raise QueryError(f"placed[{i}] has an empty type; expected an object type such as BOWL")
-        out.append(PlacedObject(otype, _finite(entry[1], f"placed[{i}] ({otype}) x"),
-                                _finite(entry[2], f"placed[{i}] ({otype}) y")))
+        out.append(
+            PlacedObject(
+                otype,
+                _finite(entry[1], f"placed[{i}] ({otype}) x"),
+                _finite(entry[2], f"placed[{i}] ({otype}) y"),
+            )
+        )
     return tuple(out)
 
 
@@ -252,7 +257,9 @@ class Placements:
 
     # -- resolution -------------------------------------------------------------------------------------
 
-    def resolve_group(self, *, kitchen: str = "", human: str = "", table: str = "", context: str = "") -> GroupKey:
+    def resolve_group(
+        self, *, kitchen: str = "", human: str = "", table: str = "", context: str = ""
+    ) -> GroupKey:
         """The group a request means, with SPEC 4.2's one-member defaults.
 
         Raises
@@ -261,14 +268,19 @@ class Placements:
             When a level has several members and the name matches none of them.
         """
         asked = (
-            _text(kitchen, "kitchen"), _text(human, "human"), _text(table, "table"), _text(context, "context")
+            _text(kitchen, "kitchen"),
+            _text(human, "human"),
+            _text(table, "table"),
+            _text(context, "context"),
         )
         hit = self._resolved.get(asked)
         if hit is not None:
             return hit
         keys = list(self._groups)
         chosen: list[str] = []
-        for level, (name, label) in enumerate(zip(asked, ("kitchen", "human", "table", "context"), strict=True)):
+        for level, (name, label) in enumerate(
+            zip(asked, ("kitchen", "human", "table", "context"), strict=True)
+        ):
             value = _level(name, (k[level] for k in keys), label)
             chosen.append(value)
             keys = [k for k in keys if k[level] == value]
@@ -285,10 +297,13 @@ class Placements:
         When nothing matches, the names are resolved as a query would (one-member defaults), which raises
         :class:`UnknownNameError` for an unknown name at a level with several members.
         """
-        asked = [_text(v, n) for v, n in ((kitchen, "kitchen"), (human, "human"), (table, "table"),
-                                         (context, "context"))]
+        asked = [
+            _text(v, n)
+            for v, n in ((kitchen, "kitchen"), (human, "human"), (table, "table"), (context, "context"))
+        ]
         keys = [
-            k for k in self._groups
+            k
+            for k in self._groups
             if all(not name or name.casefold() == k[i].casefold() for i, name in enumerate(asked))
         ]
         return keys or [self.resolve_group(kitchen=kitchen, human=human, table=table, context=context)]
@@ -361,8 +376,9 @@ class Placements:
         objects = parse_placed(placed)
         loc = _text(location, "location")
         if loc and loc.casefold() in target.storage_names:
-            return self._answer(o, key, Step.STORAGE, target.storage, range(len(target.storage)),
-                                equal_weights, (), ())
+            return self._answer(
+                o, key, Step.STORAGE, target.storage, range(len(target.storage)), equal_weights, (), ()
+            )
 
         ignored: list[IgnoredObject] = []
         own: set[int] = set()
@@ -389,16 +405,18 @@ class Placements:
                 followed = tuple(Relation(t, i, o, links[i]) for i in sorted(set(base[t])))
                 free = sorted({r.target_component for r in followed} - own)
                 if free:
-                    return self._answer(o, key, Step.RELATIONAL, target.destination, free, equal_weights,
-                                        followed, ignored)
+                    return self._answer(
+                        o, key, Step.RELATIONAL, target.destination, free, equal_weights, followed, ignored
+                    )
         free = [j for j in range(n) if j not in own]
         if not free:
             raise NoFreePlacementError(
                 f"no free placement left for {o} in {'/'.join(key)}: all {n} of its components are occupied "
                 "by placed objects of that type"
             )
-        return self._answer(o, key, Step.FALLBACK if base else Step.CUT, target.destination, free,
-                            equal_weights, (), ignored)
+        return self._answer(
+            o, key, Step.FALLBACK if base else Step.CUT, target.destination, free, equal_weights, (), ignored
+        )
 
     @staticmethod
     def _answer(
@@ -421,7 +439,10 @@ class Placements:
             object_type=object_type,
             group=key,
             step=step,
-            components=tuple(c._replace(weight=w) for c, w in zip(picked, weights, strict=True)),
+            components=tuple(
+                Component(c.index, c.mean, c.covariance, w, c.box, c.orientation)
+                for c, w in zip(picked, weights, strict=True)
+            ),
             relations=relations,
             ignored=tuple(ignored),
         )

@@ -101,7 +101,11 @@ def set_table(
         for _ in range(repeats):
             try:
                 answer = placements.costmap(
-                    otype, kitchen=key[0], human=key[1], table=key[2], context=key[3],
+                    otype,
+                    kitchen=key[0],
+                    human=key[1],
+                    table=key[2],
+                    context=key[3],
                     placed=[(s.object_type, s.x, s.y) for s in steps],
                 )
             except NoFreePlacementError as exc:

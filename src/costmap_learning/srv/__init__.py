@@ -29,6 +29,18 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # generated when this module is imported; to a type checker they are Any
+    GetCostmap: Any
+    GetCostmapRequest: Any
+    GetCostmapResponse: Any
+    GetSymbolicLocation: Any
+    GetSymbolicLocationRequest: Any
+    GetSymbolicLocationResponse: Any
+    GetCostmapGrid: Any
+    GetCostmapGridRequest: Any
+    GetCostmapGridResponse: Any
 
 _PACKAGE = "costmap_learning"
 _SRV_DIR = Path(__file__).resolve().parent

@@ -3,7 +3,8 @@
 Three nodes run as separate processes, the way a user starts them:
 
 - ``/get_costmap`` ...: ``python -m costmap_learning.adapters.ros.node`` on the real data;
-- ``/multi/...``: the same on the bundled data, which has two humans and two contexts;
+- ``/multi/...``: ``costmap-learning ros --equal-weights`` on the bundled data, which has two humans and
+  two contexts;
 - ``/launched/...``: ``roslaunch costmap_learning costmap_learning.launch`` with the repository on
   ROS_PACKAGE_PATH, which runs ``nodes/costmap_learning_node`` with its shebang.
 
@@ -127,7 +128,12 @@ def nodes(
     )
     started = {
         "real": _start([*python, f"_data:={REAL_DATA}"], roscore, "", logs / "real.log"),
-        "multi": _start([*python, "__ns:=/multi"], roscore, "/multi", logs / "multi.log"),
+        "multi": _start(
+            [sys.executable, "-m", "costmap_learning.adapters.cli", "ros", "__ns:=/multi", "--equal-weights"],
+            roscore,
+            "/multi",
+            logs / "multi.log",
+        ),
         "launched": _start(
             [
                 "roslaunch",
@@ -485,9 +491,18 @@ def test_eight_threads_times_two_hundred_calls(
     assert nodes["real"].process.poll() is None
 
 
+def test_the_cli_node_answers_with_equal_weights(nodes: dict[str, Node], multi_api: Placements) -> None:
+    proxy = rospy.ServiceProxy(nodes["multi"].service("get_costmap"), GetCostmap)
+    response = proxy(costmap_request("CUP", context="BRUNCH", name="BOB"))
+    answer = multi_api.costmap("CUP", context="BRUNCH", human="BOB", equal_weights=True)
+    assert received_costmap(response) == expected_costmap(answer)
+    assert len(set(response.weights)) == 1
+
+
 def test_parameters_and_ready_are_logged(nodes: dict[str, Node]) -> None:
     log = nodes["real"].log_text()
     assert f"data={REAL_DATA}" in log
     assert re.search(r"ready: (fitted|loaded) .* in \d+\.\d\d s", log), log
     launched = nodes["launched"].log_text()
     assert "/launched/get_costmap" in launched
+    assert "equal_weights=True" in nodes["multi"].log_text()

@@ -498,7 +498,7 @@ class AnswerPublisher:
         return MarkerArray(markers=markers)
 
 
-class _Resend(rospy.SubscribeListener):
+class _Resend(rospy.SubscribeListener):  # type: ignore[misc]
     def __init__(self, publisher: AnswerPublisher) -> None:
         self.publisher = publisher
 
