@@ -49,9 +49,7 @@ def main() -> None:
             start = time.perf_counter()
             big_model, _ = fit_from_file(big, Config(fit=FitConfig(n_jobs=n_jobs)))
             seconds = time.perf_counter() - start
-            print(
-                f"fit {len(big_model.groups)} groups ({len(generated.rows)} rows), n_jobs={n_jobs}: {seconds:.2f} s"
-            )
+            print(f"fit {len(big_model.groups)} groups ({len(generated.rows)} rows), n_jobs={n_jobs}: {seconds:.2f} s")
 
         for name, m in (("real-data", model), ("100-group", big_model)):
             path = save_model(m, Path(tmp) / f"{name}.model.json")

@@ -12,7 +12,7 @@ Starts its own roscore on a free port of 127.0.0.1, then:
 
 Run::
 
-    PYTHONPATH=src .venv/bin/python benchmarks/ros_roundtrip.py [--data CSV] [--calls 2000]
+    PYTHONPATH=src .venv/bin/python benchmarks/ros_roundtrip.py [--data CSV] [--calls 2000] [--node-arg ARG]
 
 ``--data`` defaults to ../shared/data/vr_table_setting_thomas.csv when present, else the bundled data.
 """
@@ -85,9 +85,7 @@ def spawn(command: list[str], env: dict[str, str], log: Path) -> subprocess.Pope
         )
 
 
-def wait_services(
-    names: list[str], process: subprocess.Popen[bytes], log: Path, timeout: float = 120.0
-) -> None:
+def wait_services(names: list[str], process: subprocess.Popen[bytes], log: Path, timeout: float = 120.0) -> None:
     import rospy
 
     deadline = time.monotonic() + timeout
@@ -109,14 +107,19 @@ def percentiles(samples: list[float]) -> tuple[float, float]:
     return statistics.median(ordered), ordered[min(len(ordered) - 1, round(0.99 * (len(ordered) - 1)))]
 
 
-def time_calls(proxy: object, request: object, calls: int, warmup: int = 200) -> list[float]:
-    for _ in range(warmup):
-        proxy(request)  # type: ignore[operator]
-    out = []
-    for _ in range(calls):
-        start = time.perf_counter()
-        proxy(request)  # type: ignore[operator]
-        out.append(time.perf_counter() - start)
+def time_interleaved(cases: list[tuple[str, object, object]], calls: int, rounds: int = 20) -> list[list[float]]:
+    """Round trips of every case, measured in interleaved rounds so that load changes hit all alike."""
+    for _, proxy, request in cases:
+        for _ in range(200):
+            proxy(request)  # type: ignore[operator]
+    out: list[list[float]] = [[] for _ in cases]
+    per_round = max(1, calls // rounds)
+    for _ in range(rounds):
+        for samples, (_, proxy, request) in zip(out, cases, strict=True):
+            for _ in range(per_round):
+                start = time.perf_counter()
+                proxy(request)  # type: ignore[operator]
+                samples.append(time.perf_counter() - start)
     return out
 
 
@@ -124,6 +127,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, default=REAL_DATA if REAL_DATA.is_file() else None)
     parser.add_argument("--calls", type=int, default=2000)
+    parser.add_argument(
+        "--node-arg", action="append", default=[], help="extra node argument, e.g. _publish_grid:=false"
+    )
     args = parser.parse_args()
     if shutil.which("roscore") is None:
         sys.exit("roscore not found; install Debian's ros-core")
@@ -165,6 +171,7 @@ def main() -> None:
         node_cmd = [sys.executable, "-m", "costmap_learning.adapters.ros.node"]
         if args.data:
             node_cmd.append(f"_data:={args.data}")
+        node_cmd += args.node_arg
         services = ["/get_costmap", "/get_symbolic_location", "/get_costmap_grid"]
         print(f"data: {data}")
         print(f"{'start to ready':<36}{'spawn to services':>20}{'node log':>12}")
@@ -208,11 +215,15 @@ def main() -> None:
             ("get_costmap, nothing placed", costmap, GetCostmapRequest(object_type="SPOON")),
             ("get_costmap, 4 placed objects", costmap, four),
         ]
-        print(f"\nround trip, persistent ServiceProxy, {args.calls} calls after 200 warm-up")
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        print(
+            f"\nround trip, persistent ServiceProxy, {args.calls} calls per case after 200 warm-up, "
+            f"interleaved in 20 rounds; {os.cpu_count()} CPUs, load average {load:.2f}"
+        )
         print(f"{'':<36}{'p50 ms':>10}{'p99 ms':>10}{'p50/floor':>11}{'p99/floor':>11}")
         floor = None
-        for label, proxy, request in cases:
-            p50, p99 = percentiles(time_calls(proxy, request, args.calls))
+        for (label, _, _), samples in zip(cases, time_interleaved(cases, args.calls), strict=True):
+            p50, p99 = percentiles(samples)
             if floor is None:
                 floor = (p50, p99)
             ratios = f"{p50 / floor[0]:>10.1f}x{p99 / floor[1]:>10.1f}x"

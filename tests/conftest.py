@@ -26,9 +26,7 @@ def rng() -> np.random.Generator:
 def real_data() -> Path:
     """The real demonstrations in ../shared/data; tests that need them skip when they are absent."""
     if not REAL_DATA.is_file():
-        pytest.skip(
-            f"real demonstration data not found at {REAL_DATA} (../shared/data beside the repository)"
-        )
+        pytest.skip(f"real demonstration data not found at {REAL_DATA} (../shared/data beside the repository)")
     return REAL_DATA
 
 

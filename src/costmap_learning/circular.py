@@ -46,9 +46,7 @@ def circular_difference(a: npt.ArrayLike, b: npt.ArrayLike) -> npt.NDArray[np.fl
     return wrap_angles(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64))
 
 
-def circular_mean_variance(
-    angles: npt.ArrayLike, weights: npt.ArrayLike | None = None
-) -> tuple[float, float]:
+def circular_mean_variance(angles: npt.ArrayLike, weights: npt.ArrayLike | None = None) -> tuple[float, float]:
     """Circular mean and wrapped-normal variance of angles.
 
     Parameters
@@ -80,9 +78,7 @@ def circular_mean_variance(
     return wrap_angle(math.atan2(s, c)), max(variance, MIN_VARIANCE)
 
 
-def wrapped_normal_pdf(
-    angles: npt.ArrayLike, mean: float, variance: float, terms: int = 4
-) -> npt.NDArray[np.float64]:
+def wrapped_normal_pdf(angles: npt.ArrayLike, mean: float, variance: float, terms: int = 4) -> npt.NDArray[np.float64]:
     """Density of a wrapped normal on (-pi, pi].
 
     Parameters

@@ -71,9 +71,7 @@ class ColumnNames:
     @property
     def required(self) -> tuple[str, ...]:
         """The columns a file must have; ``arm`` and ``episode`` are optional."""
-        return tuple(
-            getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("arm", "episode")
-        )
+        return tuple(getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("arm", "episode"))
 
     @property
     def numeric(self) -> tuple[str, ...]:
@@ -155,10 +153,7 @@ class TableRect:
 
     def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
         """Whether (x, y) lies on the rectangle grown by ``margin`` metres."""
-        return (
-            self.x_min - margin <= x <= self.x_max + margin
-            and self.y_min - margin <= y <= self.y_max + margin
-        )
+        return self.x_min - margin <= x <= self.x_max + margin and self.y_min - margin <= y <= self.y_max + margin
 
 
 @dataclass(frozen=True)
@@ -206,8 +201,7 @@ def load_config(path: str | Path | None) -> Config:
     unknown = sorted(set(data) - {"columns", "loader", "fit", "table", "vocabulary"})
     if unknown:
         raise ConfigError(
-            f"config file {path}: unknown section(s) {unknown}; "
-            "known are columns, loader, fit, table, vocabulary"
+            f"config file {path}: unknown section(s) {unknown}; known are columns, loader, fit, table, vocabulary"
         )
     loader_table = dict(data.get("loader", {}))
     columns = _build(ColumnNames, data.get("columns", {}), f"{path} [columns]")

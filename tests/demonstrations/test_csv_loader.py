@@ -324,9 +324,7 @@ RENAMED_COLUMNS = ColumnNames(
 
 def renamed_csv(tmp_path: Path) -> Path:
     header = tuple(RENAMED.get(h, h) for h in HEADER)
-    rows = [
-        {RENAMED.get(k, k): v for k, v in make_row(**{"to-x": f"-0.{70 + i}"}).items()} for i in range(3)
-    ]
+    rows = [{RENAMED.get(k, k): v for k, v in make_row(**{"to-x": f"-0.{70 + i}"}).items()} for i in range(3)]
     return write_csv(tmp_path, rows, header)
 
 
@@ -348,9 +346,20 @@ def test_custom_columns_toml(tmp_path: Path) -> None:
     config_path = tmp_path / "columns.toml"
     config_path.write_text(
         "[columns]\n"
-        + "".join(f'{field} = "{getattr(RENAMED_COLUMNS, field)}"\n' for field in (
-            "kitchen", "human", "object_type", "from_x", "from_y", "from_yaw", "to_x", "to_y", "to_yaw"
-        ))
+        + "".join(
+            f'{field} = "{getattr(RENAMED_COLUMNS, field)}"\n'
+            for field in (
+                "kitchen",
+                "human",
+                "object_type",
+                "from_x",
+                "from_y",
+                "from_yaw",
+                "to_x",
+                "to_y",
+                "to_yaw",
+            )
+        )
         + '[loader]\nmissing_marker = "?"\n',
         encoding="utf-8",
     )

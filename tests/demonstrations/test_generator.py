@@ -104,9 +104,7 @@ def test_each_type_has_one_storage_location_per_kitchen() -> None:
     assert all("_" in name for names in locations.values() for name in names)
 
 
-def test_default_config_shape(
-    default_demos: GeneratedDemonstrations, default_rows: list[dict[str, str]]
-) -> None:
+def test_default_config_shape(default_demos: GeneratedDemonstrations, default_rows: list[dict[str, str]]) -> None:
     config = default_demos.config
     assert len(config.humans) >= 2
     assert len(config.contexts) >= 2
@@ -115,13 +113,10 @@ def test_default_config_shape(
     assert {row["arm"] for row in default_rows} == {"LEFT", "RIGHT"}
 
 
-def test_rows_per_type_and_group(
-    default_demos: GeneratedDemonstrations, default_rows: list[dict[str, str]]
-) -> None:
+def test_rows_per_type_and_group(default_demos: GeneratedDemonstrations, default_rows: list[dict[str, str]]) -> None:
     config = default_demos.config
     counts = Counter(
-        (r["kitchen_name"], r["human_name"], r["table_name"], r["context"], r["object-type"])
-        for r in default_rows
+        (r["kitchen_name"], r["human_name"], r["table_name"], r["context"], r["object-type"]) for r in default_rows
     )
     for key, seats in default_demos.seats.items():
         for object_type in SETTING_TYPES:
@@ -170,9 +165,7 @@ def test_spoon_yaws_follow_the_seat_side(default_demos: GeneratedDemonstrations)
             assert abs(row.to_y - (table.y_min + 0.1)) < 0.15
         checked[seat.side] += 1
     assert set(checked) == {"near", "far", "bottom"}
-    far_yaws = [
-        row.to_yaw for row in default_demos.rows if row.object_type == "SpoonSoup" and row.to_yaw > 2.5
-    ]
+    far_yaws = [row.to_yaw for row in default_demos.rows if row.object_type == "SpoonSoup" and row.to_yaw > 2.5]
     assert far_yaws and any(row.to_yaw < -2.5 for row in default_demos.rows if row.object_type == "SpoonSoup")
 
 

@@ -98,12 +98,8 @@ def test_same_random_state_same_model(real_data: Path, real_model: PlacementMode
 
 def test_parallel_fit_equals_serial(bundled_model: PlacementModel) -> None:
     demos, _ = load_demonstrations(None)
-    serial = fit_model(
-        demos, FitConfig(n_jobs=1), data_sha256=bundled_model.data_sha256, source=bundled_model.source
-    )
-    parallel = fit_model(
-        demos, FitConfig(n_jobs=2), data_sha256=bundled_model.data_sha256, source=bundled_model.source
-    )
+    serial = fit_model(demos, FitConfig(n_jobs=1), data_sha256=bundled_model.data_sha256, source=bundled_model.source)
+    parallel = fit_model(demos, FitConfig(n_jobs=2), data_sha256=bundled_model.data_sha256, source=bundled_model.source)
     assert serial.groups.keys() == parallel.groups.keys()
     assert all(serial.groups[k].same_as(parallel.groups[k]) for k in serial.groups)
 
@@ -153,6 +149,4 @@ def test_circular_statistics() -> None:
     assert var < 0.01
     assert circular_mean_variance([1.0])[1] > 0
     assert wrap_angle(-math.pi) == math.pi
-    assert Counter(round(wrap_angle(a), 9) for a in (math.pi, 3 * math.pi, -math.pi)) == {
-        round(math.pi, 9): 3
-    }
+    assert Counter(round(wrap_angle(a), 9) for a in (math.pi, 3 * math.pi, -math.pi)) == {round(math.pi, 9): 3}

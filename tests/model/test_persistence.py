@@ -27,7 +27,7 @@ def read_document(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 def write_document(path: Path, header: dict[str, Any], payload: Any, *, rehash: bool = True) -> None:
-    """Write a model file; when ``rehash``, its checksum is the sha256 of the payload line, as save_model does."""
+    """Write a model file; with ``rehash`` its checksum is the payload line's sha256, as save_model does."""
     body = json.dumps(payload, separators=(",", ":")).encode()
     if rehash:
         header = {**header, "sha256": hashlib.sha256(body).hexdigest()}
@@ -108,7 +108,7 @@ def test_round_trip_same_answers(model: PlacementModel, tmp_path: Path) -> None:
 def test_save_load_save_gives_the_same_payload(model: PlacementModel, tmp_path: Path) -> None:
     first = save_model(model, tmp_path / "a.json")
     second = save_model(load_model(first), tmp_path / "b.json")
-    (head_a, payload_a), (head_b, payload_b) = read_document(first), read_document(second)
+    payload_a, payload_b = read_document(first)[1], read_document(second)[1]
     assert payload_a.pop("source") == str(model.source)
     payload_b.pop("source")
     assert payload_a == payload_b
@@ -403,8 +403,8 @@ def _paths(node: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
 def small_payload() -> dict[str, Any]:
     """A saved model's payload with one group of two items, so damage is cheap to check."""
     from costmap_learning.config import FitConfig
-    from costmap_learning.model.fitting import fit_model
     from costmap_learning.demonstrations import load_demonstrations
+    from costmap_learning.model.fitting import fit_model
 
     demos, _ = load_demonstrations(None)
     mask = (demos.human == demos.human[0]) & (demos.context == demos.context[0])
@@ -413,8 +413,12 @@ def small_payload() -> dict[str, Any]:
     return json.loads(json.dumps(model_to_dict(model)))
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
-          database=None)
+@settings(
+    max_examples=150,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+    database=None,
+)
 @given(data=st.data())
 def test_arbitrary_damage_gives_only_model_file_error(
     small_payload: dict[str, Any], tmp_path: Path, data: st.DataObject

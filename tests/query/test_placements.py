@@ -30,9 +30,7 @@ def _group(model: PlacementModel):  # type: ignore[no-untyped-def]
     return next(iter(model.groups.values()))
 
 
-def test_nothing_placed_returns_every_component(
-    real_placements: Placements, real_model: PlacementModel
-) -> None:
+def test_nothing_placed_returns_every_component(real_placements: Placements, real_model: PlacementModel) -> None:
     for otype, item in _group(real_model).items.items():
         answer = real_placements.costmap(otype)
         assert answer.step is Step.ALL
@@ -40,9 +38,7 @@ def test_nothing_placed_returns_every_component(
         assert math.isclose(sum(c.weight for c in answer.components), 1.0)
 
 
-def test_cut_drops_exactly_the_occupied_component(
-    real_placements: Placements, real_model: PlacementModel
-) -> None:
+def test_cut_drops_exactly_the_occupied_component(real_placements: Placements, real_model: PlacementModel) -> None:
     spoon = _group(real_model).items["SpoonSoup"].destination
     for j in range(spoon.n_components):
         x, y = spoon.means[j]
@@ -72,10 +68,7 @@ def test_second_bowl_without_spoon(real_placements: Placements, real_model: Plac
     spoon = group.items["SpoonSoup"].destination
     links = group.relations[("BowlLarge", "SpoonSoup")]
     pairs = [
-        (a, b)
-        for a in range(bowl.n_components)
-        for b in range(bowl.n_components)
-        if a != b and links[a] != links[b]
+        (a, b) for a in range(bowl.n_components) for b in range(bowl.n_components) if a != b and links[a] != links[b]
     ]
     assert pairs
     for first, second in pairs:
@@ -89,17 +82,12 @@ def test_second_bowl_without_spoon(real_placements: Placements, real_model: Plac
         assert answer.indices == (links[second],)
 
 
-def test_two_bowls_without_spoons_give_two_components(
-    real_placements: Placements, real_model: PlacementModel
-) -> None:
+def test_two_bowls_without_spoons_give_two_components(real_placements: Placements, real_model: PlacementModel) -> None:
     group = _group(real_model)
     bowl = group.items["BowlLarge"].destination
     links = group.relations[("BowlLarge", "SpoonSoup")]
     a, b = next(
-        (a, b)
-        for a in range(bowl.n_components)
-        for b in range(a + 1, bowl.n_components)
-        if links[a] != links[b]
+        (a, b) for a in range(bowl.n_components) for b in range(a + 1, bowl.n_components) if links[a] != links[b]
     )
     answer = real_placements.costmap("SPOON", placed=[("BOWL", *bowl.means[a]), ("BOWL", *bowl.means[b])])
     assert answer.indices == tuple(sorted({links[a], links[b]}))
@@ -117,9 +105,7 @@ def test_no_component_twice(real_placements: Placements, real_model: PlacementMo
         assert len(set(answer.indices)) == len(answer.indices)
 
 
-def test_every_spoon_occupied_is_no_free_placement(
-    real_placements: Placements, real_model: PlacementModel
-) -> None:
+def test_every_spoon_occupied_is_no_free_placement(real_placements: Placements, real_model: PlacementModel) -> None:
     spoon = _group(real_model).items["SpoonSoup"].destination
     placed = [("SPOON", *m) for m in spoon.means]
     with pytest.raises(NoFreePlacementError, match="no free placement left for SpoonSoup"):
@@ -129,16 +115,12 @@ def test_every_spoon_occupied_is_no_free_placement(
         real_placements.costmap("SPOON", placed=[*placed, ("BOWL", *bowl.means[0])])
 
 
-def test_fallback_when_related_components_are_taken(
-    real_placements: Placements, real_model: PlacementModel
-) -> None:
+def test_fallback_when_related_components_are_taken(real_placements: Placements, real_model: PlacementModel) -> None:
     group = _group(real_model)
     bowl = group.items["BowlLarge"].destination
     spoon = group.items["SpoonSoup"].destination
     related = group.relations[("BowlLarge", "SpoonSoup")][0]
-    answer = real_placements.costmap(
-        "SPOON", placed=[("BOWL", *bowl.means[0]), ("SPOON", *spoon.means[related])]
-    )
+    answer = real_placements.costmap("SPOON", placed=[("BOWL", *bowl.means[0]), ("SPOON", *spoon.means[related])])
     assert answer.step is Step.FALLBACK
     assert answer.indices == tuple(j for j in range(spoon.n_components) if j != related)
 
@@ -332,9 +314,7 @@ def test_arbitrary_queries_give_only_package_errors(
     storage=st.booleans(),
     kitchen=st.one_of(_names, st.none()),
 )
-def test_arbitrary_location_queries(
-    real_placements: Placements, otype: object, storage: bool, kitchen: object
-) -> None:
+def test_arbitrary_location_queries(real_placements: Placements, otype: object, storage: bool, kitchen: object) -> None:
     try:
         result = real_placements.symbolic_location(otype, storage=storage, kitchen=kitchen)  # type: ignore[arg-type]
     except CostmapLearningError:

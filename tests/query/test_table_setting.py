@@ -23,9 +23,7 @@ def test_demo_completes_every_seat_of_the_bundled_data(bundled_placements: Place
         for seat in seats:
             for otype in SETTING_TYPES:
                 x, y, yaw = expected_setting(seat, otype)
-                near = [
-                    s for s in setting.steps if s.object_type == otype and math.hypot(s.x - x, s.y - y) < 0.15
-                ]
+                near = [s for s in setting.steps if s.object_type == otype and math.hypot(s.x - x, s.y - y) < 0.15]
                 assert len(near) == 1, (key, seat, otype)
                 assert abs(float(circular_difference(near[0].yaw, yaw))) < 0.6
         assert {s.object_type for s in setting.steps} >= {"JaNougatBits", "BaerenMarkeFrischeAlpenmilch38"}

@@ -184,9 +184,7 @@ def cmd_demo(args: argparse.Namespace, out: TextIO) -> int:
 
     placements = _placements(args)
     for key in placements.matching_groups(**_group_args(args)):
-        setting = set_table(
-            placements, kitchen=key[0], human=key[1], table=key[2], context=key[3], seed=args.seed
-        )
+        setting = set_table(placements, kitchen=key[0], human=key[1], table=key[2], context=key[3], seed=args.seed)
         _print_setting(setting, out)
     return 0
 
@@ -204,9 +202,7 @@ def _print_setting(setting: Any, out: TextIO) -> None:
             print(f"     stopped {otype}: {why}", file=out)
     print("finished table:", file=out)
     for s in sorted(setting.steps, key=lambda s: (s.object_type, s.y, s.x)):
-        print(
-            f"  {s.object_type:<32} x={s.x:+.3f} y={s.y:+.3f} yaw={math.degrees(s.yaw):+7.1f} deg", file=out
-        )
+        print(f"  {s.object_type:<32} x={s.x:+.3f} y={s.y:+.3f} yaw={math.degrees(s.yaw):+7.1f} deg", file=out)
     print(file=out)
 
 
@@ -289,9 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = qsub.add_parser("costmap", help="a costmap given the objects already placed")
     p.add_argument("object_type")
-    p.add_argument(
-        "--placed", action="append", default=[], metavar="TYPE:x,y", help="an object already placed"
-    )
+    p.add_argument("--placed", action="append", default=[], metavar="TYPE:x,y", help="an object already placed")
     p.add_argument("--location", default=None, help="the storage location name gives the storage costmap")
     p.add_argument("--storage", action="store_true", help="the storage costmap (same as --location STORAGE)")
     p.add_argument("--raster", action="store_true", help="add the raster of SPEC 4.3")
@@ -321,6 +315,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("ros", help="start the ROS 1 node (arguments go to rospy, e.g. _data:=file.csv)")
     p.add_argument("ros_args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_ros)
+
+    from costmap_learning.plots.cli import add_plot_parser
+
+    add_plot_parser(sub, _add_source, _add_group)
     return parser
 
 
@@ -329,9 +327,7 @@ def main(argv: Sequence[str] | None = None, out: TextIO | None = None) -> int:
     out = out or sys.stdout
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s"
-    )
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
         return int(args.func(args, out))
     except CostmapLearningError as exc:

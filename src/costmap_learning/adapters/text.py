@@ -47,7 +47,5 @@ def inspect_lines(model: PlacementModel) -> list[str]:
                     f"yaw mean {d.orientation_means[j]:+.3f} rad  variance {d.orientation_variances[j]:.4f} rad²"
                 )
         for otype, n in group.left_out.items():
-            lines.append(
-                f"{otype:<32}{n:>8}   -  left out: fewer than {model.fit_config.minimum_sample_size} rows"
-            )
+            lines.append(f"{otype:<32}{n:>8}   -  left out: fewer than {model.fit_config.minimum_sample_size} rows")
     return lines

@@ -120,9 +120,7 @@ def parse_demonstrations(
         header = [h.strip() for h in next(reader, [])]
         records = [(reader.line_num, row) for row in reader]
     except csv.Error as exc:
-        raise DataFileError(
-            f"demonstration file {source} is not valid CSV at line {reader.line_num}: {exc}"
-        ) from exc
+        raise DataFileError(f"demonstration file {source} is not valid CSV at line {reader.line_num}: {exc}") from exc
 
     missing = [c for c in names.required if c not in header]
     if missing:
@@ -216,15 +214,11 @@ def parse_demonstrations(
         episode=np.array(kept_episode, dtype=str) if episode_col is not None else None,
     )
     per_group: Counter[tuple[GroupKey, str]] = Counter(
-        ((k, h, t, c), o)
-        for k, h, t, c, o in zip(
-            demos.kitchen, demos.human, demos.table, demos.context, demos.object_type, strict=True
-        )
+        ((str(k), str(h), str(t), str(c)), str(o))
+        for k, h, t, c, o in zip(demos.kitchen, demos.human, demos.table, demos.context, demos.object_type, strict=True)
     )
     below = tuple(
-        (group, otype, count)
-        for (group, otype), count in sorted(per_group.items())
-        if count < minimum_sample_size
+        (group, otype, count) for (group, otype), count in sorted(per_group.items()) if count < minimum_sample_size
     )
     report = LoadReport(
         source=source,

@@ -125,15 +125,16 @@ class SettingOffset:
 SETTING_OFFSETS: Mapping[str, SettingOffset] = MappingProxyType(
     {
         "PlateClassic28": SettingOffset(0.14, 0.00, 0.0),
-        "BowlLarge": SettingOffset(0.15, 0.20, 0.0),
-        "GlassRound": SettingOffset(0.17, 0.10, 0.0),
+        "BowlLarge": SettingOffset(0.15, 0.05, 0.0),
+        "GlassRound": SettingOffset(0.16, 0.17, 0.0),
         "KnifeTable": SettingOffset(0.12, -0.14, math.pi),
         "SpoonSoup": SettingOffset(0.12, -0.19, math.pi),
-        "Cup": SettingOffset(0.16, -0.24, -math.pi / 2.0),
+        "Cup": SettingOffset(0.16, -0.27, -math.pi / 2.0),
     }
 )
-"""Place setting in the seat frame. Forward offsets stay below 0.17 m so that settings on opposite long
-sides of a 0.8 m table are more than 0.45 m apart."""
+"""Place setting in the seat frame: the bowl on the plate (a little to the left), knife and spoon to the right,
+the cup beyond them and the glass on the left. Forward offsets stay below 0.17 m so that settings on opposite
+long sides of a 0.8 m table are more than 0.45 m apart."""
 
 SETTING_TYPES: tuple[str, ...] = tuple(SETTING_OFFSETS)
 """VR types laid once per seat and episode."""
@@ -357,9 +358,7 @@ class GeneratorConfig:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < math.inf:
                 raise ConfigError(f"{label} must be a finite number >= 0, got {value!r}")
         if self.human_shift > 0.1:
-            raise ConfigError(
-                f"human_shift must be at most 0.1 m so settings stay apart, got {self.human_shift}"
-            )
+            raise ConfigError(f"human_shift must be at most 0.1 m so settings stay apart, got {self.human_shift}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
         capacity = seat_capacity(self.table)
@@ -490,9 +489,7 @@ def expected_shared(table: TableRect, object_type: str) -> tuple[float, float, f
     """
     spot = _SHARED_SPOTS.get(object_type)
     if spot is None:
-        raise UnknownObjectTypeError(
-            f"{object_type!r} is not a shared type; expected one of {list(SHARED_TYPES)}"
-        )
+        raise UnknownObjectTypeError(f"{object_type!r} is not a shared type; expected one of {list(SHARED_TYPES)}")
     dx, dy, yaw = spot
     return (table.x_min + table.x_max) / 2.0 + dx, (table.y_min + table.y_max) / 2.0 + dy, _wrap(yaw)
 
@@ -582,9 +579,7 @@ def large_generator_config(n_groups: int, seed: int = 0) -> GeneratorConfig:
     )
 
 
-def _draw_seats(
-    config: GeneratorConfig, rng: np.random.Generator, shift: tuple[float, float]
-) -> tuple[Seat, ...]:
+def _draw_seats(config: GeneratorConfig, rng: np.random.Generator, shift: tuple[float, float]) -> tuple[Seat, ...]:
     """Draw one group's seats: sides first, then positions along each side; retry until settings are apart."""
     capacity = dict(seat_capacity(config.table))
     if not config.allow_top:

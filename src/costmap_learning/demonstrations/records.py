@@ -67,10 +67,7 @@ class Demonstrations:
     def select(self, mask: npt.NDArray[np.bool_]) -> Demonstrations:
         """The rows where ``mask`` is true, as a new record."""
         return Demonstrations(
-            **{
-                name: (value[mask] if isinstance(value, np.ndarray) else value)
-                for name, value in vars(self).items()
-            }
+            **{name: (value[mask] if isinstance(value, np.ndarray) else value) for name, value in vars(self).items()}
         )
 
 
@@ -114,9 +111,7 @@ class LoadReport:
 
     def lines(self) -> list[str]:
         """The report as human-readable lines, for the CLI."""
-        out = [
-            f"read {self.rows_read} rows from {self.source}: kept {self.rows_kept}, dropped {self.rows_dropped}"
-        ]
+        out = [f"read {self.rows_read} rows from {self.source}: kept {self.rows_kept}, dropped {self.rows_dropped}"]
         for column, count in sorted(self.dropped_missing.items()):
             out.append(f"  dropped {count} row(s) with a missing value in {column!r}")
         if self.dropped_lines:
@@ -125,9 +120,7 @@ class LoadReport:
             out.append(f"  dropped lines: {shown}{more}")
         if self.yaws_wrapped:
             out.append(f"  wrapped {self.yaws_wrapped} yaw value(s) into (-pi, pi]")
-        out.append(
-            "  rows per object type: " + ", ".join(f"{t} {n}" for t, n in sorted(self.rows_per_type.items()))
-        )
+        out.append("  rows per object type: " + ", ".join(f"{t} {n}" for t, n in sorted(self.rows_per_type.items())))
         for group, object_type, count in self.below_minimum:
             out.append(
                 f"  left out {object_type} in {'/'.join(group)}: {count} row(s) < minimum_sample_size "

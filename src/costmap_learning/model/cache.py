@@ -89,9 +89,7 @@ def _fit_bytes(
 ) -> tuple[PlacementModel, LoadReport]:
     from costmap_learning.model.fitting import fit_model  # sklearn is imported only when fitting
 
-    demos, report = parse_demonstrations(
-        raw, source, config.loader, minimum_sample_size=config.fit.minimum_sample_size
-    )
+    demos, report = parse_demonstrations(raw, source, config.loader, minimum_sample_size=config.fit.minimum_sample_size)
     return fit_model(demos, config.fit, data_sha256=digest, source=source, progress=progress), report
 
 

@@ -53,9 +53,7 @@ class CostmapEstimator:
         if points.ndim != 2 or points.shape[1] != 2:
             raise QueryError(f"expected positions of shape (n, 2), got {points.shape}")
         if yaws.shape != (points.shape[0],):
-            raise QueryError(
-                f"expected {points.shape[0]} yaws to match the positions, got shape {yaws.shape}"
-            )
+            raise QueryError(f"expected {points.shape[0]} yaws to match the positions, got shape {yaws.shape}")
         if points.shape[0] == 0 or not (np.isfinite(points).all() and np.isfinite(yaws).all()):
             raise QueryError("expected at least one row and only finite positions and yaws")
 

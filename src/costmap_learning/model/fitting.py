@@ -44,9 +44,7 @@ def storage_locations(demos: Demonstrations) -> dict[tuple[str, str], str]:
     return {key: most_frequent(locs) for key, locs in sorted(by_key.items())}
 
 
-def _fit_group(
-    key: GroupKey, demos: Demonstrations, storage: dict[tuple[str, str], str], config: FitConfig
-) -> Group:
+def _fit_group(key: GroupKey, demos: Demonstrations, storage: dict[tuple[str, str], str], config: FitConfig) -> Group:
     items: dict[str, Item] = {}
     left_out: dict[str, int] = {}
     with threadpool_limits(limits=1):
@@ -59,9 +57,9 @@ def _fit_group(
             destination = CostmapEstimator(
                 k_min=config.k_min, k_max=config.k_max, random_state=config.random_state
             ).fit(demos.to_xy[rows], demos.to_yaw[rows])
-            store = CostmapEstimator(
-                n_components=config.storage_components, random_state=config.random_state
-            ).fit(demos.from_xy[rows], demos.from_yaw[rows])
+            store = CostmapEstimator(n_components=config.storage_components, random_state=config.random_state).fit(
+                demos.from_xy[rows], demos.from_yaw[rows]
+            )
             items[otype] = Item(
                 object_type=otype,
                 storage=store.params(),
@@ -116,12 +114,7 @@ def fit_model(
     keys = demos.group_keys()
     subsets = []
     for key in keys:
-        mask = (
-            (demos.kitchen == key[0])
-            & (demos.human == key[1])
-            & (demos.table == key[2])
-            & (demos.context == key[3])
-        )
+        mask = (demos.kitchen == key[0]) & (demos.human == key[1]) & (demos.table == key[2]) & (demos.context == key[3])
         subsets.append(demos.select(np.asarray(mask)))
     n_jobs = min(config.n_jobs, len(keys))
     if n_jobs > 1 and len(keys) >= 4:

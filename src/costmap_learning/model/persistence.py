@@ -6,8 +6,9 @@ The file has two lines of JSON: a header, then the payload::
     {"groups": [...], "fit_config": {...}, ...}
 
 ``sha256`` is the hash of the payload line's bytes, so a check needs no re-serialisation. Floats are
-written with Python's shortest round-trip repr, so loading gives bit-identical parameters. A file whose payload does not match its ``sha256``, whose schema version differs, that is truncated, or whose arrays
-have the wrong shapes is refused with :class:`~costmap_learning.errors.ModelFileError`.
+written with Python's shortest round-trip repr, so loading gives bit-identical parameters. A file whose
+payload does not match its ``sha256``, whose schema version differs, that is truncated, or whose arrays have
+the wrong shapes is refused with :class:`~costmap_learning.errors.ModelFileError`.
 """
 
 from __future__ import annotations

@@ -13,9 +13,7 @@ from sklearn.metrics import silhouette_score
 __all__ = ["select_n_components", "silhouette_scores"]
 
 
-def silhouette_scores(
-    xy: npt.NDArray[np.float64], k_min: int, k_max: int, random_state: int
-) -> dict[int, float]:
+def silhouette_scores(xy: npt.NDArray[np.float64], k_min: int, k_max: int, random_state: int) -> dict[int, float]:
     """Silhouette score of a k-means clustering for each k in ``k_min..k_max``.
 
     Parameters

@@ -67,10 +67,10 @@ def check_output(path: Path) -> str:
     QueryError
         If the suffix is not .png, .pdf or .svg, the folder does not exist, or the path is a folder.
     """
-    fmt = _output_format(path)
-    parent = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
         raise QueryError(f"-o {path}: is a folder; give a file name such as {path / 'plot.png'}")
+    fmt = _output_format(path)
+    parent = path.parent
     if not parent.is_dir():
         raise QueryError(f"-o {path}: folder {parent} does not exist; create it or choose another path")
     if not os.access(parent, os.W_OK):
@@ -90,9 +90,7 @@ def save_figure(fig: Figure, path: Path, dpi: float = 100.0) -> None:
     try:
         fig.savefig(path, format=fmt, dpi=dpi)
     except OSError as exc:
-        raise QueryError(
-            f"cannot write plot to {path}: {exc.strerror or exc}; choose a writable path"
-        ) from exc
+        raise QueryError(f"cannot write plot to {path}: {exc.strerror or exc}; choose a writable path") from exc
 
 
 def _finish(fig: Figure, args: argparse.Namespace, out: TextIO) -> int:
@@ -109,9 +107,7 @@ def _common(args: argparse.Namespace) -> tuple[Any, _Group, Any]:
     if getattr(args, "dpi", 100.0) <= 0 or getattr(args, "dpi", 100.0) > 1000:
         raise QueryError(f"--dpi must be in (0, 1000], got {args.dpi}")
     names = _group_args(args)
-    group = _Group(
-        kitchen=names["kitchen"], human=names["human"], table=names["table"], context=names["context"]
-    )
+    group = _Group(kitchen=names["kitchen"], human=names["human"], table=names["table"], context=names["context"])
     return _placements(args), group, _config(args).table
 
 
@@ -128,8 +124,15 @@ def cmd_plot_costmap(args: argparse.Namespace, out: TextIO) -> int:
         raise QueryError(f"--samples must be a non-negative integer, got {args.samples}")
     placements, group, rect = _common(args)
     fig = plot_costmap(
-        placements, args.object_type, placed=placed, storage=args.storage, samples=args.samples,
-        seed=args.seed, equal_weights=args.equal_weights, resolution=args.resolution, table_rect=rect,
+        placements,
+        args.object_type,
+        placed=placed,
+        storage=args.storage,
+        samples=args.samples,
+        seed=args.seed,
+        equal_weights=args.equal_weights,
+        resolution=args.resolution,
+        table_rect=rect,
         **group,
     )
     return _finish(fig, args, out)
@@ -189,9 +192,7 @@ def cmd_plot_demo(args: argparse.Namespace, out: TextIO) -> int:
 # -- parser -----------------------------------------------------------------------------------------------
 
 
-def add_plot_parser(
-    subparsers: Any, add_source: AddArguments, add_group: AddArguments
-) -> argparse.ArgumentParser:
+def add_plot_parser(subparsers: Any, add_source: AddArguments, add_group: AddArguments) -> argparse.ArgumentParser:
     """Add ``plot`` and its subcommands to the main parser's ``subparsers``.
 
     Parameters
@@ -211,8 +212,9 @@ def add_plot_parser(
     )
     psub = plot.add_subparsers(dest="plot", required=True)
 
-    def command(name: str, func: Callable[[argparse.Namespace, TextIO], int], help_text: str,
-                *types: str) -> argparse.ArgumentParser:
+    def command(
+        name: str, func: Callable[[argparse.Namespace, TextIO], int], help_text: str, *types: str
+    ) -> argparse.ArgumentParser:
         p: argparse.ArgumentParser = psub.add_parser(name, help=help_text, description=help_text)
         for t in types:
             p.add_argument(t, help="planner or VR object type, e.g. SPOON or SpoonSoup")
@@ -224,7 +226,9 @@ def add_plot_parser(
         return p
 
     p = command(
-        "costmap", cmd_plot_costmap, "a costmap answer as a heat map, given the objects already placed",
+        "costmap",
+        cmd_plot_costmap,
+        "a costmap answer as a heat map, given the objects already placed",
         "object_type",
     )
     p.add_argument("--placed", action="append", default=[], metavar="TYPE:x,y", help=_PLACED_HELP)
@@ -234,17 +238,25 @@ def add_plot_parser(
     p.add_argument("--equal-weights", action="store_true")
     p.add_argument("--resolution", type=float, default=0.01, help="raster cell size, metres")
 
-    p = command("overlay", cmd_plot_overlay, "two object types' destination costmaps on one table",
-                "type_a", "type_b")
+    p = command("overlay", cmd_plot_overlay, "two object types' destination costmaps on one table", "type_a", "type_b")
     p.add_argument("--placed", action="append", default=[], metavar="TYPE:x,y", help=_PLACED_HELP)
 
-    p = command("orientations", cmd_plot_orientations,
-                "observed yaws and the fitted wrapped-normal density, one panel per component", "object_type")
+    p = command(
+        "orientations",
+        cmd_plot_orientations,
+        "observed yaws and the fitted wrapped-normal density, one panel per component",
+        "object_type",
+    )
     p.add_argument("--storage", action="store_true", help="the storage costmap's components")
 
     command("silhouette", cmd_plot_silhouette, "silhouette score per k, with the chosen k", "object_type")
-    command("relations", cmd_plot_relations, "arrows from each component of A to its related component of B",
-            "type_a", "type_b")
+    command(
+        "relations",
+        cmd_plot_relations,
+        "arrows from each component of A to its related component of B",
+        "type_a",
+        "type_b",
+    )
     command("table", cmd_plot_table, "every object type's destination components of a group")
     p = command("demo", cmd_plot_demo, "the table the demo sets, with every placed object and its yaw")
     p.add_argument("--seed", type=int, default=0, help="seed of the demo")

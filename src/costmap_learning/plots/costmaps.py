@@ -29,7 +29,7 @@ from costmap_learning.query.placements import Placements, parse_placed
 __all__ = ["plot_costmap", "plot_overlay"]
 
 _STEP_TEXT = {
-    Step.STORAGE: "storage costmap",
+    Step.STORAGE: "where it is kept; placed objects play no part",
     Step.ALL: "all components (nothing placed)",
     Step.CUT: "cut (occupied components dropped)",
     Step.RELATIONAL: "relational (followed the relations of the placed objects)",
@@ -49,8 +49,15 @@ def _draw_heat(ax: Axes, answer: CostmapAnswer, resolution: float, cmap: str, al
     extent = (x0, x0 + raster.columns * raster.resolution, y0, y0 + raster.rows * raster.resolution)
     values = np.ma.masked_less_equal(raster.values, 0.0)
     return ax.imshow(
-        values, extent=extent, origin="lower", cmap=cmap, vmin=0.0, vmax=1.0, alpha=alpha,
-        interpolation="nearest", zorder=1,
+        values,
+        extent=extent,
+        origin="lower",
+        cmap=cmap,
+        vmin=0.0,
+        vmax=1.0,
+        alpha=alpha,
+        interpolation="nearest",
+        zorder=1,
     ), extent
 
 
@@ -63,7 +70,11 @@ def _colour_bar(fig: Figure, ax: Axes, image: Any, label: str, slot: int) -> Non
 
 
 def _draw_points(
-    ax: Axes, params: CostmapParams, returned: set[int], object_type: str, colour: Any = None,
+    ax: Axes,
+    params: CostmapParams,
+    returned: set[int],
+    object_type: str,
+    colour: Any = None,
     labelled: bool = True,
 ) -> tuple[list[float], list[float]]:
     """Training points, coloured by their component; points of components not returned are faded."""
@@ -74,11 +85,18 @@ def _draw_points(
         kept = j in returned
         c = colour if colour is not None else component_colour(j)
         ax.scatter(
-            params.points[rows, 0], params.points[rows, 1], s=14, color=c, alpha=0.9 if kept else 0.3,
-            edgecolors="white", linewidths=0.4, zorder=3,
+            params.points[rows, 0],
+            params.points[rows, 1],
+            s=14,
+            color=c,
+            alpha=0.9 if kept else 0.3,
+            edgecolors="white",
+            linewidths=0.4,
+            zorder=3,
             label=(
                 f"{object_type} component {j} ({int(rows.sum())} rows){'' if kept else ', not returned'}"
-                if labelled else None
+                if labelled
+                else None
             ),
         )
     return params.points[:, 0].tolist(), params.points[:, 1].tolist()
@@ -145,8 +163,14 @@ def plot_costmap(
     objects = parse_placed(placed)
     location = item.storage_location if storage else None
     answer = placements.costmap(
-        object_type, location=location, placed=[(p.object_type, p.x, p.y) for p in objects],
-        equal_weights=equal_weights, kitchen=kitchen, human=human, table=table, context=context,
+        object_type,
+        location=location,
+        placed=[(p.object_type, p.x, p.y) for p in objects],
+        equal_weights=equal_weights,
+        kitchen=kitchen,
+        human=human,
+        table=table,
+        context=context,
     )
     params = item.storage if answer.step is Step.STORAGE else item.destination
     rect = table_rect or TableRect()
@@ -155,79 +179,88 @@ def plot_costmap(
     placed_xy = [(p.object_type, p.x, p.y) for p in objects]
     returned = set(answer.indices)
 
-    fig = new_figure(9.0, 7.2)
-    grid = fig.add_gridspec(1, 2, width_ratios=(1.0, 2.3))
-    overview = fig.add_subplot(grid[0])
-    overview.set_gid("overview")
-    ax = fig.add_subplot(grid[1])
+    fig = new_figure(9.0, 7.6) if on_table else new_figure(7.0, 5.6)
+    if on_table:
+        grid = fig.add_gridspec(1, 2, width_ratios=(1.0, 2.3))
+        _draw_overview(fig.add_subplot(grid[0]), answer, params, placed_xy, rect)
+        ax = fig.add_subplot(grid[1])
+    else:
+        ax = fig.add_subplot()
     ax.set_gid("costmap")
 
-    # the overview: where the answer lies among everything learned for the item
-    xs, ys = _draw_points(overview, params, returned, item.object_type, labelled=False)
-    if on_table:
-        draw_table(overview, rect)
-        xs += [rect.x_min, rect.x_max]
-        ys += [rect.y_min, rect.y_max]
-    for c in answer.components:
-        box = Rectangle((c.box.x, c.box.y), c.box.width, c.box.height, fill=False, linestyle="--",
-                        edgecolor=component_colour(c.index), linewidth=1.0, zorder=4)
-        box.set_gid(f"box:{c.index}")
-        overview.add_patch(box)
-        xs += [c.box.x, c.box.x + c.box.width]
-        ys += [c.box.y, c.box.y + c.box.height]
-    if placed_xy:
-        _draw_placed(overview, placed_xy, labelled=False)
-        xs += [p[1] for p in placed_xy]
-        ys += [p[2] for p in placed_xy]
-    set_limits(overview, xs, ys, margin=0.05)
-    overview.set_title("everything learned; dashed: 3σ boxes returned", fontsize=8)
-
-    # the answer, zoomed onto its boxes
+    # the answer, zoomed onto its boxes, the placed objects and the samples
     image, extent = _draw_heat(ax, answer, resolution, "YlOrRd", 0.85)
     _colour_bar(fig, ax, image, "costmap value (density / max)", 0)
-    xs, ys = [extent[0], extent[1]], [extent[2], extent[3]]
+    poses = answer.sample(n_samples, seed)
+    xs = [extent[0], extent[1], *(p[1] for p in placed_xy), *poses[:, 0].tolist()]
+    ys = [extent[2], extent[3], *(p[2] for p in placed_xy), *poses[:, 1].tolist()]
+    # arrows scale with the view, so they read the same for a cup's and a plate's costmap
+    length = 0.06 * max(max(xs) - min(xs), max(ys) - min(ys), 0.1)
     if on_table:
         draw_table(ax, rect)
     _draw_points(ax, params, returned, item.object_type)
     for c in answer.components:
         colour = component_colour(c.index)
-        draw_component_ellipses(ax, item.object_type, c.index, c.mean, c.covariance, colour,
-                                label=f"component {c.index}: 1σ, 2σ, 3σ" if c.index == min(returned) else None)
-        ax.annotate(
-            f"component {c.index}\nw={c.weight:.2f}", c.mean, xytext=(8, 8), textcoords="offset points",
-            fontsize=7, color="black", zorder=8,
+        draw_component_ellipses(
+            ax,
+            item.object_type,
+            c.index,
+            c.mean,
+            c.covariance,
+            colour,
+            label=f"component {c.index}: 1σ, 2σ, 3σ" if c.index == min(returned) else None,
         )
-    # arrows scale with the zoomed view, so they read the same for a cup's and a plate's costmap
-    length = 0.07 * max(extent[1] - extent[0], extent[3] - extent[2], 0.1)
+        ax.annotate(
+            f"component {c.index}\nw={c.weight:.2f}",
+            c.mean,
+            xytext=(8, 8),
+            textcoords="offset points",
+            fontsize=7,
+            color="black",
+            zorder=8,
+        )
     means = np.array([c.mean for c in answer.components])
     u, v = arrow_components([c.orientation.mean for c in answer.components], 1.5 * length)
     mean_yaws = ax.quiver(
-        means[:, 0], means[:, 1], u, v, angles="xy", scale_units="xy", scale=1.0, color="black",
-        width=0.006, zorder=7, label="mean yaw of a component",
+        means[:, 0],
+        means[:, 1],
+        u,
+        v,
+        angles="xy",
+        scale_units="xy",
+        scale=1.0,
+        color="black",
+        width=0.006,
+        zorder=7,
+        label="mean yaw of a component",
     )
     mean_yaws.set_gid("orientation")
     if placed_xy:
         _draw_placed(ax, placed_xy)
-        xs += [p[1] for p in placed_xy]
-        ys += [p[2] for p in placed_xy]
     if n_samples:
-        poses = answer.sample(n_samples, seed)
         u, v = arrow_components(poses[:, 2], length)
         quiver = ax.quiver(
-            poses[:, 0], poses[:, 1], u, v, angles="xy", scale_units="xy", scale=1.0, color="#1b3a8a",
-            width=0.003, alpha=0.7, zorder=6, label=f"{n_samples} sampled poses (seed {seed})",
+            poses[:, 0],
+            poses[:, 1],
+            u,
+            v,
+            angles="xy",
+            scale_units="xy",
+            scale=1.0,
+            color="#1b3a8a",
+            width=0.003,
+            alpha=0.7,
+            zorder=6,
+            label=f"{n_samples} sampled poses (seed {seed})",
         )
         quiver.set_gid("samples")
-        xs += poses[:, 0].tolist()
-        ys += poses[:, 1].tolist()
     set_limits(ax, xs, ys, margin=0.05)
     ax.set_title("the answer", fontsize=8)
-    ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.1), fontsize=7, ncols=2, frameon=False)
+    fig.legend(loc="outside lower center", fontsize=7, ncols=2, frameon=False)
 
     kind = "destination" if on_table else "storage"
     title = (
-        f"{answer.object_type} {kind} costmap, step: {answer.step.value}: {_STEP_TEXT[answer.step]}\n"
-        f"{group_title(key)}"
+        f"{answer.object_type} {kind} costmap, step: {answer.step.value}: {_STEP_TEXT[answer.step]}\n{group_title(key)}"
     )
     if answer.relations:
         title += "\nrelations followed: " + ", ".join(
@@ -239,19 +272,68 @@ def plot_costmap(
     return fig
 
 
+def _draw_overview(
+    ax: Axes,
+    answer: CostmapAnswer,
+    params: CostmapParams,
+    placed: Sequence[tuple[str, float, float]],
+    rect: TableRect,
+) -> None:
+    """Where the answer lies among everything learned for the item: all points, the returned 3σ boxes."""
+    ax.set_gid("overview")
+    xs, ys = _draw_points(ax, params, set(answer.indices), answer.object_type, labelled=False)
+    draw_table(ax, rect, labelled=False)
+    xs += [rect.x_min, rect.x_max]
+    ys += [rect.y_min, rect.y_max]
+    for c in answer.components:
+        box = Rectangle(
+            (c.box.x, c.box.y),
+            c.box.width,
+            c.box.height,
+            fill=False,
+            linestyle="--",
+            edgecolor=component_colour(c.index),
+            linewidth=1.0,
+            zorder=4,
+        )
+        box.set_gid(f"box:{c.index}")
+        ax.add_patch(box)
+        xs += [c.box.x, c.box.x + c.box.width]
+        ys += [c.box.y, c.box.y + c.box.height]
+    if placed:
+        _draw_placed(ax, placed, labelled=False)
+        xs += [p[1] for p in placed]
+        ys += [p[2] for p in placed]
+    set_limits(ax, xs, ys, margin=0.05)
+    ax.set_title("everything learned; dashed: returned 3σ boxes", fontsize=8)
+
+
 def _draw_placed(ax: Axes, placed: Sequence[tuple[str, float, float]], labelled: bool = True) -> None:
     """The placed objects as black crosses, each labelled with its type."""
     xs = [p[1] for p in placed]
     ys = [p[2] for p in placed]
     markers = ax.scatter(
-        xs, ys, marker="X", s=90 if labelled else 40, color="#222222", edgecolors="white", linewidths=1.0,
-        zorder=9, label="placed objects",
+        xs,
+        ys,
+        marker="X",
+        s=90 if labelled else 40,
+        color="#222222",
+        edgecolors="white",
+        linewidths=1.0,
+        zorder=9,
+        label="placed objects" if labelled else None,
     )
     markers.set_gid("placed")
     for otype, x, y in placed:
         ax.annotate(
-            otype, (x, y), xytext=(6, -10), textcoords="offset points", fontsize=7, fontweight="bold",
-            color="#222222", zorder=7,
+            otype,
+            (x, y),
+            xytext=(6, -10),
+            textcoords="offset points",
+            fontsize=7,
+            fontweight="bold",
+            color="#222222",
+            zorder=7,
         )
 
 
@@ -299,22 +381,34 @@ def plot_overlay(
     cmaps = (("Blues", "#1f5fa8"), ("Oranges", "#d9620b"))
     steps = []
     for n, (name, item, (cmap, colour)) in enumerate(zip((type_a, type_b), items, cmaps, strict=True)):
-        answer = placements.costmap(
-            name, placed=objects, kitchen=kitchen, human=human, table=table, context=context
-        )
+        answer = placements.costmap(name, placed=objects, kitchen=kitchen, human=human, table=table, context=context)
         steps.append(f"{item.object_type}: {answer.step.value}")
         image, extent = _draw_heat(ax, answer, resolution, cmap, 0.6)
         _colour_bar(fig, ax, image, f"{item.object_type} costmap value", n)
         xs += [extent[0], extent[1]]
         ys += [extent[2], extent[3]]
         d = item.destination
-        ax.scatter(d.points[:, 0], d.points[:, 1], s=12, color=colour, alpha=0.8, edgecolors="white",
-                   linewidths=0.4, zorder=3, label=f"{item.object_type} training points ({item.n_samples})")
+        ax.scatter(
+            d.points[:, 0],
+            d.points[:, 1],
+            s=12,
+            color=colour,
+            alpha=0.8,
+            edgecolors="white",
+            linewidths=0.4,
+            zorder=3,
+            label=f"{item.object_type} training points ({item.n_samples})",
+        )
         xs += d.points[:, 0].tolist()
         ys += d.points[:, 1].tolist()
         for c in answer.components:
             draw_component_ellipses(
-                ax, item.object_type, c.index, c.mean, c.covariance, colour,
+                ax,
+                item.object_type,
+                c.index,
+                c.mean,
+                c.covariance,
+                colour,
                 label=f"{item.object_type} 1/2/3σ" if c is answer.components[0] else None,
             )
     if objects:
@@ -327,5 +421,5 @@ def plot_overlay(
         f"steps: {', '.join(steps)}\n{group_title(key)}",
         fontsize=8,
     )
-    ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.08), fontsize=6, ncols=2, frameon=False)
+    fig.legend(loc="outside lower center", fontsize=7, ncols=2, frameon=False)
     return fig

@@ -63,18 +63,34 @@ def plot_setting(setting: TableSetting, *, table_rect: TableRect | None = None, 
     types = list(dict.fromkeys(s.object_type for s in setting.steps))
     for n, otype in enumerate(types):
         steps = [s for s in setting.steps if s.object_type == otype]
-        ax.scatter([s.x for s in steps], [s.y for s in steps], s=60, color=type_colour(n), edgecolors="black",
-                   linewidths=0.6, zorder=5, label=f"{otype} ({len(steps)})")
+        ax.scatter(
+            [s.x for s in steps],
+            [s.y for s in steps],
+            s=60,
+            color=type_colour(n),
+            edgecolors="black",
+            linewidths=0.6,
+            zorder=5,
+            label=f"{otype} ({len(steps)})",
+        )
     if setting.steps:
         poses = np.array([(s.x, s.y, s.yaw) for s in setting.steps])
         u, v = arrow_components(poses[:, 2])
-        quiver = ax.quiver(poses[:, 0], poses[:, 1], u, v, angles="xy", scale_units="xy", scale=1.0,
-                           color="black", width=0.005, zorder=6)
+        quiver = ax.quiver(
+            poses[:, 0],
+            poses[:, 1],
+            u,
+            v,
+            angles="xy",
+            scale_units="xy",
+            scale=1.0,
+            color="black",
+            width=0.005,
+            zorder=6,
+        )
         quiver.set_gid("samples")
         for order, s in enumerate(setting.steps, 1):
-            ax.annotate(
-                str(order), (s.x, s.y), xytext=(-9, 4), textcoords="offset points", fontsize=6, zorder=7
-            )
+            ax.annotate(str(order), (s.x, s.y), xytext=(-9, 4), textcoords="offset points", fontsize=6, zorder=7)
         xs += poses[:, 0].tolist()
         ys += poses[:, 1].tolist()
     else:

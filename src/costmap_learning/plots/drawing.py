@@ -22,6 +22,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse, Rectangle
+from matplotlib.typing import ColorType
 
 from costmap_learning.config import TableRect
 from costmap_learning.demonstrations.records import GroupKey
@@ -52,13 +53,29 @@ ARROW_LENGTH = 0.08
 """Length of a yaw arrow, metres."""
 
 _TAB10 = (
-    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
-    "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#d62728",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#7f7f7f",
+    "#bcbd22",
+    "#17becf",
 )
 _TAB20 = (
     *_TAB10,
-    "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5",
-    "#c49c94", "#f7b6d2", "#c7c7c7", "#dbdb8d", "#9edae5",
+    "#aec7e8",
+    "#ffbb78",
+    "#98df8a",
+    "#ff9896",
+    "#c5b0d5",
+    "#c49c94",
+    "#f7b6d2",
+    "#c7c7c7",
+    "#dbdb8d",
+    "#9edae5",
 )
 
 
@@ -141,7 +158,7 @@ def draw_component_ellipses(
     index: int,
     mean: Sequence[float],
     covariance: npt.ArrayLike,
-    colour: tuple[float, float, float, float],
+    colour: ColorType,
     *,
     sigmas: Sequence[int] = SIGMAS,
     label: str | None = None,
@@ -151,8 +168,14 @@ def draw_component_ellipses(
     for n in sigmas:
         width, height, angle = ellipse_geometry(covariance, n)
         patch = Ellipse(
-            (float(mean[0]), float(mean[1])), width, height, angle=angle, fill=False, edgecolor=colour,
-            linewidth=2.0 - 0.4 * n, linestyle="-" if n == 1 else ("--" if n == 2 else ":"),
+            (float(mean[0]), float(mean[1])),
+            width,
+            height,
+            angle=angle,
+            fill=False,
+            edgecolor=colour,
+            linewidth=2.0 - 0.4 * n,
+            linestyle="-" if n == 1 else ("--" if n == 2 else ":"),
             label=label if n == sigmas[0] else None,
         )
         patch.set_gid(f"ellipse:{object_type}:{index}:{n}sigma")
@@ -161,17 +184,30 @@ def draw_component_ellipses(
     return drawn
 
 
-def draw_table(ax: Axes, table: TableRect) -> Rectangle:
-    """The table outline, with its name in the top-left corner."""
+def draw_table(ax: Axes, table: TableRect, labelled: bool = True) -> Rectangle:
+    """The table outline, with its name in the top-left corner; ``labelled`` adds it to the legend."""
     rect = Rectangle(
-        (table.x_min, table.y_min), table.x_max - table.x_min, table.y_max - table.y_min, fill=True,
-        facecolor="#f3efe6", edgecolor="#5a4632", linewidth=1.5, zorder=0, label=f"table {table.name}",
+        (table.x_min, table.y_min),
+        table.x_max - table.x_min,
+        table.y_max - table.y_min,
+        fill=True,
+        facecolor="#f3efe6",
+        edgecolor="#5a4632",
+        linewidth=1.5,
+        zorder=0,
+        label=f"table {table.name}" if labelled else None,
     )
     rect.set_gid("table")
     ax.add_patch(rect)
     ax.annotate(
-        table.name, (table.x_min, table.y_max), xytext=(3, -3), textcoords="offset points", ha="left",
-        va="top", fontsize=7, color="#5a4632",
+        table.name,
+        (table.x_min, table.y_max),
+        xytext=(3, -3),
+        textcoords="offset points",
+        ha="left",
+        va="top",
+        fontsize=7,
+        color="#5a4632",
     )
     return rect
 

@@ -88,12 +88,20 @@ def plot_orientations(
         variance = float(params.orientation_variances[j])
         colour = component_colour(j)
         if yaws.size:
-            ax.hist(yaws, bins=edges, density=True, color=colour, alpha=0.45, edgecolor="white",
-                    label=f"observed ({yaws.size})")
+            ax.hist(
+                yaws,
+                bins=edges,
+                density=True,
+                color=colour,
+                alpha=0.45,
+                edgecolor="white",
+                label=f"observed ({yaws.size})",
+            )
         else:
             ax.text(0.5, 0.5, "no rows", transform=ax.transAxes, ha="center", va="center", fontsize=8)
-        ax.plot(grid, wrapped_normal_pdf(grid, mean, variance), color="black", linewidth=1.5,
-                label="fitted wrapped normal")
+        ax.plot(
+            grid, wrapped_normal_pdf(grid, mean, variance), color="black", linewidth=1.5, label="fitted wrapped normal"
+        )
         ax.axvline(mean, color=colour, linestyle="--", linewidth=1.0)
         ax.set_xlim(-math.pi, math.pi)
         ax.set_xticks(_PI_TICKS, _PI_LABELS)
@@ -141,20 +149,33 @@ def plot_silhouette(
     else:
         ax.text(0.5, 0.5, "k was fixed; no silhouette scores", transform=ax.transAxes, ha="center")
     if chosen in scores:
-        (marker,) = ax.plot([chosen], [scores[chosen]], marker="*", markersize=18, color="#d62728",
-                            linestyle="none", label=f"chosen k={chosen}")
-        ax.annotate(f"k={chosen}", (chosen, scores[chosen]), xytext=(8, 8), textcoords="offset points",
-                    color="#d62728", fontsize=9)
+        (marker,) = ax.plot(
+            [chosen],
+            [scores[chosen]],
+            marker="*",
+            markersize=18,
+            color="#d62728",
+            linestyle="none",
+            label=f"chosen k={chosen}",
+        )
+        ax.annotate(
+            f"k={chosen}",
+            (chosen, scores[chosen]),
+            xytext=(8, 8),
+            textcoords="offset points",
+            color="#d62728",
+            fontsize=9,
+        )
     else:
         marker = ax.axvline(chosen, color="#d62728", linestyle="--", label=f"chosen k={chosen}")
     marker.set_gid("chosen")
+    ax.margins(x=0.08, y=0.15)
     ax.set_xlabel("number of components k")
     ax.set_ylabel("silhouette score")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(
-        f"{item.object_type}: choice of the destination component count ({item.n_samples} rows)\n"
-        f"{group_title(key)}",
+        f"{item.object_type}: choice of the destination component count ({item.n_samples} rows)\n{group_title(key)}",
         fontsize=9,
     )
     return fig
@@ -198,37 +219,59 @@ def plot_relations(
         colour = type_colour(2 * n)
         d = item.destination
         ax.scatter(d.points[:, 0], d.points[:, 1], s=10, color=colour, alpha=0.35, zorder=2)
-        ax.scatter(d.means[:, 0], d.means[:, 1], s=60, color=colour, edgecolors="black", zorder=5,
-                   marker="o" if n == 0 else "s", label=f"{item.object_type} components")
+        ax.scatter(
+            d.means[:, 0],
+            d.means[:, 1],
+            s=60,
+            color=colour,
+            edgecolors="black",
+            zorder=5,
+            marker="o" if n == 0 else "s",
+            label=f"{item.object_type} components",
+        )
         for j in range(d.n_components):
-            draw_component_ellipses(
-                ax, item.object_type, j, d.means[j], d.covariances[j], colour, sigmas=(2,)
+            draw_component_ellipses(ax, item.object_type, j, d.means[j], d.covariances[j], colour, sigmas=(2,))
+            ax.annotate(
+                f"{'AB'[n]}{j}",
+                d.means[j],
+                xytext=(5, 5),
+                textcoords="offset points",
+                fontsize=8,
+                color=colour,
+                fontweight="bold",
+                zorder=6,
             )
-            ax.annotate(f"{'AB'[n]}{j}", d.means[j], xytext=(5, 5), textcoords="offset points", fontsize=8,
-                        color=colour, fontweight="bold", zorder=6)
         xs += d.points[:, 0].tolist()
         ys += d.points[:, 1].tolist()
     for i, j in enumerate(links):
         start = item_a.destination.means[i]
         end = item_b.destination.means[j]
         arrow = FancyArrowPatch(
-            (float(start[0]), float(start[1])), (float(end[0]), float(end[1])), arrowstyle="-|>",
-            mutation_scale=14, color="#222222", linewidth=1.4, zorder=7, shrinkA=4, shrinkB=4,
+            (float(start[0]), float(start[1])),
+            (float(end[0]), float(end[1])),
+            arrowstyle="-|>",
+            mutation_scale=14,
+            color="#222222",
+            linewidth=1.4,
+            zorder=7,
+            shrinkA=4,
+            shrinkB=4,
         )
         arrow.set_gid(f"relation:{i}:{j}")
         ax.add_patch(arrow)
-    ax.legend(
+    fig.legend(
         handles=[
             *ax.get_legend_handles_labels()[0],
             Line2D([], [], color="#222222", marker=">", label="A_i → related B_j"),
         ],
-        fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.08), frameon=False,
+        fontsize=7,
+        loc="outside lower center",
+        ncols=2,
+        frameon=False,
     )
     set_limits(ax, xs, ys)
     pairs = ", ".join(f"A{i}→B{j}" for i, j in enumerate(links))
-    ax.set_title(
-        f"relations A={item_a.object_type} → B={item_b.object_type}\n{pairs}\n{group_title(key)}", fontsize=8
-    )
+    ax.set_title(f"relations A={item_a.object_type} → B={item_b.object_type}\n{pairs}\n{group_title(key)}", fontsize=8)
     return fig
 
 
@@ -259,13 +302,31 @@ def plot_table(
         colour = type_colour(n)
         d = item.destination
         ax.scatter(d.points[:, 0], d.points[:, 1], s=5, color=colour, alpha=0.3, zorder=2)
-        ax.scatter(d.means[:, 0], d.means[:, 1], s=30, color=colour, edgecolors="black", linewidths=0.6,
-                   zorder=5, label=f"{otype} (k={d.n_components})")
+        ax.scatter(
+            d.means[:, 0],
+            d.means[:, 1],
+            s=30,
+            color=colour,
+            edgecolors="black",
+            linewidths=0.6,
+            zorder=5,
+            label=f"{otype} (k={d.n_components})",
+        )
         for j in range(d.n_components):
             draw_component_ellipses(ax, otype, j, d.means[j], d.covariances[j], colour, sigmas=(2,))
         u, v = arrow_components(d.orientation_means)
-        ax.quiver(d.means[:, 0], d.means[:, 1], u, v, angles="xy", scale_units="xy", scale=1.0, color=colour,
-                  width=0.005, zorder=6)
+        ax.quiver(
+            d.means[:, 0],
+            d.means[:, 1],
+            u,
+            v,
+            angles="xy",
+            scale_units="xy",
+            scale=1.0,
+            color=colour,
+            width=0.005,
+            zorder=6,
+        )
         xs += d.points[:, 0].tolist()
         ys += d.points[:, 1].tolist()
     set_limits(ax, xs, ys)

@@ -79,9 +79,7 @@ def components_of(params: CostmapParams) -> tuple[Component, ...]:
                 covariance=((float(cov[0, 0]), float(cov[0, 1])), (float(cov[1, 0]), float(cov[1, 1]))),
                 weight=float(params.weights[j]),
                 box=Box(mx - half_w, my - half_h, 2.0 * half_w, 2.0 * half_h),
-                orientation=Orientation(
-                    float(params.orientation_means[j]), float(params.orientation_variances[j])
-                ),
+                orientation=Orientation(float(params.orientation_means[j]), float(params.orientation_variances[j])),
             )
         )
     return tuple(out)
@@ -257,9 +255,7 @@ class Placements:
 
     # -- resolution -------------------------------------------------------------------------------------
 
-    def resolve_group(
-        self, *, kitchen: str = "", human: str = "", table: str = "", context: str = ""
-    ) -> GroupKey:
+    def resolve_group(self, *, kitchen: str = "", human: str = "", table: str = "", context: str = "") -> GroupKey:
         """The group a request means, with SPEC 4.2's one-member defaults.
 
         Raises
@@ -278,9 +274,7 @@ class Placements:
             return hit
         keys = list(self._groups)
         chosen: list[str] = []
-        for level, (name, label) in enumerate(
-            zip(asked, ("kitchen", "human", "table", "context"), strict=True)
-        ):
+        for level, (name, label) in enumerate(zip(asked, ("kitchen", "human", "table", "context"), strict=True)):
             value = _level(name, (k[level] for k in keys), label)
             chosen.append(value)
             keys = [k for k in keys if k[level] == value]
@@ -298,8 +292,7 @@ class Placements:
         :class:`UnknownNameError` for an unknown name at a level with several members.
         """
         asked = [
-            _text(v, n)
-            for v, n in ((kitchen, "kitchen"), (human, "human"), (table, "table"), (context, "context"))
+            _text(v, n) for v, n in ((kitchen, "kitchen"), (human, "human"), (table, "table"), (context, "context"))
         ]
         keys = [
             k
@@ -376,9 +369,7 @@ class Placements:
         objects = parse_placed(placed)
         loc = _text(location, "location")
         if loc and loc.casefold() in target.storage_names:
-            return self._answer(
-                o, key, Step.STORAGE, target.storage, range(len(target.storage)), equal_weights, (), ()
-            )
+            return self._answer(o, key, Step.STORAGE, target.storage, range(len(target.storage)), equal_weights, (), ())
 
         ignored: list[IgnoredObject] = []
         own: set[int] = set()

@@ -174,9 +174,7 @@ def _generate(target: Path, dependencies: dict[str, str]) -> None:
         search_path = {_PACKAGE: [str(_SRV_DIR)]}
         generator = genpy.generator.SrvGenerator()
         for srv_file in srv_files:
-            generator.generate(
-                msg_context, f"{_PACKAGE}/{srv_file.stem}", str(srv_file), str(staging), search_path
-            )
+            generator.generate(msg_context, f"{_PACKAGE}/{srv_file.stem}", str(srv_file), str(staging), search_path)
         (staging / _COMPLETE_MARKER).write_text("\n".join(sorted(dependencies)) + "\n", encoding="utf-8")
         try:
             os.rename(staging, target)

@@ -28,9 +28,7 @@ import pytest
 
 pytestmark = pytest.mark.ros
 
-rospy = pytest.importorskip(
-    "rospy", reason="rospy is not importable; install Debian's python3-rospy (SPEC 5.1)"
-)
+rospy = pytest.importorskip("rospy", reason="rospy is not importable; install Debian's python3-rospy (SPEC 5.1)")
 pytest.importorskip("genpy", reason="genpy is not importable; install Debian's python3-genpy (SPEC 5.1)")
 yaml = pytest.importorskip("yaml", reason="PyYAML is needed to read rosservice's output")
 
@@ -58,8 +56,7 @@ START_TIMEOUT = 120.0
 
 if not REAL_DATA.is_file():
     pytest.skip(
-        f"the real demonstrations are not at {REAL_DATA}; "
-        "the CI clone has ../shared/data beside the repository",
+        f"the real demonstrations are not at {REAL_DATA}; the CI clone has ../shared/data beside the repository",
         allow_module_level=True,
     )
 
@@ -100,18 +97,14 @@ def _wait_ready(node: Node) -> None:
     names = [node.service(n) for n in ("get_costmap", "get_symbolic_location", "get_costmap_grid")]
     while time.monotonic() < deadline:
         if node.process.poll() is not None:
-            pytest.fail(
-                f"node {node.namespace or '/'} exited with {node.process.returncode}:\n{node.log_text()}"
-            )
+            pytest.fail(f"node {node.namespace or '/'} exited with {node.process.returncode}:\n{node.log_text()}")
         try:
             for name in names:
                 rospy.wait_for_service(name, timeout=0.5)
             return
         except rospy.ROSException:
             continue
-    pytest.fail(
-        f"node {node.namespace or '/'} did not offer {names} within {START_TIMEOUT} s:\n{node.log_text()}"
-    )
+    pytest.fail(f"node {node.namespace or '/'} did not offer {names} within {START_TIMEOUT} s:\n{node.log_text()}")
 
 
 @pytest.fixture(scope="module")
@@ -123,9 +116,7 @@ def nodes(
     """The three nodes, started in parallel and stopped by process group."""
     logs = tmp_path_factory.mktemp("node_logs")
     python = [sys.executable, "-m", "costmap_learning.adapters.ros.node"]
-    launch_env = dict(
-        roscore, ROS_PACKAGE_PATH=os.pathsep.join([str(REPO), roscore.get("ROS_PACKAGE_PATH", "")])
-    )
+    launch_env = dict(roscore, ROS_PACKAGE_PATH=os.pathsep.join([str(REPO), roscore.get("ROS_PACKAGE_PATH", "")]))
     started = {
         "real": _start([*python, f"_data:={REAL_DATA}"], roscore, "", logs / "real.log"),
         "multi": _start(
@@ -255,9 +246,7 @@ def test_costmap_equals_the_python_api(
 
 
 @pytest.mark.parametrize("storage", [True, False])
-def test_symbolic_location_equals_the_python_api(
-    nodes: dict[str, Node], api: Placements, storage: bool
-) -> None:
+def test_symbolic_location_equals_the_python_api(nodes: dict[str, Node], api: Placements, storage: bool) -> None:
     proxy = rospy.ServiceProxy(nodes["real"].service("get_symbolic_location"), GetSymbolicLocation)
     for object_type in ("BOWL", "SPOON", "CUP", "MILK", "KnifeTable"):
         response = proxy(GetSymbolicLocationRequest(object_type=object_type, storage=storage))
@@ -265,9 +254,7 @@ def test_symbolic_location_equals_the_python_api(
     assert proxy(GetSymbolicLocationRequest(object_type="BOWL", storage=False)).location == "IslandArea"
 
 
-def test_grid_equals_the_python_api_raster(
-    nodes: dict[str, Node], api: Placements, queries: dict[str, Any]
-) -> None:
+def test_grid_equals_the_python_api_raster(nodes: dict[str, Node], api: Placements, queries: dict[str, Any]) -> None:
     object_type, placed, _ = queries["relational"]
     answer = api.costmap(object_type, placed=placed)
     raster = answer.raster(0.02)
@@ -302,9 +289,7 @@ def test_grid_equals_the_python_api_raster(
 # -- rosservice command line --------------------------------------------------------------------------------
 
 
-def rosservice_call(
-    env: dict[str, str], service: str, args: dict[str, Any]
-) -> subprocess.CompletedProcess[str]:
+def rosservice_call(env: dict[str, str], service: str, args: dict[str, Any]) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         ["rosservice", "call", service, yaml.safe_dump(args, default_flow_style=True).strip()],
         env=env,
@@ -338,16 +323,12 @@ def test_rosservice_command_line_symbolic_location(
     roscore: dict[str, str], nodes: dict[str, Node], api: Placements
 ) -> None:
     for storage in (True, False):
-        result = rosservice_call(
-            roscore, "/get_symbolic_location", {"object_type": "BOWL", "storage": storage}
-        )
+        result = rosservice_call(roscore, "/get_symbolic_location", {"object_type": "BOWL", "storage": storage})
         assert result.returncode == 0, result.stderr
         assert yaml.safe_load(result.stdout) == {"location": api.symbolic_location("BOWL", storage=storage)}
 
 
-def test_rosservice_command_line_reports_the_package_error(
-    roscore: dict[str, str], nodes: dict[str, Node]
-) -> None:
+def test_rosservice_command_line_reports_the_package_error(roscore: dict[str, str], nodes: dict[str, Node]) -> None:
     result = rosservice_call(roscore, "/get_costmap", {"object_type": "TEAPOT"})
     assert result.returncode != 0
     assert "unknown object type 'TEAPOT'" in result.stderr
@@ -432,12 +413,8 @@ def test_bad_symbolic_location_requests(nodes: dict[str, Node], multi_api: Place
         proxy(GetSymbolicLocationRequest(object_type="BOWL", name="ALICE"))
     with pytest.raises(rospy.ServiceException, match="unknown object type 'TEAPOT'"):
         proxy(GetSymbolicLocationRequest(object_type="TEAPOT", context="BRUNCH", name="BOB"))
-    response = proxy(
-        GetSymbolicLocationRequest(object_type="BOWL", context="BRUNCH", name="BOB", storage=True)
-    )
-    assert response.location == multi_api.symbolic_location(
-        "BOWL", context="BRUNCH", human="BOB", storage=True
-    )
+    response = proxy(GetSymbolicLocationRequest(object_type="BOWL", context="BRUNCH", name="BOB", storage=True))
+    assert response.location == multi_api.symbolic_location("BOWL", context="BRUNCH", human="BOB", storage=True)
 
 
 def test_bad_grid_resolution(nodes: dict[str, Node]) -> None:
@@ -497,6 +474,53 @@ def test_the_cli_node_answers_with_equal_weights(nodes: dict[str, Node], multi_a
     answer = multi_api.costmap("CUP", context="BRUNCH", human="BOB", equal_weights=True)
     assert received_costmap(response) == expected_costmap(answer)
     assert len(set(response.weights)) == 1
+
+
+def _read_message(stream: Any, timeout: float = 30.0) -> dict[str, Any]:
+    """The next YAML document that ``rostopic echo`` prints, up to its ``---`` line."""
+    lines: list[str] = []
+    done = threading.Event()
+
+    def read() -> None:
+        for line in stream:
+            if line.strip() == "---":
+                break
+            lines.append(line)
+        done.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    assert done.wait(timeout), "rostopic echo printed no message"
+    return dict(yaml.safe_load("".join(lines)))
+
+
+def test_the_last_answer_is_published_for_rviz(
+    roscore: dict[str, str], nodes: dict[str, Node], api: Placements, queries: dict[str, Any]
+) -> None:
+    topic = "/costmap_learning_node/costmap_grid"
+    proxy = rospy.ServiceProxy(nodes["real"].service("get_costmap"), GetCostmap)
+    first, second = queries["cut"], queries["relational"]
+    proxy(costmap_request(first[0], first[1]))
+    echo = subprocess.Popen(
+        ["rostopic", "echo", "-n", "2", f"{topic}/info"],
+        env=roscore,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        # A new subscriber gets the answer given while nobody listened ...
+        late = _read_message(echo.stdout)
+        # ... and, while it listens, every new answer.
+        proxy(costmap_request(second[0], second[1]))
+        live = _read_message(echo.stdout)
+    finally:
+        echo.kill()
+        echo.wait()
+    for info, (object_type, placed, _) in ((late, first), (live, second)):
+        raster = api.costmap(object_type, placed=placed).raster(0.01)
+        assert (info["width"], info["height"]) == (raster.columns, raster.rows)
+        assert math.isclose(info["origin"]["position"]["x"], raster.bottom_left[0])
+        assert math.isclose(info["origin"]["position"]["y"], raster.bottom_left[1])
 
 
 def test_parameters_and_ready_are_logged(nodes: dict[str, Node]) -> None:

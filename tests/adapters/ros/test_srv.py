@@ -131,9 +131,7 @@ def test_symbolic_location_messages_survive_serialisation() -> None:
         "table",
         True,
     ]
-    assert round_trip(srv.GetSymbolicLocationResponse(location="SinkDrawerLeftTop")).location == (
-        "SinkDrawerLeftTop"
-    )
+    assert round_trip(srv.GetSymbolicLocationResponse(location="SinkDrawerLeftTop")).location == ("SinkDrawerLeftTop")
 
 
 def test_grid_messages_survive_serialisation() -> None:
@@ -162,9 +160,7 @@ def test_generation_is_cached_and_safe_under_concurrent_first_imports(tmp_path: 
         "print(srv.GetCostmap.__module__, srv._generated_dir())"
     )
     processes = [
-        subprocess.Popen(
-            [sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
-        )
+        subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         for _ in range(6)
     ]
     outputs = [process.communicate(timeout=120) for process in processes]

@@ -264,9 +264,7 @@ def load_placements(params: NodeParams) -> tuple[Placements, str]:
 # -- translation --------------------------------------------------------------------------------------------
 
 
-def placed_objects(
-    types: Sequence[str], xs: Sequence[float], ys: Sequence[float]
-) -> list[tuple[str, float, float]]:
+def placed_objects(types: Sequence[str], xs: Sequence[float], ys: Sequence[float]) -> list[tuple[str, float, float]]:
     """The request's three parallel arrays as (type, x, y) triples.
 
     Raises
@@ -283,33 +281,25 @@ def placed_objects(
     return list(zip(types, xs, ys, strict=True))
 
 
-def _costmap_query(request: Any, equal_weights: bool) -> dict[str, Any]:
-    return {
-        "context": request.context,
-        "human": request.name,
-        "kitchen": request.kitchen,
-        "table": request.table_id,
-        "location": request.location or None,
-        "placed": placed_objects(
-            request.placed_object_types, request.placed_x_object_positions, request.placed_y_object_positions
-        ),
-        "equal_weights": equal_weights,
-    }
-
-
 def costmap_response(answer: CostmapAnswer) -> GetCostmapResponse:
-    """An answer in GetCostmap's layout (SPEC 5.1)."""
-    comps = answer.components
-    # Positional arguments in the field order of GetCostmap.srv: this runs on every request.
-    return GetCostmapResponse(
-        [v for c in comps for v in c.mean],  # means: x0, y0, x1, y1, ...
-        [v for c in comps for row in c.covariance for v in row],  # covs: row-major 2x2 per component
-        [c.weight for c in comps],  # weights
-        [Point(c.box.x, c.box.y, 0.0) for c in comps],  # bottem_lefts
-        [c.box.width for c in comps],  # widths
-        [c.box.height for c in comps],  # heights
-        [v for c in comps for v in (c.orientation.mean, c.orientation.variance)],  # angles: mean0, var0, ...
-    )
+    """An answer in GetCostmap's layout (SPEC 5.1): one loop, because it runs on every request."""
+    means: list[float] = []  # x0, y0, x1, y1, ...
+    covs: list[float] = []  # each component's 2x2 covariance, row-major
+    weights: list[float] = []
+    bottem_lefts: list[Point] = []  # z = 0
+    widths: list[float] = []
+    heights: list[float] = []
+    angles: list[float] = []  # mean0, var0, mean1, var1, ...
+    for c in answer.components:
+        means += c.mean
+        covs += c.covariance[0]
+        covs += c.covariance[1]
+        weights.append(c.weight)
+        bottem_lefts.append(Point(c.box.x, c.box.y, 0.0))
+        widths.append(c.box.width)
+        heights.append(c.box.height)
+        angles += (c.orientation.mean, c.orientation.variance)
+    return GetCostmapResponse(means, covs, weights, bottem_lefts, widths, heights, angles)
 
 
 def grid_response(answer: CostmapAnswer, resolution: float) -> GetCostmapGridResponse:
@@ -355,7 +345,18 @@ class PlacementServices:
         self.on_answer = on_answer
 
     def _answer(self, request: Any) -> CostmapAnswer:
-        answer = self.placements.costmap(request.object_type, **_costmap_query(request, self.equal_weights))
+        answer = self.placements.costmap(
+            request.object_type,
+            context=request.context,
+            human=request.name,
+            kitchen=request.kitchen,
+            table=request.table_id,
+            location=request.location or None,
+            placed=placed_objects(
+                request.placed_object_types, request.placed_x_object_positions, request.placed_y_object_positions
+            ),
+            equal_weights=self.equal_weights,
+        )
         if self.on_answer is not None:
             self.on_answer(answer)
         return answer
@@ -368,9 +369,7 @@ class PlacementServices:
         """Handle a GetCostmapGrid request; resolution 0 means the default 0.01 m."""
         resolution = request.resolution if request.resolution != 0.0 else DEFAULT_RESOLUTION
         if not (math.isfinite(resolution) and resolution > 0):
-            raise QueryError(
-                f"resolution must be a positive number of metres or 0 (default), got {resolution}"
-            )
+            raise QueryError(f"resolution must be a positive number of metres or 0 (default), got {resolution}")
         return grid_response(self._answer(request), resolution)
 
     def get_symbolic_location(self, request: Any) -> GetSymbolicLocationResponse:
@@ -420,25 +419,39 @@ class AnswerPublisher:
         self._condition = threading.Condition()
         self._grid: Any = None
         self._markers: Any = None
+        # The answer each topic last carried; its latch already serves that one to new subscribers.
+        self._sent: dict[str, CostmapAnswer | None] = {"grid": None, "markers": None}
         listener = _Resend(self)
         self._grid = rospy.Publisher(
             "~costmap_grid", OccupancyGrid, queue_size=1, latch=True, subscriber_listener=listener
         )
-        self._markers = rospy.Publisher(
-            "~samples", MarkerArray, queue_size=1, latch=True, subscriber_listener=listener
-        )
+        self._markers = rospy.Publisher("~samples", MarkerArray, queue_size=1, latch=True, subscriber_listener=listener)
         self._thread = threading.Thread(target=self._run, name="costmap_learning_publisher", daemon=True)
         self._thread.start()
 
+    def _topics(self) -> dict[str, Any]:
+        return {"grid": self._grid, "markers": self._markers if self.samples > 0 else None}
+
+    def _due(self) -> list[str]:
+        """Topics with a subscriber that have not carried the latest answer yet."""
+        return [
+            name
+            for name, publisher in self._topics().items()
+            if publisher is not None
+            and self._latest is not None
+            and self._sent[name] is not self._latest
+            and publisher.get_num_connections() > 0
+        ]
+
     def offer(self, answer: CostmapAnswer | None = None) -> None:
-        """Keep ``answer`` (``None``: the last one again) and wake the publisher if anyone subscribes."""
+        """Keep ``answer`` (``None``: a subscriber joined) and wake the publisher if a topic needs it."""
+        if answer is not None:
+            self._latest = answer
+        # Without a subscriber (the usual case) a request pays for two counts, not for the lock.
+        if not any(p is not None and p.get_num_connections() > 0 for p in self._topics().values()):
+            return
         with self._condition:
-            if answer is not None:
-                self._latest = answer
-            listening = any(
-                p is not None and p.get_num_connections() > 0 for p in (self._grid, self._markers)
-            )
-            if self._latest is not None and listening:
+            if self._due():
                 self._pending = True
                 self._condition.notify()
 
@@ -450,16 +463,19 @@ class AnswerPublisher:
                     if rospy.is_shutdown():
                         return
                 self._pending = False
-                answer = self._latest
+                answer, due = self._latest, self._due()
             if answer is None:
                 continue
             try:
-                if self._grid.get_num_connections() > 0:
+                if "grid" in due:
                     self._grid.publish(self._grid_message(answer))
-                if self._markers.get_num_connections() > 0 and self.samples > 0:
+                if "markers" in due:
                     self._markers.publish(self._marker_message(answer))
             except (CostmapLearningError, rospy.ROSException) as err:
                 rospy.logwarn("could not publish the last costmap: %s", err)
+            with self._condition:
+                for name in due:
+                    self._sent[name] = answer
 
     def _grid_message(self, answer: CostmapAnswer) -> Any:
         import numpy as np
@@ -484,9 +500,7 @@ class AnswerPublisher:
         stamp = rospy.Time.now()
         markers = [Marker(action=Marker.DELETEALL)]
         for i, (x, y, yaw) in enumerate(answer.sample(self.samples, seed=0)):
-            marker = Marker(
-                type=Marker.ARROW, action=Marker.ADD, id=i, ns=f"costmap_learning/{answer.object_type}"
-            )
+            marker = Marker(type=Marker.ARROW, action=Marker.ADD, id=i, ns=f"costmap_learning/{answer.object_type}")
             marker.header.stamp = stamp
             marker.header.frame_id = self.frame_id
             marker.pose.position = Point(float(x), float(y), 0.0)
@@ -548,9 +562,7 @@ def serve(params: NodeParams) -> PlacementServices:
     )
     placements, how = load_placements(params)
     publisher = (
-        AnswerPublisher(params.frame_id, params.grid_resolution, params.marker_samples)
-        if params.publish_grid
-        else None
+        AnswerPublisher(params.frame_id, params.grid_resolution, params.marker_samples) if params.publish_grid else None
     )
     services = PlacementServices(
         placements,
