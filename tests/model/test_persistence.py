@@ -15,7 +15,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from costmap_learning.errors import CostmapLearningError, ModelFileError
-from costmap_learning.model.persistence import FORMAT, load_model, model_from_dict, model_to_dict, save_model
+from costmap_learning.model.persistence import (
+    FORMAT,
+    decode_array,
+    encode_array,
+    load_model,
+    model_from_dict,
+    model_to_dict,
+    save_model,
+)
 from costmap_learning.model.records import SCHEMA_VERSION, PlacementModel
 from costmap_learning.query import Placements
 
@@ -302,11 +310,26 @@ def _break_weights(p: dict[str, Any]) -> None:
 
 def _break_labels(p: dict[str, Any]) -> None:
     d = _first_item(p)["destination"]
-    d["labels"][0] = len(d["weights"])
+    labels = decode_array(d["labels"], "labels").copy()
+    labels[0] = len(d["weights"])
+    d["labels"] = encode_array(labels)
 
 
 def _break_yaws_length(p: dict[str, Any]) -> None:
-    _first_item(p)["destination"]["yaws"].append(0.0)
+    d = _first_item(p)["destination"]
+    d["yaws"] = encode_array(np.append(decode_array(d["yaws"], "yaws"), 0.0))
+
+
+def _break_points_base64(p: dict[str, Any]) -> None:
+    _first_item(p)["destination"]["points"]["base64"] = "not base64!"
+
+
+def _break_points_size(p: dict[str, Any]) -> None:
+    _first_item(p)["destination"]["points"]["shape"][0] += 1
+
+
+def _break_points_dtype(p: dict[str, Any]) -> None:
+    _first_item(p)["destination"]["points"]["dtype"] = "O"
 
 
 def _break_empty_mixture(p: dict[str, Any]) -> None:
@@ -358,6 +381,9 @@ def _string_in_means(p: dict[str, Any]) -> None:
         (_break_weights, r"destination\.weights: expected non-negative weights summing to 1"),
         (_break_labels, r"destination\.labels: expected component indices"),
         (_break_yaws_length, r"destination\.yaws: expected an array of shape"),
+        (_break_points_base64, r"destination\.points: base64 data is corrupt"),
+        (_break_points_size, r"destination\.points: \d+ bytes do not fill shape"),
+        (_break_points_dtype, r"destination\.points: dtype 'O' is not one of"),
         (_break_empty_mixture, r"storage\.means: expected an array of shape \(None, 2\), got \(0,\)"),
         (_break_relation_index, r"has component indices out of range"),
         (_break_relation_type, r"names an unknown or the same type"),

@@ -5,14 +5,17 @@ The file has two lines of JSON: a header, then the payload::
     {"format": "costmap_learning.model", "schema_version": 1, "package_version": "...", "sha256": "..."}
     {"groups": [...], "fit_config": {...}, ...}
 
-``sha256`` is the hash of the payload line's bytes, so a check needs no re-serialisation. Floats are
-written with Python's shortest round-trip repr, so loading gives bit-identical parameters. A file whose
+``sha256`` is the hash of the payload line's bytes, so a check needs no re-serialisation. Parameters are JSON
+numbers written with Python's shortest round-trip repr; the training rows kept for plots and inspection are
+base64 of little-endian float64/int64 bytes (:func:`encode_array`). Both load back bit-identical. A file whose
 payload does not match its ``sha256``, whose schema version differs, that is truncated, or whose arrays have
 the wrong shapes is refused with :class:`~costmap_learning.errors.ModelFileError`.
 """
 
 from __future__ import annotations
 
+import base64
+import binascii
 import hashlib
 import json
 import math
@@ -28,7 +31,7 @@ from costmap_learning.config import FitConfig
 from costmap_learning.errors import ConfigError, ModelFileError
 from costmap_learning.model.records import SCHEMA_VERSION, CostmapParams, Group, Item, PlacementModel
 
-__all__ = ["FORMAT", "load_model", "model_from_dict", "model_to_dict", "save_model"]
+__all__ = ["FORMAT", "decode_array", "encode_array", "load_model", "model_from_dict", "model_to_dict", "save_model"]
 
 FORMAT = "costmap_learning.model"
 
@@ -40,16 +43,49 @@ def _costmap_to_dict(c: CostmapParams) -> dict[str, Any]:
         "weights": c.weights.tolist(),
         "orientation_means": c.orientation_means.tolist(),
         "orientation_variances": c.orientation_variances.tolist(),
-        "points": c.points.tolist(),
-        "yaws": c.yaws.tolist(),
-        "labels": c.labels.tolist(),
+        "points": encode_array(c.points),
+        "yaws": encode_array(c.yaws),
+        "labels": encode_array(c.labels),
         "silhouette": [[k, s] for k, s in sorted(c.silhouette.items())],
         "converged": c.converged,
     }
 
 
+_BINARY_DTYPES = {"<f8": np.dtype("<f8"), "<i8": np.dtype("<i8")}
+
+
+def encode_array(arr: np.ndarray) -> dict[str, Any]:
+    """A training-data array as plain data: little-endian dtype, shape and base64 of its bytes.
+
+    The training rows are most of a model file; base64 keeps them exact and decodes far faster than JSON
+    numbers. Only float64 and int64 arrays are written, and only those two dtypes are read back.
+    """
+    dtype = "<i8" if np.issubdtype(arr.dtype, np.integer) else "<f8"
+    data = np.ascontiguousarray(arr, dtype=_BINARY_DTYPES[dtype])
+    return {"dtype": dtype, "shape": list(arr.shape), "base64": base64.b64encode(data.tobytes()).decode("ascii")}
+
+
+def decode_array(value: Any, what: str) -> np.ndarray:
+    """Inverse of :func:`encode_array`, checking dtype, shape and size; raises :class:`ModelFileError`."""
+    if not isinstance(value, dict) or set(value) != {"dtype", "shape", "base64"}:
+        raise ModelFileError(f"{what}: expected an encoded array with dtype, shape and base64")
+    dtype = _BINARY_DTYPES.get(value["dtype"])
+    shape = value["shape"]
+    if dtype is None:
+        raise ModelFileError(f"{what}: dtype {value['dtype']!r} is not one of {sorted(_BINARY_DTYPES)}")
+    if not isinstance(shape, list) or not all(isinstance(n, int) and n >= 0 for n in shape):
+        raise ModelFileError(f"{what}: expected a list of non-negative sizes as shape, got {shape!r}")
+    try:
+        raw = base64.b64decode(value["base64"], validate=True)
+    except (TypeError, ValueError, binascii.Error) as exc:
+        raise ModelFileError(f"{what}: base64 data is corrupt ({exc})") from exc
+    if len(raw) != dtype.itemsize * math.prod(shape):
+        raise ModelFileError(f"{what}: {len(raw)} bytes do not fill shape {shape}")
+    return np.frombuffer(raw, dtype=dtype).reshape(shape).astype(dtype.newbyteorder("="))
+
+
 def _array(value: Any, shape: tuple[int | None, ...], what: str, dtype: type = np.float64) -> np.ndarray:
-    arr: np.ndarray = np.asarray(value, dtype=dtype)
+    arr: np.ndarray = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=dtype)
     if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):
         raise ModelFileError(f"{what}: expected an array of shape {shape}, got {arr.shape}")
     if dtype is np.float64 and not np.isfinite(arr).all():
@@ -68,9 +104,9 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
     weights = _array(d["weights"], (k,), f"{what}.weights")
     if np.any(weights < 0.0) or not math.isclose(float(weights.sum()), 1.0, abs_tol=1e-6):
         raise ModelFileError(f"{what}.weights: expected non-negative weights summing to 1")
-    points = _array(d["points"], (None, 2), f"{what}.points")
+    points = _array(decode_array(d["points"], f"{what}.points"), (None, 2), f"{what}.points")
     n = points.shape[0]
-    labels = _array(d["labels"], (n,), f"{what}.labels", np.int64)
+    labels = _array(decode_array(d["labels"], f"{what}.labels"), (n,), f"{what}.labels", np.int64)
     if n and (labels.min() < 0 or labels.max() >= k):
         raise ModelFileError(f"{what}.labels: expected component indices in 0..{k - 1}")
     return CostmapParams(
@@ -80,7 +116,7 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
         orientation_means=_array(d["orientation_means"], (k,), f"{what}.orientation_means"),
         orientation_variances=_array(d["orientation_variances"], (k,), f"{what}.orientation_variances"),
         points=points,
-        yaws=_array(d["yaws"], (n,), f"{what}.yaws"),
+        yaws=_array(decode_array(d["yaws"], f"{what}.yaws"), (n,), f"{what}.yaws"),
         labels=labels,
         silhouette={int(kk): float(s) for kk, s in d["silhouette"]},
         converged=bool(d["converged"]),
