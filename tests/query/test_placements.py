@@ -230,6 +230,18 @@ def test_errors(real_placements: Placements) -> None:
         real_placements.costmap("SPOON", placed="BOWL")
 
 
+def test_resolve_item_agrees_with_the_queries(bundled_placements: Placements) -> None:
+    key = bundled_placements.resolve_group(human="ALICE", context="BREAKFAST")
+    group = bundled_placements.model.groups[key]
+    for name in ("SPOON", "spoon", " SpoonSoup "):
+        assert bundled_placements.resolve_item(key, name) is group.items["SpoonSoup"]
+    assert bundled_placements.costmap("SPOON", human="ALICE", context="BREAKFAST").object_type == "SpoonSoup"
+    with pytest.raises(UnknownObjectTypeError, match=r"unknown object type 'TEAPOT' in .*known are"):
+        bundled_placements.resolve_item(key, " TEAPOT ")
+    with pytest.raises(QueryError, match="object_type must be a string"):
+        bundled_placements.resolve_item(key, 3)  # type: ignore[arg-type]
+
+
 def test_one_member_defaults(real_placements: Placements) -> None:
     a = real_placements.costmap("SPOON", kitchen="NOWHERE", human="", context="ANY", table="x")
     assert a == real_placements.costmap("SPOON")

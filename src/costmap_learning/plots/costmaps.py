@@ -14,14 +14,14 @@ from costmap_learning.config import TableRect
 from costmap_learning.errors import QueryError
 from costmap_learning.model.records import CostmapParams
 from costmap_learning.plots.drawing import (
-    arrow_components,
     component_colour,
     draw_component_ellipses,
     draw_table,
+    draw_yaw_arrows,
     group_title,
     new_figure,
-    resolve_item,
     set_limits,
+    table_figure,
 )
 from costmap_learning.query.answer import CostmapAnswer, Step
 from costmap_learning.query.placements import Placements, parse_placed
@@ -159,7 +159,7 @@ def plot_costmap(
     """
     n_samples = _check_samples(samples)
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
-    item = resolve_item(placements, key, object_type)
+    item = placements.resolve_item(key, object_type)
     objects = parse_placed(placed)
     location = item.storage_location if storage else None
     answer = placements.costmap(
@@ -220,15 +220,12 @@ def plot_costmap(
             zorder=8,
         )
     means = np.array([c.mean for c in answer.components])
-    u, v = arrow_components([c.orientation.mean for c in answer.components], 1.5 * length)
-    mean_yaws = ax.quiver(
+    mean_yaws = draw_yaw_arrows(
+        ax,
         means[:, 0],
         means[:, 1],
-        u,
-        v,
-        angles="xy",
-        scale_units="xy",
-        scale=1.0,
+        [c.orientation.mean for c in answer.components],
+        1.5 * length,
         color="black",
         width=0.006,
         zorder=7,
@@ -238,15 +235,12 @@ def plot_costmap(
     if placed_xy:
         _draw_placed(ax, placed_xy)
     if n_samples:
-        u, v = arrow_components(poses[:, 2], length)
-        quiver = ax.quiver(
+        quiver = draw_yaw_arrows(
+            ax,
             poses[:, 0],
             poses[:, 1],
-            u,
-            v,
-            angles="xy",
-            scale_units="xy",
-            scale=1.0,
+            poses[:, 2],
+            length,
             color="#1b3a8a",
             width=0.003,
             alpha=0.7,
@@ -366,18 +360,14 @@ def plot_overlay(
         For an unknown type or group name, bad placed objects, or no free placement.
     """
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
-    items = [resolve_item(placements, key, t) for t in (type_a, type_b)]
+    items = [placements.resolve_item(key, t) for t in (type_a, type_b)]
     if items[0].object_type == items[1].object_type:
         raise QueryError(
             f"plot overlay needs two different object types, got {type_a!r} and {type_b!r} "
             f"(both mean {items[0].object_type})"
         )
     objects = [(p.object_type, p.x, p.y) for p in parse_placed(placed)]
-    rect = table_rect or TableRect()
-    fig = new_figure(5.4, 9.0)
-    ax = fig.add_subplot()
-    draw_table(ax, rect)
-    xs, ys = [rect.x_min, rect.x_max], [rect.y_min, rect.y_max]
+    fig, ax, xs, ys = table_figure(5.4, 9.0, table_rect)
     cmaps = (("Blues", "#1f5fa8"), ("Oranges", "#d9620b"))
     steps = []
     for n, (name, item, (cmap, colour)) in enumerate(zip((type_a, type_b), items, cmaps, strict=True)):

@@ -6,14 +6,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from costmap_learning.config import TableRect
-from costmap_learning.plots.drawing import (
-    arrow_components,
-    draw_table,
-    group_title,
-    new_figure,
-    set_limits,
-    type_colour,
-)
+from costmap_learning.plots.drawing import draw_yaw_arrows, group_title, set_limits, table_figure, type_colour
 from costmap_learning.query.placements import Placements
 from costmap_learning.query.table_setting import TableSetting, set_table
 
@@ -55,11 +48,7 @@ def plot_setting(setting: TableSetting, *, table_rect: TableRect | None = None, 
 
     The yaw arrows are one quiver with gid ``samples`` holding one arrow per placed object.
     """
-    rect = table_rect or TableRect()
-    fig = new_figure(7.6, 8.0)
-    ax = fig.add_subplot()
-    draw_table(ax, rect)
-    xs, ys = [rect.x_min, rect.x_max], [rect.y_min, rect.y_max]
+    fig, ax, xs, ys = table_figure(7.6, 8.0, table_rect)
     types = list(dict.fromkeys(s.object_type for s in setting.steps))
     for n, otype in enumerate(types):
         steps = [s for s in setting.steps if s.object_type == otype]
@@ -75,19 +64,7 @@ def plot_setting(setting: TableSetting, *, table_rect: TableRect | None = None, 
         )
     if setting.steps:
         poses = np.array([(s.x, s.y, s.yaw) for s in setting.steps])
-        u, v = arrow_components(poses[:, 2])
-        quiver = ax.quiver(
-            poses[:, 0],
-            poses[:, 1],
-            u,
-            v,
-            angles="xy",
-            scale_units="xy",
-            scale=1.0,
-            color="black",
-            width=0.005,
-            zorder=6,
-        )
+        quiver = draw_yaw_arrows(ax, poses[:, 0], poses[:, 1], poses[:, 2], color="black", width=0.005, zorder=6)
         quiver.set_gid("samples")
         for order, s in enumerate(setting.steps, 1):
             ax.annotate(str(order), (s.x, s.y), xytext=(-9, 4), textcoords="offset points", fontsize=6, zorder=7)

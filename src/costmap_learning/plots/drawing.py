@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -22,12 +23,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse, Rectangle
+from matplotlib.quiver import Quiver
 from matplotlib.typing import ColorType
 
 from costmap_learning.config import TableRect
 from costmap_learning.demonstrations.records import GroupKey
-from costmap_learning.errors import QueryError, UnknownObjectTypeError
-from costmap_learning.model.records import Item, PlacementModel
+from costmap_learning.errors import QueryError
+from costmap_learning.model.records import CostmapParams, PlacementModel
 from costmap_learning.query.placements import Placements
 
 __all__ = [
@@ -37,12 +39,14 @@ __all__ = [
     "as_placements",
     "component_colour",
     "draw_component_ellipses",
+    "draw_destinations",
     "draw_table",
+    "draw_yaw_arrows",
     "ellipse_geometry",
     "group_title",
     "new_figure",
-    "resolve_item",
     "set_limits",
+    "table_figure",
     "type_colour",
 ]
 
@@ -86,6 +90,32 @@ def new_figure(width: float, height: float) -> Figure:
     return fig
 
 
+def table_figure(
+    width: float, height: float, table_rect: TableRect | None = None
+) -> tuple[Figure, Axes, list[float], list[float]]:
+    """A figure of one axes that holds the table outline (default IslandArea).
+
+    Parameters
+    ----------
+    width, height : float
+        Figure size, inches.
+    table_rect : TableRect, optional
+        The table.
+
+    Returns
+    -------
+    fig : Figure
+    ax : Axes
+    xs, ys : list of float
+        The table's x and y extents, for the caller to extend with what it draws and pass to :func:`set_limits`.
+    """
+    rect = table_rect or TableRect()
+    fig = new_figure(width, height)
+    ax = fig.add_subplot()
+    draw_table(ax, rect)
+    return fig, ax, [rect.x_min, rect.x_max], [rect.y_min, rect.y_max]
+
+
 def component_colour(index: int) -> tuple[float, float, float, float]:
     """The colour of mixture component ``index``, the same in every plot."""
     return to_rgba(_TAB10[index % len(_TAB10)])
@@ -103,26 +133,6 @@ def as_placements(source: Placements | PlacementModel) -> Placements:
     if isinstance(source, PlacementModel):
         return Placements(source)
     raise QueryError(f"expected a Placements or a PlacementModel, got {type(source).__name__}")
-
-
-def resolve_item(placements: Placements, key: GroupKey, object_type: str) -> Item:
-    """The item of ``object_type`` (planner or VR name) in group ``key``.
-
-    Raises
-    ------
-    UnknownObjectTypeError
-        If the group has no such type; the message lists the known ones.
-    """
-    group = placements.model.groups[key]
-    name = object_type.strip() if isinstance(object_type, str) else ""
-    found = placements.vocabulary.resolve(name, {t.casefold(): t for t in group.items}) if name else None
-    if found is None:
-        known = sorted(group.items)
-        raise UnknownObjectTypeError(
-            f"unknown object type {object_type!r} in {'/'.join(key)}; known are "
-            f"{placements.vocabulary.planner_types(known)} (planner vocabulary) and {known} (VR vocabulary)"
-        )
-    return group.items[found]
 
 
 def group_title(key: GroupKey) -> str:
@@ -184,6 +194,55 @@ def draw_component_ellipses(
     return drawn
 
 
+def draw_destinations(
+    ax: Axes,
+    object_type: str,
+    params: CostmapParams,
+    colour: ColorType,
+    *,
+    point_size: float,
+    point_alpha: float,
+    mean_size: float,
+    **mean_style: Any,
+) -> tuple[list[float], list[float]]:
+    """Draw a fitted destination costmap: its training points (faint), its component means, their 2-sigma ellipses.
+
+    Parameters
+    ----------
+    ax : Axes
+    object_type : str
+        The VR type, for the ellipses' gids.
+    params : CostmapParams
+        The item's destination costmap.
+    colour : color
+        One colour for everything drawn.
+    point_size, point_alpha : float
+        Marker size and opacity of the training points.
+    mean_size : float
+        Marker size of the component means.
+    **mean_style
+        Passed on to the scatter of the means (``marker``, ``linewidths``, ``label``).
+
+    Returns
+    -------
+    xs, ys : list of float
+        The coordinates of the training points, for :func:`set_limits`.
+    """
+    ax.scatter(params.points[:, 0], params.points[:, 1], s=point_size, color=colour, alpha=point_alpha, zorder=2)
+    ax.scatter(
+        params.means[:, 0],
+        params.means[:, 1],
+        s=mean_size,
+        color=colour,
+        edgecolors="black",
+        zorder=5,
+        **mean_style,
+    )
+    for j in range(params.n_components):
+        draw_component_ellipses(ax, object_type, j, params.means[j], params.covariances[j], colour, sigmas=(2,))
+    return params.points[:, 0].tolist(), params.points[:, 1].tolist()
+
+
 def draw_table(ax: Axes, table: TableRect, labelled: bool = True) -> Rectangle:
     """The table outline, with its name in the top-left corner; ``labelled`` adds it to the legend."""
     rect = Rectangle(
@@ -227,3 +286,20 @@ def arrow_components(
     """The (u, v) of arrows of ``length`` metres pointing along ``yaws`` (shape (n,) each)."""
     yaw = np.asarray(yaws, dtype=np.float64)
     return length * np.cos(yaw), length * np.sin(yaw)
+
+
+def draw_yaw_arrows(
+    ax: Axes,
+    xs: npt.ArrayLike,
+    ys: npt.ArrayLike,
+    yaws: npt.ArrayLike,
+    length: float = ARROW_LENGTH,
+    **style: Any,
+) -> Quiver:
+    """One quiver of arrows ``length`` metres long from (``xs``, ``ys``) along ``yaws`` (shape (n,) each).
+
+    The arrows are drawn to data scale, so their length is in metres whatever the view; ``style`` is passed on
+    to :meth:`~matplotlib.axes.Axes.quiver` (``color``, ``width``, ``zorder``, ``label``...).
+    """
+    u, v = arrow_components(yaws, length)
+    return ax.quiver(xs, ys, u, v, angles="xy", scale_units="xy", scale=1.0, **style)

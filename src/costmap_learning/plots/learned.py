@@ -14,15 +14,14 @@ from costmap_learning.config import TableRect
 from costmap_learning.errors import QueryError
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.plots.drawing import (
-    arrow_components,
     as_placements,
     component_colour,
-    draw_component_ellipses,
-    draw_table,
+    draw_destinations,
+    draw_yaw_arrows,
     group_title,
     new_figure,
-    resolve_item,
     set_limits,
+    table_figure,
     type_colour,
 )
 from costmap_learning.query.placements import Placements
@@ -71,7 +70,7 @@ def plot_orientations(
         raise QueryError(f"bins must be a positive integer, got {bins!r}")
     placements = as_placements(source)
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
-    item = resolve_item(placements, key, object_type)
+    item = placements.resolve_item(key, object_type)
     params = item.storage if storage else item.destination
     k = params.n_components
     ncols = min(k, 3)
@@ -137,7 +136,7 @@ def plot_silhouette(
     """
     placements = as_placements(source)
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
-    item = resolve_item(placements, key, object_type)
+    item = placements.resolve_item(key, object_type)
     params = item.destination
     chosen = params.n_components
     fig = new_figure(5.6, 3.8)
@@ -203,34 +202,29 @@ def plot_relations(
     """
     placements = as_placements(source)
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
-    item_a, item_b = (resolve_item(placements, key, t) for t in (type_a, type_b))
+    item_a, item_b = (placements.resolve_item(key, t) for t in (type_a, type_b))
     if item_a.object_type == item_b.object_type:
         raise QueryError(
             f"relations link two different object types, got {type_a!r} and {type_b!r} "
             f"(both mean {item_a.object_type}); relations are never reflexive"
         )
     links = placements.model.groups[key].relations[(item_a.object_type, item_b.object_type)]
-    rect = table_rect or TableRect()
-    fig = new_figure(6.0, 8.0)
-    ax = fig.add_subplot()
-    draw_table(ax, rect)
-    xs, ys = [rect.x_min, rect.x_max], [rect.y_min, rect.y_max]
+    fig, ax, xs, ys = table_figure(6.0, 8.0, table_rect)
     for n, item in enumerate((item_a, item_b)):
         colour = type_colour(2 * n)
         d = item.destination
-        ax.scatter(d.points[:, 0], d.points[:, 1], s=10, color=colour, alpha=0.35, zorder=2)
-        ax.scatter(
-            d.means[:, 0],
-            d.means[:, 1],
-            s=60,
-            color=colour,
-            edgecolors="black",
-            zorder=5,
+        point_xs, point_ys = draw_destinations(
+            ax,
+            item.object_type,
+            d,
+            colour,
+            point_size=10,
+            point_alpha=0.35,
+            mean_size=60,
             marker="o" if n == 0 else "s",
             label=f"{item.object_type} components",
         )
         for j in range(d.n_components):
-            draw_component_ellipses(ax, item.object_type, j, d.means[j], d.covariances[j], colour, sigmas=(2,))
             ax.annotate(
                 f"{'AB'[n]}{j}",
                 d.means[j],
@@ -241,8 +235,8 @@ def plot_relations(
                 fontweight="bold",
                 zorder=6,
             )
-        xs += d.points[:, 0].tolist()
-        ys += d.points[:, 1].tolist()
+        xs += point_xs
+        ys += point_ys
     for i, j in enumerate(links):
         start = item_a.destination.means[i]
         end = item_b.destination.means[j]
@@ -293,42 +287,24 @@ def plot_table(
     placements = as_placements(source)
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
     group = placements.model.groups[key]
-    rect = table_rect or TableRect()
-    fig = new_figure(7.6, 8.0)
-    ax = fig.add_subplot()
-    draw_table(ax, rect)
-    xs, ys = [rect.x_min, rect.x_max], [rect.y_min, rect.y_max]
+    fig, ax, xs, ys = table_figure(7.6, 8.0, table_rect)
     for n, (otype, item) in enumerate(group.items.items()):
         colour = type_colour(n)
         d = item.destination
-        ax.scatter(d.points[:, 0], d.points[:, 1], s=5, color=colour, alpha=0.3, zorder=2)
-        ax.scatter(
-            d.means[:, 0],
-            d.means[:, 1],
-            s=30,
-            color=colour,
-            edgecolors="black",
+        point_xs, point_ys = draw_destinations(
+            ax,
+            otype,
+            d,
+            colour,
+            point_size=5,
+            point_alpha=0.3,
+            mean_size=30,
             linewidths=0.6,
-            zorder=5,
             label=f"{otype} (k={d.n_components})",
         )
-        for j in range(d.n_components):
-            draw_component_ellipses(ax, otype, j, d.means[j], d.covariances[j], colour, sigmas=(2,))
-        u, v = arrow_components(d.orientation_means)
-        ax.quiver(
-            d.means[:, 0],
-            d.means[:, 1],
-            u,
-            v,
-            angles="xy",
-            scale_units="xy",
-            scale=1.0,
-            color=colour,
-            width=0.005,
-            zorder=6,
-        )
-        xs += d.points[:, 0].tolist()
-        ys += d.points[:, 1].tolist()
+        draw_yaw_arrows(ax, d.means[:, 0], d.means[:, 1], d.orientation_means, color=colour, width=0.005, zorder=6)
+        xs += point_xs
+        ys += point_ys
     set_limits(ax, xs, ys)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
     left_out = f"\nleft out (too few rows): {', '.join(group.left_out)}" if group.left_out else ""

@@ -301,6 +301,29 @@ class Placements:
         ]
         return keys or [self.resolve_group(kitchen=kitchen, human=human, table=table, context=context)]
 
+    def resolve_item(self, key: GroupKey, object_type: str) -> Item:
+        """The fitted item that ``object_type`` means in group ``key``, resolved as in any query.
+
+        Parameters
+        ----------
+        key : GroupKey
+            A group of the model, as :meth:`resolve_group` returns it.
+        object_type : str
+            Planner or VR type.
+
+        Returns
+        -------
+        Item
+
+        Raises
+        ------
+        UnknownObjectTypeError
+            If the group has no such type; the message lists the known ones.
+        QueryError
+            If ``object_type`` is not a string.
+        """
+        return self._item(self._groups[key], object_type).item
+
     def _item(self, group: _PreparedGroup, object_type: Any) -> _PreparedItem:
         name = _text(object_type, "object_type")
         resolved = self.vocabulary.resolve(name, group.known) if name else None

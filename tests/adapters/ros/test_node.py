@@ -13,6 +13,7 @@ Clients are ``rospy.ServiceProxy`` in this process and the ``rosservice call`` c
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import re
@@ -25,6 +26,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 pytestmark = pytest.mark.ros
 
@@ -32,6 +35,7 @@ rospy = pytest.importorskip("rospy", reason="rospy is not importable; install De
 pytest.importorskip("genpy", reason="genpy is not importable; install Debian's python3-genpy (SPEC 5.1)")
 yaml = pytest.importorskip("yaml", reason="PyYAML is needed to read rosservice's output")
 
+from costmap_learning.adapters.ros.node import PlacementServices, guarded  # noqa: E402
 from costmap_learning.errors import (  # noqa: E402
     CostmapLearningError,
     NoFreePlacementError,
@@ -148,14 +152,15 @@ def nodes(
 
 
 @pytest.fixture(scope="module")
-def api(nodes: dict[str, Node], roscore: dict[str, str]) -> Placements:
+def api() -> Placements:
     """The Python API over the real data, fitted independently of the nodes' cache."""
     model, _ = load_or_fit(REAL_DATA, use_cache=False)
     return Placements(model)
 
 
 @pytest.fixture(scope="module")
-def multi_api(nodes: dict[str, Node]) -> Placements:
+def multi_api() -> Placements:
+    """The Python API over the bundled data (two humans, two contexts)."""
     model, _ = load_or_fit(None, use_cache=False)
     return Placements(model)
 
@@ -275,7 +280,7 @@ def test_grid_equals_the_python_api_raster(nodes: dict[str, Node], api: Placemen
     assert list(response.values) == raster.values.ravel().tolist()
     assert response.step == "relational"
     assert list(response.weights) == [c.weight for c in answer.components]
-    assert list(response.angles) == [v for c in answer.components for v in c.orientation]
+    assert list(response.angles) == [v for c in answer.components for v in (c.orientation.mean, c.orientation.variance)]
     # Row-major with rows along +y: the cell holding a component's mean is its local maximum region.
     mean_x, mean_y = answer.components[0].mean
     row = math.floor((mean_y - response.bottom_left.y) / response.resolution)
@@ -530,3 +535,65 @@ def test_parameters_and_ready_are_logged(nodes: dict[str, Node]) -> None:
     launched = nodes["launched"].log_text()
     assert "/launched/get_costmap" in launched
     assert "equal_weights=True" in nodes["multi"].log_text()
+
+
+# -- translation without a master: arbitrary requests give an answer or the package's error ------------------
+
+TEXT = st.one_of(st.sampled_from(["", "SPOON", "BOWL", "CUP", "SpoonSoup", "TABLE-SETTING", "THOMAS"]), st.text())
+NUMBER = st.floats(allow_nan=True, allow_infinity=True)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    object_type=TEXT,
+    types=st.lists(TEXT, max_size=5),
+    xs=st.lists(NUMBER, max_size=5),
+    ys=st.lists(NUMBER, max_size=5),
+    context=TEXT,
+    name=TEXT,
+    location=TEXT,
+    resolution=NUMBER,
+)
+def test_arbitrary_requests_get_an_answer_or_the_package_error(
+    api: Placements,
+    object_type: str,
+    types: list[str],
+    xs: list[float],
+    ys: list[float],
+    context: str,
+    name: str,
+    location: str,
+    resolution: float,
+) -> None:
+    services = PlacementServices(api)
+    request = GetCostmapGridRequest(
+        object_type=object_type,
+        placed_object_types=types,
+        placed_x_object_positions=xs,
+        placed_y_object_positions=ys,
+        context=context,
+        name=name,
+        location=location,
+        resolution=resolution,
+    )
+    for handler in (services.get_costmap, services.get_costmap_grid):
+        try:
+            response = handler(request)
+        except CostmapLearningError:
+            continue
+        response.serialize(io.BytesIO())  # every answer is a valid message
+        assert math.isclose(sum(response.weights), 1.0)
+    symbolic = GetSymbolicLocationRequest(object_type=object_type, context=context, name=name, storage=True)
+    try:
+        assert services.get_symbolic_location(symbolic).location
+    except CostmapLearningError:
+        pass
+
+
+def test_guarded_turns_the_package_error_into_a_service_exception(api: Placements) -> None:
+    serve = guarded("get_costmap", PlacementServices(api).get_costmap)
+    with pytest.raises(UnknownObjectTypeError) as raised:
+        api.costmap("TEAPOT")
+    with pytest.raises(rospy.ServiceException, match=re.escape(str(raised.value))):
+        serve(costmap_request("TEAPOT"))
+    assert serve(costmap_request("SPOON")).weights
