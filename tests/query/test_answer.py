@@ -71,6 +71,10 @@ def test_raster_of_a_full_answer(real_placements: Placements) -> None:
         answer.raster(0.0)
     with pytest.raises(QueryError, match="positive"):
         answer.raster(math.nan)
+    with pytest.raises(QueryError, match="up to 1.0"):
+        answer.raster(1e300)
+    with pytest.raises(QueryError, match="more than 4000000; use a coarser"):
+        answer.raster(1e-5)
 
 
 def test_samples_are_reproducible_and_validated(real_placements: Placements) -> None:

@@ -38,6 +38,13 @@ __all__ = [
 ]
 
 
+MAX_RESOLUTION = 1.0
+"""Coarsest raster cell, metres; a coarser grid would not resolve a table at all."""
+
+MAX_CELLS = 4_000_000
+"""Largest raster, in cells (a 0.8 x 2.5 m table at 1 mm is 2 million)."""
+
+
 class Step(Enum):
     """The step of the SPEC 4.2 algorithm that produced an answer."""
 
@@ -247,12 +254,24 @@ class CostmapAnswer:
 
     def raster(self, resolution: float = 0.01) -> Raster:
         """The density on a grid of ``resolution`` metres over the union of the boxes."""
-        if not (isinstance(resolution, (int, float)) and math.isfinite(resolution) and resolution > 0):
-            raise QueryError(f"raster resolution must be a positive number of metres, got {resolution!r}")
+        if not (
+            isinstance(resolution, (int, float))
+            and not isinstance(resolution, bool)
+            and math.isfinite(resolution)
+            and 0 < resolution <= MAX_RESOLUTION
+        ):
+            raise QueryError(
+                f"raster resolution must be a positive number of metres up to {MAX_RESOLUTION}, got {resolution!r}"
+            )
         means, covs, weights, boxes = self._arrays()
-        cells = (boxes[:, 2].max() + boxes[:, 3].max()) / resolution
-        if cells > 20000:
-            raise QueryError(f"resolution {resolution} m gives too large a raster; use a coarser one")
+        width = float((boxes[:, 0] + boxes[:, 2]).max() - boxes[:, 0].min())
+        height = float((boxes[:, 1] + boxes[:, 3]).max() - boxes[:, 1].min())
+        cells = math.ceil(width / resolution) * math.ceil(height / resolution)
+        if cells > MAX_CELLS:
+            raise QueryError(
+                f"resolution {resolution} m gives {cells} cells over {width:.2f} x {height:.2f} m, more than "
+                f"{MAX_CELLS}; use a coarser resolution"
+            )
         bottom_left, values = density_grid(means, covs, weights, boxes, float(resolution))
         values.setflags(write=False)
         return Raster(float(resolution), bottom_left, values, tuple(c.orientation for c in self.components))
