@@ -71,7 +71,7 @@ def test_raster_of_a_full_answer(real_placements: Placements) -> None:
         answer.raster(0.0)
     with pytest.raises(QueryError, match="positive"):
         answer.raster(math.nan)
-    with pytest.raises(QueryError, match="up to 1.0"):
+    with pytest.raises(QueryError, match=r"up to 1\.0"):
         answer.raster(1e300)
     with pytest.raises(QueryError, match="more than 4000000; use a coarser"):
         answer.raster(1e-5)
