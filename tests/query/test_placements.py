@@ -332,3 +332,14 @@ def test_arbitrary_location_queries(real_placements: Placements, otype: object, 
     except CostmapLearningError:
         return
     assert isinstance(result, str) and result
+
+
+def test_placed_arrays_of_different_lengths_are_an_error(real_placements: Placements) -> None:
+    from costmap_learning.query.placements import placed_from_arrays
+
+    with pytest.raises(QueryError, match="got 2, 1 and 1 entries"):
+        placed_from_arrays(["BOWL", "CUP"], [-0.7], [1.1])
+    placed = placed_from_arrays(["BOWL"], [-0.7], [1.1])
+    assert real_placements.costmap("SPOON", placed=placed) == real_placements.costmap(
+        "SPOON", placed=[("BOWL", -0.7, 1.1)]
+    )

@@ -232,6 +232,24 @@ def parse_placed(placed: Iterable[Any] | None) -> tuple[PlacedObject, ...]:
     return tuple(out)
 
 
+def placed_from_arrays(types: Sequence[Any], xs: Sequence[Any], ys: Sequence[Any]) -> list[tuple[Any, Any, Any]]:
+    """Placed objects given as three parallel arrays (the ROS request's layout) as (type, x, y) triples.
+
+    Raises
+    ------
+    QueryError
+        When the arrays do not have one entry per placed object each. (The original treated untyped points
+        as the requested type.)
+    """
+    if not len(types) == len(xs) == len(ys):
+        raise QueryError(
+            "placed_object_types, placed_x_object_positions and placed_y_object_positions must hold one "
+            f"entry per placed object, got {len(types)}, {len(xs)} and {len(ys)} entries; send three arrays "
+            "of equal length"
+        )
+    return list(zip(types, xs, ys, strict=True))
+
+
 class Placements:
     """The query API over a fitted :class:`PlacementModel`.
 

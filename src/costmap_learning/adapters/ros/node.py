@@ -68,10 +68,11 @@ import rospy  # noqa: E402
 from geometry_msgs.msg import Point  # noqa: E402
 
 from costmap_learning.config import ColumnNames, Config, load_config  # noqa: E402
-from costmap_learning.errors import ConfigError, CostmapLearningError, QueryError  # noqa: E402
+from costmap_learning.errors import ConfigError, CostmapLearningError  # noqa: E402
 from costmap_learning.model.cache import load_or_fit  # noqa: E402
 from costmap_learning.model.persistence import load_model  # noqa: E402
 from costmap_learning.query import CostmapAnswer, Placements, Vocabulary  # noqa: E402
+from costmap_learning.query.placements import placed_from_arrays  # noqa: E402
 from costmap_learning.srv import (  # noqa: E402
     GetCostmap,
     GetCostmapGrid,
@@ -88,7 +89,6 @@ __all__ = [
     "costmap_response",
     "grid_response",
     "main",
-    "placed_objects",
     "read_params",
 ]
 
@@ -264,23 +264,6 @@ def load_placements(params: NodeParams) -> tuple[Placements, str]:
 # -- translation --------------------------------------------------------------------------------------------
 
 
-def placed_objects(types: Sequence[str], xs: Sequence[float], ys: Sequence[float]) -> list[tuple[str, float, float]]:
-    """The request's three parallel arrays as (type, x, y) triples.
-
-    Raises
-    ------
-    QueryError
-        When the arrays do not have one entry per placed object each.
-    """
-    if not len(types) == len(xs) == len(ys):
-        raise QueryError(
-            "placed_object_types, placed_x_object_positions and placed_y_object_positions must hold one "
-            f"entry per placed object, got {len(types)}, {len(xs)} and {len(ys)} entries; send three arrays "
-            "of equal length"
-        )
-    return list(zip(types, xs, ys, strict=True))
-
-
 def costmap_response(answer: CostmapAnswer) -> GetCostmapResponse:
     """An answer in GetCostmap's layout (SPEC 5.1): one loop, because it runs on every request."""
     means: list[float] = []  # x0, y0, x1, y1, ...
@@ -352,7 +335,7 @@ class PlacementServices:
             kitchen=request.kitchen,
             table=request.table_id,
             location=request.location or None,
-            placed=placed_objects(
+            placed=placed_from_arrays(
                 request.placed_object_types, request.placed_x_object_positions, request.placed_y_object_positions
             ),
             equal_weights=self.equal_weights,
@@ -368,8 +351,6 @@ class PlacementServices:
     def get_costmap_grid(self, request: Any) -> GetCostmapGridResponse:
         """Handle a GetCostmapGrid request; resolution 0 means the default 0.01 m."""
         resolution = request.resolution if request.resolution != 0.0 else DEFAULT_RESOLUTION
-        if not (math.isfinite(resolution) and resolution > 0):
-            raise QueryError(f"resolution must be a positive number of metres or 0 (default), got {resolution}")
         return grid_response(self._answer(request), resolution)
 
     def get_symbolic_location(self, request: Any) -> GetSymbolicLocationResponse:
