@@ -6,7 +6,8 @@ Starts its own roscore on a free port of 127.0.0.1, then:
    cache); start-to-ready is the time from spawning the process until all three services answer a
    lookup on the master, and the node's own "start to ready" log figure is printed beside it;
 2. a trivial node in a separate process that serves the same GetSymbolicLocation type with a constant
-   answer: the floor of rospy's transport;
+   answer: the floor of rospy's transport; and a constant GetCostmap answer of SPOON's size, which shows
+   what moving that message costs without any query;
 3. p50 and p99 of calls through a persistent ServiceProxy: the floor, get_symbolic_location, get_costmap
    with nothing placed and with 4 placed objects, each with its ratio to the floor.
 
@@ -39,10 +40,17 @@ REAL_DATA = REPO / ".." / "shared" / "data" / "vr_table_setting_thomas.csv"
 
 TRIVIAL_NODE = """
 import rospy
-from costmap_learning.srv import GetSymbolicLocation, GetSymbolicLocationResponse
+from geometry_msgs.msg import Point
+from costmap_learning.srv import GetCostmap, GetCostmapResponse, GetSymbolicLocation, GetSymbolicLocationResponse
 rospy.init_node("trivial_floor")
 answer = GetSymbolicLocationResponse(location="IslandArea")
 rospy.Service("trivial", GetSymbolicLocation, lambda request: answer)
+k = 4  # a constant GetCostmap answer the size of SPOON's on the real data: the same message, no query
+costmap = GetCostmapResponse(
+    [0.5] * 2 * k, [0.1] * 4 * k, [0.25] * k, [Point(0.0, 0.0, 0.0) for _ in range(k)], [0.2] * k, [0.2] * k,
+    [0.0] * 2 * k,
+)
+rospy.Service("trivial_costmap", GetCostmap, lambda request: costmap)
 rospy.spin()
 """
 
@@ -193,11 +201,12 @@ def main() -> None:
         trivial_log = home / "trivial.log"
         trivial = spawn([sys.executable, "-c", TRIVIAL_NODE], env, trivial_log)
         processes.append(trivial)
-        wait_services(["/trivial"], trivial, trivial_log)
+        wait_services(["/trivial", "/trivial_costmap"], trivial, trivial_log)
 
         symbolic = rospy.ServiceProxy("/get_symbolic_location", GetSymbolicLocation, persistent=True)
         costmap = rospy.ServiceProxy("/get_costmap", GetCostmap, persistent=True)
         floor_proxy = rospy.ServiceProxy("/trivial", GetSymbolicLocation, persistent=True)
+        constant_costmap = rospy.ServiceProxy("/trivial_costmap", GetCostmap, persistent=True)
         spoon = costmap(GetCostmapRequest(object_type="SPOON"))
         bowl = costmap(GetCostmapRequest(object_type="BOWL"))
         plate = costmap(GetCostmapRequest(object_type="PLATE"))
@@ -211,6 +220,7 @@ def main() -> None:
         )
         cases = [
             ("trivial service (floor)", floor_proxy, GetSymbolicLocationRequest(object_type="BOWL")),
+            ("constant GetCostmap answer, no query", constant_costmap, GetCostmapRequest(object_type="SPOON")),
             ("get_symbolic_location", symbolic, GetSymbolicLocationRequest(object_type="BOWL", storage=True)),
             ("get_costmap, nothing placed", costmap, GetCostmapRequest(object_type="SPOON")),
             ("get_costmap, 4 placed objects", costmap, four),
@@ -228,7 +238,7 @@ def main() -> None:
                 floor = (p50, p99)
             ratios = f"{p50 / floor[0]:>10.1f}x{p99 / floor[1]:>10.1f}x"
             print(f"{label:<36}{p50 * 1e3:>10.3f}{p99 * 1e3:>10.3f}{ratios}")
-        for proxy in (symbolic, costmap, floor_proxy):
+        for proxy in (symbolic, costmap, floor_proxy, constant_costmap):
             proxy.close()
     finally:
         for process in reversed(processes):
