@@ -13,10 +13,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from costmap_learning.adapters.plot_cli import save_figure
 from costmap_learning.config import Config
 from costmap_learning.model.cache import fit_from_file
 from costmap_learning.plots import plot_costmap, plot_orientations, plot_table
-from costmap_learning.plots.cli import save_figure
 from costmap_learning.query import Placements
 
 IMAGES = Path(__file__).resolve().parent / "images"

@@ -247,3 +247,28 @@ def test_table_rect_contains() -> None:
     assert table.contains(-1.32, 0.565)
     assert not table.contains(-0.5, 1.5)
     assert table.contains(-0.5, 1.5, margin=0.02)
+
+
+@pytest.mark.parametrize("text", ['loader = "x"', "loader = 5", "fit = 3", 'columns = "a"'])
+def test_scalar_sections_are_refused(tmp_path: Path, text: str) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(text + "\n")
+    with pytest.raises(ConfigError, match="expected a table"):
+        load_config(path)
+
+
+@pytest.mark.parametrize("value", [-1, 2**32, 99999999999])
+def test_random_state_range(value: int) -> None:
+    with pytest.raises(ConfigError, match=r"random_state must be an integer in 0\.\.2\*\*32 - 1"):
+        FitConfig(random_state=value)
+
+
+def test_one_name_for_two_columns_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"\['from-x'\] is given for several columns"):
+        ColumnNames(to_x="from-x")
+    path = tmp_path / "c.toml"
+    path.write_text('[columns]\nto_x = "from-x"\n')
+    with pytest.raises(ConfigError, match="several columns"):
+        load_config(path)
+    with pytest.raises(ConfigError, match="non-empty strings"):
+        ColumnNames(to_x="")

@@ -68,6 +68,14 @@ class ColumnNames:
     arm: str = "arm"
     episode: str = "episode"
 
+    def __post_init__(self) -> None:
+        names = [getattr(self, f.name) for f in dataclasses.fields(self)]
+        if not all(isinstance(n, str) and n.strip() for n in names):
+            raise ConfigError(f"column names must be non-empty strings, got {names}")
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            raise ConfigError(f"each column needs its own name; {repeated} is given for several columns")
+
     @property
     def required(self) -> tuple[str, ...]:
         """The columns a file must have; ``arm`` and ``episode`` are optional."""
@@ -127,6 +135,8 @@ class FitConfig:
             raise ConfigError(f"need 1 <= k_min <= k_max, got k_min={self.k_min}, k_max={self.k_max}")
         if self.storage_components < 1:
             raise ConfigError(f"storage_components must be >= 1, got {self.storage_components}")
+        if not 0 <= self.random_state < 2**32:
+            raise ConfigError(f"random_state must be an integer in 0..2**32 - 1, got {self.random_state}")
         if self.n_jobs < 1:
             raise ConfigError(f"n_jobs must be >= 1, got {self.n_jobs}")
 
@@ -203,7 +213,9 @@ def load_config(path: str | Path | None) -> Config:
         raise ConfigError(
             f"config file {path}: unknown section(s) {unknown}; known are columns, loader, fit, table, vocabulary"
         )
-    loader_table = dict(data.get("loader", {}))
+    loader_table = data.get("loader", {})
+    if not isinstance(loader_table, dict):
+        raise ConfigError(f"{path} [loader]: expected a table, got {type(loader_table).__name__}")
     columns = _build(ColumnNames, data.get("columns", {}), f"{path} [columns]")
     loader = _loader(columns, loader_table, path)
     fit = _build(FitConfig, data.get("fit", {}), f"{path} [fit]")

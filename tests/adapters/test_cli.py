@@ -15,7 +15,8 @@ from typing import NamedTuple
 
 import pytest
 
-from costmap_learning.adapters.cli import main, parse_placed
+from costmap_learning.adapters.cli import main
+from costmap_learning.adapters.cli_common import parse_placed_arg as parse_placed
 from costmap_learning.demonstrations import DEFAULT_DATA, load_demonstrations
 from costmap_learning.errors import QueryError
 from costmap_learning.model.persistence import load_model, save_model
@@ -391,7 +392,7 @@ BAD_INPUT = [
     ),
     pytest.param(
         ["query", "costmap", "SPOON", "--data", "{REAL}", "--samples", "-1"],
-        "number of samples must be a non-negative integer",
+        "number of samples must be an integer in 0..1000000, got -1",
         id="negative-samples",
     ),
     pytest.param(

@@ -332,6 +332,14 @@ def _break_points_dtype(p: dict[str, Any]) -> None:
     _first_item(p)["destination"]["points"]["dtype"] = "O"
 
 
+def _break_missing_relation(p: dict[str, Any]) -> None:
+    p["groups"][0]["relations"].pop()
+
+
+def _break_orientation_variance(p: dict[str, Any]) -> None:
+    _first_item(p)["destination"]["orientation_variances"][0] = -0.5
+
+
 def _break_empty_mixture(p: dict[str, Any]) -> None:
     d = _first_item(p)["storage"]
     for name in ("means", "covariances", "weights", "orientation_means", "orientation_variances"):
@@ -379,6 +387,8 @@ def _string_in_means(p: dict[str, Any]) -> None:
         (_break_covariance_shape, r"destination\.covariances: expected an array of shape"),
         (_break_covariance_definiteness, r"storage\.covariances: expected positive definite"),
         (_break_weights, r"destination\.weights: expected non-negative weights summing to 1"),
+        (_break_missing_relation, r"every ordered pair of object types needs a relation; missing"),
+        (_break_orientation_variance, r"destination\.orientation_variances: expected positive variances"),
         (_break_labels, r"destination\.labels: expected component indices"),
         (_break_yaws_length, r"destination\.yaws: expected an array of shape"),
         (_break_points_base64, r"destination\.points: base64 data is corrupt"),

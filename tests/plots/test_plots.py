@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse, FancyArrowPatch
 from matplotlib.quiver import Quiver
 
+from costmap_learning.adapters.plot_cli import add_plot_parser, check_output, save_figure
 from costmap_learning.errors import CostmapLearningError, QueryError, UnknownNameError, UnknownObjectTypeError
 from costmap_learning.model.persistence import save_model
 from costmap_learning.model.records import PlacementModel
@@ -30,7 +31,6 @@ from costmap_learning.plots import (
     plot_silhouette,
     plot_table,
 )
-from costmap_learning.plots.cli import add_plot_parser, check_output, save_figure
 from costmap_learning.plots.drawing import ellipse_geometry
 from costmap_learning.query import Placements
 from costmap_learning.query.table_setting import set_table
@@ -305,7 +305,8 @@ def model_file(bundled_model: PlacementModel, tmp_path_factory: pytest.TempPathF
 
 
 def plot_parser() -> argparse.ArgumentParser:
-    from costmap_learning.adapters.cli import _add_group, _add_source
+    from costmap_learning.adapters.cli_common import add_group as _add_group
+    from costmap_learning.adapters.cli_common import add_source as _add_source
 
     parser = argparse.ArgumentParser(prog="costmap-learning")
     add_plot_parser(parser.add_subparsers(dest="command", required=True), _add_source, _add_group)
@@ -372,7 +373,8 @@ def test_plot_command_on_the_default_data(monkeypatch: pytest.MonkeyPatch, tmp_p
         (["overlay", "BOWL", "TEAPOT"], UnknownObjectTypeError, "unknown object type 'TEAPOT'"),
         (["relations", "SPOON", "SPOON"], QueryError, "never reflexive"),
         (["table", "--human", "CAROL"], UnknownNameError, r"unknown human 'CAROL'.*\['ALICE', 'BOB'\]"),
-        (["silhouette", "CUP", "--dpi", "0"], QueryError, "--dpi must be in"),
+        (["silhouette", "CUP", "--dpi", "0"], QueryError, r"--dpi must be a number in \[10.0, 1000.0\]"),
+        (["silhouette", "CUP", "--dpi", "nan"], QueryError, r"--dpi must be a number in \[10.0, 1000.0\], got nan"),
     ],
 )
 def test_plot_commands_bad_arguments(

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from costmap_learning.errors import QueryError
 from costmap_learning.query import Box, Component, CostmapAnswer, Orientation, Placements, Step
@@ -82,8 +84,37 @@ def test_samples_are_reproducible_and_validated(real_placements: Placements) -> 
     assert answer.sample(10, 1).shape == (10, 3)
     assert np.array_equal(answer.sample(10, 1), answer.sample(10, 1))
     assert not np.array_equal(answer.sample(10, 1), answer.sample(10, 2))
-    with pytest.raises(QueryError, match="non-negative integer"):
+    with pytest.raises(QueryError, match=r"number of samples must be an integer in 0\.\.1000000, got -1"):
         answer.sample(-1, 0)
+    with pytest.raises(QueryError, match="number of samples must be an integer"):
+        answer.sample(10**11, 0)
+    with pytest.raises(QueryError, match="seed must be None or a non-negative integer"):
+        answer.sample(3, -1)
+    with pytest.raises(QueryError, match="seed must be None or a non-negative integer"):
+        answer.sample(3, 1.5)  # type: ignore[arg-type]
+    assert answer.sample(3, None).shape == (3, 3)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    n=st.one_of(st.integers(-5, 50), st.integers(), st.floats(), st.booleans(), st.none(), st.text(max_size=3)),
+    seed=st.one_of(st.none(), st.integers(), st.floats(), st.booleans(), st.text(max_size=3)),
+    resolution=st.one_of(st.floats(), st.integers(-3, 3), st.none(), st.text(max_size=3)),
+)
+def test_arbitrary_sample_and_raster_arguments(
+    real_placements: Placements, n: object, seed: object, resolution: object
+) -> None:
+    answer = real_placements.costmap("SPOON")
+    try:
+        poses = answer.sample(n, seed)  # type: ignore[arg-type]
+        assert poses.shape == (n, 3)
+    except QueryError:
+        pass
+    try:
+        raster = answer.raster(resolution)  # type: ignore[arg-type]
+        assert raster.values.max() == 1.0
+    except QueryError:
+        pass
 
 
 def test_answer_is_immutable_plain_data(real_placements: Placements) -> None:

@@ -343,3 +343,37 @@ def test_placed_arrays_of_different_lengths_are_an_error(real_placements: Placem
     assert real_placements.costmap("SPOON", placed=placed) == real_placements.costmap(
         "SPOON", placed=[("BOWL", -0.7, 1.1)]
     )
+
+
+def test_fallback_lists_the_relations_it_followed(real_placements: Placements, real_model: PlacementModel) -> None:
+    group = _group(real_model)
+    bowl = group.items["BowlLarge"].destination
+    spoon = group.items["SpoonSoup"].destination
+    related = group.relations[("BowlLarge", "SpoonSoup")][0]
+    answer = real_placements.costmap("SPOON", placed=[("BOWL", *bowl.means[0]), ("SPOON", *spoon.means[related])])
+    assert answer.step is Step.FALLBACK
+    assert [(r.base_type, r.base_component, r.target_component) for r in answer.relations] == [
+        ("BowlLarge", 0, related)
+    ]
+
+
+def test_vocabulary_file_matching_ignores_case(real_placements: Placements, tmp_path: Path) -> None:
+    from costmap_learning.query.table_setting import set_table
+
+    path = tmp_path / "vocab.toml"
+    path.write_text('[types]\nSPOON = ["spoonsoup"]\nBOWL = ["bowllarge"]\nPLATE = ["plateclassic28"]\n')
+    custom = Placements(real_placements.model, Vocabulary.from_file(path))
+    assert custom.costmap("SPOON") == real_placements.costmap("SpoonSoup")
+    types = [s.object_type for s in set_table(custom).steps]
+    assert types[0] == "PlateClassic28"
+    assert types.index("BowlLarge") < types.index("SpoonSoup")
+    assert types.count("BowlLarge") > 1
+
+
+def test_deeply_nested_vocabulary_is_a_config_error(tmp_path: Path) -> None:
+    from costmap_learning.errors import ConfigError
+
+    path = tmp_path / "deep.toml"
+    path.write_text("types = " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        Vocabulary.from_file(path)

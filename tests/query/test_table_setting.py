@@ -42,4 +42,13 @@ def test_demo_on_real_data_stops_cleanly(real_placements: Placements) -> None:
     types = [s.object_type for s in setting.steps]
     assert types.index("PlateClassic28") < types.index("SpoonSoup") < types.index("Cup")
     assert types[-1] not in ("PlateClassic28", "BowlLarge")
-    assert setting.stopped
+    assert any(why.startswith("no free placement") for _, why in setting.stopped)
+
+
+def test_demo_seed_is_validated(bundled_placements: Placements) -> None:
+    import pytest
+
+    from costmap_learning.errors import QueryError
+
+    with pytest.raises(QueryError, match="seed must be a non-negative integer"):
+        set_table(bundled_placements, human="ALICE", context="BREAKFAST", seed=-1)

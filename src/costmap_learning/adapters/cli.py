@@ -7,7 +7,6 @@ a one-line message in one place, :func:`main`; nothing a user can type produces 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import sys
@@ -16,77 +15,21 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from costmap_learning._version import __version__
-from costmap_learning.config import Config, load_config
-from costmap_learning.errors import CostmapLearningError, DataFileError, ModelFileError, QueryError
-from costmap_learning.model.records import PlacementModel
+from costmap_learning.adapters.cli_common import (
+    add_group,
+    add_source,
+    config_from_args,
+    group_args,
+    is_model_file,
+    parse_placed_arg,
+    placements_from_args,
+    print_json,
+)
+from costmap_learning.errors import CostmapLearningError, ModelFileError, QueryError
 
 __all__ = ["build_parser", "main"]
 
 EXIT_USAGE = 2
-
-
-# -- shared helpers ---------------------------------------------------------------------------------------
-
-
-def _config(args: argparse.Namespace) -> Config:
-    config = load_config(getattr(args, "config", None))
-    minimum = getattr(args, "minimum_sample_size", None)
-    if minimum is not None:
-        from dataclasses import replace
-
-        config = replace(config, fit=replace(config.fit, minimum_sample_size=minimum))
-    return config
-
-
-def _is_model_file(path: Path) -> bool:
-    try:
-        with path.open("rb") as f:
-            return f.read(64).lstrip().startswith(b"{")
-    except OSError as exc:
-        raise DataFileError(f"cannot read {path}: {exc.strerror or exc}") from exc
-
-
-def _model(args: argparse.Namespace) -> PlacementModel:
-    """The model named by ``--model`` or ``--data`` (bundled data when neither), through the cache."""
-    from costmap_learning.model.cache import load_or_fit
-    from costmap_learning.model.persistence import load_model
-
-    if getattr(args, "model", None) is not None and getattr(args, "data", None) is not None:
-        raise QueryError("give either --data or --model, not both")
-    if getattr(args, "model", None) is not None:
-        return load_model(args.model)
-    model, _ = load_or_fit(getattr(args, "data", None), _config(args), use_cache=not args.no_cache)
-    return model
-
-
-def _placements(args: argparse.Namespace) -> Any:
-    from costmap_learning.query import Placements, Vocabulary
-
-    config = _config(args)
-    vocabulary = Vocabulary.from_file(config.vocabulary) if config.vocabulary else None
-    return Placements(_model(args), vocabulary)
-
-
-def parse_placed(text: str) -> tuple[str, float, float]:
-    """Parse ``TYPE:x,y`` into (type, x, y)."""
-    otype, sep, coords = text.partition(":")
-    parts = coords.split(",")
-    if not sep or not otype or len(parts) != 2:
-        raise QueryError(f"--placed {text!r}: expected TYPE:x,y, e.g. BOWL:-0.75,1.06")
-    try:
-        x, y = float(parts[0]), float(parts[1])
-    except ValueError as exc:
-        raise QueryError(f"--placed {text!r}: x and y must be numbers, e.g. BOWL:-0.75,1.06") from exc
-    return otype, x, y
-
-
-def _print_json(data: Any, out: TextIO) -> None:
-    json.dump(data, out, indent=2, allow_nan=False)
-    out.write("\n")
-
-
-def _group_args(args: argparse.Namespace) -> dict[str, str]:
-    return {"kitchen": args.kitchen, "human": args.human, "table": args.table, "context": args.context}
 
 
 # -- commands ---------------------------------------------------------------------------------------------
@@ -101,7 +44,7 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
     from costmap_learning.model.cache import fit_from_file
     from costmap_learning.model.persistence import save_model
 
-    config = _config(args)
+    config = config_from_args(args)
     path = args.csv or DEFAULT_DATA
     bar: Any = None
 
@@ -136,10 +79,10 @@ def cmd_inspect(args: argparse.Namespace, out: TextIO) -> int:
     from costmap_learning.model.cache import load_or_fit
     from costmap_learning.model.persistence import load_model
 
-    if args.source is not None and _is_model_file(args.source):
+    if args.source is not None and is_model_file(args.source):
         model = load_model(args.source)
     else:
-        model, _ = load_or_fit(args.source, _config(args), use_cache=not args.no_cache)
+        model, _ = load_or_fit(args.source, config_from_args(args), use_cache=not args.no_cache)
     for line in inspect_lines(model):
         print(line, file=out)
     return 0
@@ -147,25 +90,25 @@ def cmd_inspect(args: argparse.Namespace, out: TextIO) -> int:
 
 def cmd_query_location(args: argparse.Namespace, out: TextIO) -> int:
     """Print the symbolic storage or destination location as JSON."""
-    placements = _placements(args)
-    location = placements.symbolic_location(args.object_type, storage=args.storage, **_group_args(args))
-    _print_json({"object_type": args.object_type, "storage": args.storage, "location": location}, out)
+    placements = placements_from_args(args)
+    location = placements.symbolic_location(args.object_type, storage=args.storage, **group_args(args))
+    print_json({"object_type": args.object_type, "storage": args.storage, "location": location}, out)
     return 0
 
 
 def cmd_query_costmap(args: argparse.Namespace, out: TextIO) -> int:
     """Print a costmap answer as JSON, with a raster and samples on request."""
-    placements = _placements(args)
-    placed = [parse_placed(p) for p in args.placed]
+    placements = placements_from_args(args)
+    placed = [parse_placed_arg(p) for p in args.placed]
     location = args.location
     if args.storage and location is None:
-        location = placements.symbolic_location(args.object_type, storage=True, **_group_args(args))
+        location = placements.symbolic_location(args.object_type, storage=True, **group_args(args))
     answer = placements.costmap(
         args.object_type,
         location=location,
         placed=placed,
         equal_weights=args.equal_weights,
-        **_group_args(args),
+        **group_args(args),
     )
     data = answer.to_dict()
     if args.raster:
@@ -174,7 +117,7 @@ def cmd_query_costmap(args: argparse.Namespace, out: TextIO) -> int:
         data["samples"] = [
             {"x": x, "y": y, "yaw": yaw} for x, y, yaw in answer.sample(args.samples, args.seed).tolist()
         ]
-    _print_json(data, out)
+    print_json(data, out)
     return 0
 
 
@@ -182,8 +125,8 @@ def cmd_demo(args: argparse.Namespace, out: TextIO) -> int:
     """Set a breakfast table one object at a time and print every step."""
     from costmap_learning.query.table_setting import set_table
 
-    placements = _placements(args)
-    for key in placements.matching_groups(**_group_args(args)):
+    placements = placements_from_args(args)
+    for key in placements.matching_groups(**group_args(args)):
         setting = set_table(placements, kitchen=key[0], human=key[1], table=key[2], context=key[3], seed=args.seed)
         _print_setting(setting, out)
     return 0
@@ -238,18 +181,6 @@ def cmd_ros(args: argparse.Namespace, out: TextIO) -> int:
 # -- parser -----------------------------------------------------------------------------------------------
 
 
-def _add_source(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", type=Path, help="demonstration CSV (default: the bundled generated data)")
-    p.add_argument("--model", type=Path, help="a model saved by `costmap-learning fit -o`")
-    p.add_argument("--config", type=Path, help="TOML config file (columns, loader, fit, table, vocabulary)")
-    p.add_argument("--no-cache", action="store_true", help="fit anew instead of using the model cache")
-
-
-def _add_group(p: argparse.ArgumentParser) -> None:
-    for name in ("kitchen", "human", "table", "context"):
-        p.add_argument(f"--{name}", default="", help=f"the {name} (may be omitted when there is only one)")
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every command."""
     parser = argparse.ArgumentParser(
@@ -279,8 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = qsub.add_parser("location", help="symbolic storage or destination location")
     p.add_argument("object_type")
     p.add_argument("--storage", action="store_true", help="the storage location instead of the destination")
-    _add_source(p)
-    _add_group(p)
+    add_source(p)
+    add_group(p)
     p.set_defaults(func=cmd_query_location)
 
     p = qsub.add_parser("costmap", help="a costmap given the objects already placed")
@@ -293,8 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=0, metavar="N", help="add N sampled poses")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--equal-weights", action="store_true")
-    _add_source(p)
-    _add_group(p)
+    add_source(p)
+    add_group(p)
     p.set_defaults(func=cmd_query_costmap)
 
     p = sub.add_parser(
@@ -302,8 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="set a breakfast table one object at a time (every matching group when names are omitted)",
     )
     p.add_argument("--seed", type=int, default=0)
-    _add_source(p)
-    _add_group(p)
+    add_source(p)
+    add_group(p)
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("generate", help="write generated demonstrations to a CSV")
@@ -316,9 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("ros_args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_ros)
 
-    from costmap_learning.plots.cli import add_plot_parser
+    from costmap_learning.adapters.plot_cli import add_plot_parser
 
-    add_plot_parser(sub, _add_source, _add_group)
+    add_plot_parser(sub, add_source, add_group)
     return parser
 
 

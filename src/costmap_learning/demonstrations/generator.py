@@ -35,7 +35,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from costmap_learning.config import TableRect
+from costmap_learning.config import ColumnNames, TableRect
 from costmap_learning.errors import ConfigError, UnknownObjectTypeError
 
 __all__ = [
@@ -62,24 +62,25 @@ logger = logging.getLogger(__name__)
 SeatKey = tuple[str, str, str, str]
 """(kitchen, human, table_name, context): one group of the model hierarchy."""
 
+_NAMES = ColumnNames()
 COLUMNS: tuple[str, ...] = (
-    "kitchen_name",
-    "human_name",
-    "context",
-    "object-type",
-    "from-location",
-    "from-x",
-    "from-y",
-    "from-orient",
-    "to-location",
-    "to-x",
-    "to-y",
-    "to-orient",
-    "arm",
-    "table_name",
-    "episode",
+    _NAMES.kitchen,
+    _NAMES.human,
+    _NAMES.context,
+    _NAMES.object_type,
+    _NAMES.from_location,
+    _NAMES.from_x,
+    _NAMES.from_y,
+    _NAMES.from_yaw,
+    _NAMES.to_location,
+    _NAMES.to_x,
+    _NAMES.to_y,
+    _NAMES.to_yaw,
+    _NAMES.arm,
+    _NAMES.table,
+    _NAMES.episode,
 )
-"""The CSV header, in this order."""
+"""The CSV header, in the KnowRob export's order, with the default column names of :class:`ColumnNames`."""
 
 SIDES: tuple[str, ...] = ("near", "far", "bottom", "top")
 """Table sides a seat can be on: near long side (x = x_max, towards the sink), far long side (x = x_min),

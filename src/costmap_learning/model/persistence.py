@@ -104,6 +104,9 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
     weights = _array(d["weights"], (k,), f"{what}.weights")
     if np.any(weights < 0.0) or not math.isclose(float(weights.sum()), 1.0, abs_tol=1e-6):
         raise ModelFileError(f"{what}.weights: expected non-negative weights summing to 1")
+    variances = _array(d["orientation_variances"], (k,), f"{what}.orientation_variances")
+    if np.any(variances <= 0.0):
+        raise ModelFileError(f"{what}.orientation_variances: expected positive variances")
     points = _array(decode_array(d["points"], f"{what}.points"), (None, 2), f"{what}.points")
     n = points.shape[0]
     labels = _array(decode_array(d["labels"], f"{what}.labels"), (n,), f"{what}.labels", np.int64)
@@ -114,7 +117,7 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
         covariances=covariances,
         weights=weights,
         orientation_means=_array(d["orientation_means"], (k,), f"{what}.orientation_means"),
-        orientation_variances=_array(d["orientation_variances"], (k,), f"{what}.orientation_variances"),
+        orientation_variances=variances,
         points=points,
         yaws=_array(decode_array(d["yaws"], f"{what}.yaws"), (n,), f"{what}.yaws"),
         labels=labels,
@@ -192,6 +195,12 @@ def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
                 ):
                     raise ModelFileError(f"{where}: relation {a}->{b} has component indices out of range")
                 relations[(str(a), str(b))] = links
+            missing = sorted((a, b) for a in items for b in items if a != b and (a, b) not in relations)
+            if missing:
+                raise ModelFileError(
+                    f"{where}: every ordered pair of object types needs a relation; missing {missing[:3]}"
+                    f"{' ...' if len(missing) > 3 else ''}"
+                )
             groups[(key[0], key[1], key[2], key[3])] = Group(
                 key=(key[0], key[1], key[2], key[3]),
                 items=items,

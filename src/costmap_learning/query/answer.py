@@ -9,7 +9,8 @@ Raster convention: cell ``values[row, col]`` covers
 ``x in [bottom_left.x + col * resolution, bottom_left.x + (col + 1) * resolution)`` and
 ``y in [bottom_left.y + row * resolution, bottom_left.y + (row + 1) * resolution)``. Rows run along +y,
 columns along +x; the array is stored row-major, so the flat index is ``row * columns + col``. Each value is the
-mixture density at the cell's centre, zero outside every component's 3-sigma box, scaled so the maximum is 1.
+mixture density at the cell's centre, zero in cells that overlap no component's 3-sigma box, scaled so the
+maximum is 1.
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ MAX_RESOLUTION = 1.0
 
 MAX_CELLS = 4_000_000
 """Largest raster, in cells (a 0.8 x 2.5 m table at 1 mm is 2 million)."""
+
+MAX_SAMPLES = 1_000_000
+"""Most poses one :meth:`CostmapAnswer.sample` call draws (24 MB of poses)."""
 
 
 class Step(Enum):
@@ -144,22 +148,27 @@ def density_grid(
     rows = max(1, math.ceil(float((boxes[:, 1] + boxes[:, 3]).max() - y0) / resolution - 1e-9))
     xs = x0 + (np.arange(columns) + 0.5) * resolution
     ys = y0 + (np.arange(rows) + 0.5) * resolution
-    values = np.zeros((rows, columns))
+    # Log densities, shifted by their overall maximum before exponentiating, so that a coarse grid whose
+    # cell centres lie far out in the tails still has its peak at 1 instead of underflowing to 0.
+    log_terms = []
     inside = np.zeros((rows, columns), dtype=bool)
     for mean, cov, w, box in zip(means, covariances, weights, boxes, strict=True):
         inv = np.linalg.inv(cov)
-        norm = w / (2.0 * math.pi * math.sqrt(float(np.linalg.det(cov))))
+        log_norm = math.log(max(float(w), 1e-300)) - math.log(2.0 * math.pi * math.sqrt(float(np.linalg.det(cov))))
         dx = (xs - mean[0])[None, :]
         dy = (ys - mean[1])[:, None]
         q = inv[0, 0] * dx * dx + (inv[0, 1] + inv[1, 0]) * dx * dy + inv[1, 1] * dy * dy
-        values += norm * np.exp(-0.5 * q)
-        in_x = (xs >= box[0]) & (xs <= box[0] + box[2])
-        in_y = (ys >= box[1]) & (ys <= box[1] + box[3])
+        log_terms.append(log_norm - 0.5 * q)
+        # A cell belongs to a box when the two overlap.
+        in_x = (xs + 0.5 * resolution >= box[0]) & (xs - 0.5 * resolution <= box[0] + box[2])
+        in_y = (ys + 0.5 * resolution >= box[1]) & (ys - 0.5 * resolution <= box[1] + box[3])
         inside |= in_y[:, None] & in_x[None, :]
+    shift = max(float(t.max()) for t in log_terms)
+    values = np.zeros((rows, columns))
+    for t in log_terms:
+        values += np.exp(t - shift)
     values[~inside] = 0.0
-    peak = values.max()
-    if peak > 0.0:
-        values /= peak
+    values /= values.max()
     return (x0, y0), values
 
 
@@ -290,8 +299,12 @@ class CostmapAnswer:
         self, n: int, seed: int | None = None
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
         """Like :meth:`sample`, and also the mixture index of the component each pose was drawn from."""
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-            raise QueryError(f"number of samples must be a non-negative integer, got {n!r}")
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 0 <= n <= MAX_SAMPLES:
+            raise QueryError(f"number of samples must be an integer in 0..{MAX_SAMPLES}, got {n!r}")
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63
+        ):
+            raise QueryError(f"seed must be None or a non-negative integer below 2**63, got {seed!r}")
         rng = np.random.default_rng(seed)
         means, covs, weights, _ = self._arrays()
         which = rng.choice(len(weights), size=int(n), p=weights / weights.sum())

@@ -342,6 +342,22 @@ class Placements:
         """
         return self._item(self._groups[key], object_type).item
 
+    def component_of(
+        self,
+        object_type: str,
+        x: float,
+        y: float,
+        *,
+        kitchen: str = "",
+        human: str = "",
+        table: str = "",
+        context: str = "",
+    ) -> int:
+        """The destination component of ``object_type`` that an object at (x, y) falls into (SPEC 4.2)."""
+        group = self._groups[self.resolve_group(kitchen=kitchen, human=human, table=table, context=context)]
+        placed = parse_placed([(object_type, x, y)])[0]
+        return most_probable_component(self._item(group, object_type).terms, placed.x, placed.y)
+
     def _item(self, group: _PreparedGroup, object_type: Any) -> _PreparedItem:
         name = _text(object_type, "object_type")
         resolved = self.vocabulary.resolve(name, group.known) if name else None
@@ -429,25 +445,32 @@ class Placements:
         n = len(target.destination)
         if not own and not base:
             return self._answer(o, key, Step.ALL, target.destination, range(n), equal_weights, (), ignored)
-        if base:
-            for t in group.base_order[o]:
-                if t not in base:
-                    continue
-                links = group.group.relations[(t, o)]
-                followed = tuple(Relation(t, i, o, links[i]) for i in sorted(set(base[t])))
-                free = sorted({r.target_component for r in followed} - own)
-                if free:
-                    return self._answer(
-                        o, key, Step.RELATIONAL, target.destination, free, equal_weights, followed, ignored
-                    )
+        tried: list[Relation] = []
+        for t in group.base_order[o]:
+            if t not in base:
+                continue
+            links = group.group.relations[(t, o)]
+            followed = tuple(Relation(t, i, o, links[i]) for i in sorted(set(base[t])))
+            free = sorted({r.target_component for r in followed} - own)
+            if free:
+                return self._answer(o, key, Step.RELATIONAL, target.destination, free, equal_weights, followed, ignored)
+            tried.extend(followed)
         free = [j for j in range(n) if j not in own]
         if not free:
             raise NoFreePlacementError(
                 f"no free placement left for {o} in {'/'.join(key)}: all {n} of its components are occupied "
                 "by placed objects of that type"
             )
+        # A fallback answer lists the relations that were followed and led only to occupied components.
         return self._answer(
-            o, key, Step.FALLBACK if base else Step.CUT, target.destination, free, equal_weights, (), ignored
+            o,
+            key,
+            Step.FALLBACK if base else Step.CUT,
+            target.destination,
+            free,
+            equal_weights,
+            tuple(tried),
+            ignored,
         )
 
     @staticmethod

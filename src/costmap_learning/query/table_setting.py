@@ -2,7 +2,7 @@
 
 Each object asks for a costmap given what is already placed, samples a pose from it and "places" the object
 there. Setting items (dishes, then cutlery, then cups) are placed until the model has no free placement left
-for them; shared items once each.
+for them, which ends their turn cleanly; shared items (cereal, milk, juice) once each.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from costmap_learning.demonstrations.records import GroupKey
-from costmap_learning.errors import NoFreePlacementError
+from costmap_learning.errors import NoFreePlacementError, QueryError
 from costmap_learning.query.answer import Step
 from costmap_learning.query.placements import Placements
 
@@ -23,6 +23,9 @@ SETTING_ORDER = ("PLATE", "BOWL", "SPOON", "KNIFE", "CUP")
 
 SHARED_ORDER = ("BREAKFAST-CEREAL", "MILK", "BOTTLE")
 """Planner types placed once each, after the settings."""
+
+POSES_PER_TRY = 20
+"""Poses sampled per placement; the first that falls into the component it was drawn from is used."""
 
 
 @dataclass(frozen=True)
@@ -53,14 +56,15 @@ class TableSetting:
 
 def _ordered_types(placements: Placements, key: GroupKey) -> tuple[list[str], list[str]]:
     known = list(placements.model.groups[key].items)
-    vocab = placements.vocabulary
+    folded = {t.casefold(): t for t in known}
     used: set[str] = set()
 
     def expand(planner_types: tuple[str, ...]) -> list[str]:
         out = []
         for p in planner_types:
-            for vr in vocab.candidates(p):
-                if vr in known and vr not in used:
+            for candidate in placements.vocabulary.candidates(p):
+                vr = folded.get(candidate.casefold())
+                if vr is not None and vr not in used:
                     used.add(vr)
                     out.append(vr)
         return out
@@ -90,14 +94,19 @@ def set_table(
     seed : int
         Seed of the pose samples; the same seed sets the same table.
     """
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+        raise QueryError(f"seed must be a non-negative integer below 2**63, got {seed!r}")
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
     setting, shared = _ordered_types(placements, key)
     rng = np.random.default_rng(seed)
     steps: list[PlacementStep] = []
     stopped: list[tuple[str, str]] = []
     group = placements.model.groups[key]
+    names = {"kitchen": key[0], "human": key[1], "table": key[2], "context": key[3]}
     for otype in setting + shared:
-        repeats = group.items[otype].destination.n_components if otype in setting else 1
+        # Setting items are placed until no free placement is left; each placement occupies one more
+        # component, so the bound only guards against a model that keeps answering.
+        repeats = 2 * group.items[otype].destination.n_components if otype in setting else 1
         for _ in range(repeats):
             try:
                 answer = placements.costmap(
@@ -111,9 +120,19 @@ def set_table(
             except NoFreePlacementError as exc:
                 stopped.append((otype, str(exc)))
                 break
-            poses, components = answer.sample_with_components(1, int(rng.integers(2**32)))
-            x, y, yaw = (float(v) for v in poses[0])
-            steps.append(PlacementStep(otype, answer.step, answer.indices, int(components[0]), x, y, yaw))
+            poses, components = answer.sample_with_components(POSES_PER_TRY, int(rng.integers(2**32)))
+            # Like a planner checking its pose, keep the first sample that falls into the component it was
+            # drawn from, so that it occupies that component and no other.
+            pick = next(
+                (
+                    i
+                    for i in range(POSES_PER_TRY)
+                    if placements.component_of(otype, float(poses[i, 0]), float(poses[i, 1]), **names) == components[i]
+                ),
+                0,
+            )
+            x, y, yaw = (float(v) for v in poses[pick])
+            steps.append(PlacementStep(otype, answer.step, answer.indices, int(components[pick]), x, y, yaw))
         else:
-            stopped.append((otype, "placed once" if otype in shared else "placed once per component"))
+            stopped.append((otype, "placed once" if otype in shared else f"stopped after {repeats} placements"))
     return TableSetting(key, tuple(steps), tuple(stopped))

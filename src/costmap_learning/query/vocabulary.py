@@ -69,7 +69,7 @@ class Vocabulary:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         except OSError as exc:
             raise ConfigError(f"cannot read vocabulary file {path}: {exc.strerror or exc}") from exc
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
             raise ConfigError(f"vocabulary file {path} is not valid TOML: {exc}") from exc
         types = data.get("types")
         if not isinstance(types, dict) or not types:

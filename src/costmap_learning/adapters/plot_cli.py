@@ -9,6 +9,7 @@ report). matplotlib is imported only when a plot is drawn.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -42,6 +43,8 @@ class _Group(TypedDict):
 
 
 _FORMATS = ("png", "pdf", "svg")
+MIN_DPI = 10.0
+MAX_DPI = 1000.0
 
 _PLACED_HELP = "an object already placed, e.g. BOWL:-0.75,1.06 (repeatable)"
 
@@ -101,14 +104,15 @@ def _finish(fig: Figure, args: argparse.Namespace, out: TextIO) -> int:
 
 def _common(args: argparse.Namespace) -> tuple[Any, _Group, Any]:
     """Check the output path, then build the query API, the group names and the table rectangle."""
-    from costmap_learning.adapters.cli import _config, _group_args, _placements
+    from costmap_learning.adapters.cli_common import config_from_args, group_args, placements_from_args
 
     check_output(args.output)
-    if getattr(args, "dpi", 100.0) <= 0 or getattr(args, "dpi", 100.0) > 1000:
-        raise QueryError(f"--dpi must be in (0, 1000], got {args.dpi}")
-    names = _group_args(args)
+    dpi = getattr(args, "dpi", 100.0)
+    if not (math.isfinite(dpi) and MIN_DPI <= dpi <= MAX_DPI):
+        raise QueryError(f"--dpi must be a number in [{MIN_DPI}, {MAX_DPI}], got {dpi}")
+    names = group_args(args)
     group = _Group(kitchen=names["kitchen"], human=names["human"], table=names["table"], context=names["context"])
-    return _placements(args), group, _config(args).table
+    return placements_from_args(args), group, config_from_args(args).table
 
 
 # -- commands ---------------------------------------------------------------------------------------------
@@ -116,10 +120,10 @@ def _common(args: argparse.Namespace) -> tuple[Any, _Group, Any]:
 
 def cmd_plot_costmap(args: argparse.Namespace, out: TextIO) -> int:
     """Draw the costmap answer of one object type given the placed objects."""
-    from costmap_learning.adapters.cli import parse_placed
+    from costmap_learning.adapters.cli_common import parse_placed_arg
     from costmap_learning.plots.costmaps import plot_costmap
 
-    placed = [parse_placed(p) for p in args.placed]
+    placed = [parse_placed_arg(p) for p in args.placed]
     if args.samples < 0:
         raise QueryError(f"--samples must be a non-negative integer, got {args.samples}")
     placements, group, rect = _common(args)
@@ -140,10 +144,10 @@ def cmd_plot_costmap(args: argparse.Namespace, out: TextIO) -> int:
 
 def cmd_plot_overlay(args: argparse.Namespace, out: TextIO) -> int:
     """Draw two object types' destination costmaps on one table."""
-    from costmap_learning.adapters.cli import parse_placed
+    from costmap_learning.adapters.cli_common import parse_placed_arg
     from costmap_learning.plots.costmaps import plot_overlay
 
-    placed = [parse_placed(p) for p in args.placed]
+    placed = [parse_placed_arg(p) for p in args.placed]
     placements, group, rect = _common(args)
     fig = plot_overlay(placements, args.type_a, args.type_b, placed=placed, table_rect=rect, **group)
     return _finish(fig, args, out)
