@@ -9,7 +9,9 @@ Starts its own roscore on a free port of 127.0.0.1, then:
    answer: the floor of rospy's transport; and a constant GetCostmap answer of SPOON's size, which shows
    what moving that message costs without any query;
 3. p50 and p99 of calls through a persistent ServiceProxy: the floor, get_symbolic_location, get_costmap
-   with nothing placed and with 4 placed objects, each with its ratio to the floor.
+   with nothing placed and with 4 placed objects, each with its ratio to the floor; once with idle CPUs and
+   once with one CPU kept busy by a spinning process, because on a virtual machine the wake-up of an idle
+   vCPU (about 0.1 ms) otherwise dominates whichever calls happen to let the CPU sleep.
 
 Run::
 
@@ -225,19 +227,39 @@ def main() -> None:
             ("get_costmap, nothing placed", costmap, GetCostmapRequest(object_type="SPOON")),
             ("get_costmap, 4 placed objects", costmap, four),
         ]
-        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-        print(
-            f"\nround trip, persistent ServiceProxy, {args.calls} calls per case after 200 warm-up, "
-            f"interleaved in 20 rounds; {os.cpu_count()} CPUs, load average {load:.2f}"
-        )
-        print(f"{'':<36}{'p50 ms':>10}{'p99 ms':>10}{'p50/floor':>11}{'p99/floor':>11}")
-        floor = None
-        for (label, _, _), samples in zip(cases, time_interleaved(cases, args.calls), strict=True):
-            p50, p99 = percentiles(samples)
-            if floor is None:
-                floor = (p50, p99)
-            ratios = f"{p50 / floor[0]:>10.1f}x{p99 / floor[1]:>10.1f}x"
-            print(f"{label:<36}{p50 * 1e3:>10.3f}{p99 * 1e3:>10.3f}{ratios}")
+        for mode in ("idle CPUs", "one CPU kept busy"):
+            spinner = None
+            if mode == "one CPU kept busy":
+                # On a virtual machine a vCPU that goes idle between calls takes ~0.1 ms to wake, which then
+                # dominates every round trip; a spinning process keeps it out of idle (like idle=poll), so
+                # the figures show the transport and the node rather than the hypervisor.
+                spinner = subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-c",
+                        "import time\nend = time.monotonic() + 600\nwhile time.monotonic() < end: pass",
+                    ],
+                    start_new_session=True,
+                )
+                processes.append(spinner)
+                time.sleep(0.5)
+            load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+            print(
+                f"\nround trip ({mode}), persistent ServiceProxy, {args.calls} calls per case after 200 warm-up, "
+                f"interleaved in 20 rounds; {os.cpu_count()} CPUs, load average {load:.2f}"
+            )
+            print(f"{'':<36}{'p50 ms':>10}{'p99 ms':>10}{'p50/floor':>11}{'p99/floor':>11}")
+            floor = None
+            for (label, _, _), samples in zip(cases, time_interleaved(cases, args.calls), strict=True):
+                p50, p99 = percentiles(samples)
+                if floor is None:
+                    floor = (p50, p99)
+                ratios = f"{p50 / floor[0]:>10.1f}x{p99 / floor[1]:>10.1f}x"
+                print(f"{label:<36}{p50 * 1e3:>10.3f}{p99 * 1e3:>10.3f}{ratios}")
+            if spinner is not None:
+                spinner.kill()
+                spinner.wait(timeout=10)
+                processes.remove(spinner)
         for proxy in (symbolic, costmap, floor_proxy, constant_costmap):
             proxy.close()
     finally:

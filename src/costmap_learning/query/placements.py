@@ -270,6 +270,8 @@ class Placements:
         self.vocabulary = vocabulary or Vocabulary()
         self._groups = {key: _prepare(group) for key, group in model.groups.items()}
         self._resolved: dict[tuple[str, str, str, str], GroupKey] = {}
+        # Keyed by the id of a prepared component tuple, which lives as long as this object.
+        self._reweighted_memo: dict[tuple[int, tuple[int, ...], bool], tuple[Component, ...]] = {}
 
     # -- resolution -------------------------------------------------------------------------------------
 
@@ -281,6 +283,11 @@ class Placements:
         UnknownNameError
             When a level has several members and the name matches none of them.
         """
+        raw = (kitchen, human, table, context)
+        if all(type(v) is str for v in raw):  # the usual request: answered from the cache, unvalidated
+            hit = self._resolved.get(raw)
+            if hit is not None:
+                return hit
         asked = (
             _text(kitchen, "kitchen"),
             _text(human, "human"),
@@ -289,6 +296,8 @@ class Placements:
         )
         hit = self._resolved.get(asked)
         if hit is not None:
+            if all(type(v) is str for v in raw) and len(self._resolved) < 4096:
+                self._resolved[raw] = hit
             return hit
         keys = list(self._groups)
         chosen: list[str] = []
@@ -299,6 +308,8 @@ class Placements:
         key: GroupKey = (chosen[0], chosen[1], chosen[2], chosen[3])
         if len(self._resolved) < 4096:
             self._resolved[asked] = key
+            if all(type(v) is str for v in raw):
+                self._resolved[raw] = key
         return key
 
     def matching_groups(
@@ -341,6 +352,28 @@ class Placements:
             If ``object_type`` is not a string.
         """
         return self._item(self._groups[key], object_type).item
+
+    def _reweighted(
+        self, components: tuple[Component, ...], chosen: tuple[int, ...], equal_weights: bool
+    ) -> tuple[Component, ...]:
+        """The chosen components with weights renormalised over them (or equal); memoised, as they are pure."""
+        memo_key = (id(components), chosen, equal_weights)
+        hit = self._reweighted_memo.get(memo_key)
+        if hit is not None:
+            return hit
+        picked = [components[j] for j in chosen]
+        if equal_weights:
+            weights = [1.0 / len(picked)] * len(picked)
+        else:
+            total = sum(c.weight for c in picked)
+            weights = [c.weight / total for c in picked]
+        out = tuple(
+            Component(c.index, c.mean, c.covariance, w, c.box, c.orientation)
+            for c, w in zip(picked, weights, strict=True)
+        )
+        if len(self._reweighted_memo) < 65536:
+            self._reweighted_memo[memo_key] = out
+        return out
 
     def component_of(
         self,
@@ -473,8 +506,8 @@ class Placements:
             ignored,
         )
 
-    @staticmethod
     def _answer(
+        self,
         object_type: str,
         key: GroupKey,
         step: Step,
@@ -484,20 +517,11 @@ class Placements:
         relations: tuple[Relation, ...],
         ignored: Iterable[IgnoredObject],
     ) -> CostmapAnswer:
-        picked = [components[j] for j in chosen]
-        if equal_weights:
-            weights = [1.0 / len(picked)] * len(picked)
-        else:
-            total = sum(c.weight for c in picked)
-            weights = [c.weight / total for c in picked]
         return CostmapAnswer(
             object_type=object_type,
             group=key,
             step=step,
-            components=tuple(
-                Component(c.index, c.mean, c.covariance, w, c.box, c.orientation)
-                for c, w in zip(picked, weights, strict=True)
-            ),
+            components=self._reweighted(components, tuple(chosen), equal_weights),
             relations=relations,
             ignored=tuple(ignored),
         )

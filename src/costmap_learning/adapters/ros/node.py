@@ -264,6 +264,16 @@ def load_placements(params: NodeParams) -> tuple[Placements, str]:
 # -- translation --------------------------------------------------------------------------------------------
 
 
+def _point(x: float, y: float) -> Point:
+    # genpy's generic Message.__init__ loops over the slots with setattr; on the hot path of every
+    # get_costmap that costs more than the query itself, so the three slots are set directly.
+    point = Point.__new__(Point)
+    point.x = x
+    point.y = y
+    point.z = 0.0
+    return point
+
+
 def costmap_response(answer: CostmapAnswer) -> GetCostmapResponse:
     """An answer in GetCostmap's layout (SPEC 5.1): one loop, because it runs on every request."""
     means: list[float] = []  # x0, y0, x1, y1, ...
@@ -278,11 +288,19 @@ def costmap_response(answer: CostmapAnswer) -> GetCostmapResponse:
         covs += c.covariance[0]
         covs += c.covariance[1]
         weights.append(c.weight)
-        bottem_lefts.append(Point(c.box.x, c.box.y, 0.0))
+        bottem_lefts.append(_point(c.box.x, c.box.y))
         widths.append(c.box.width)
         heights.append(c.box.height)
         angles += (c.orientation.mean, c.orientation.variance)
-    return GetCostmapResponse(means, covs, weights, bottem_lefts, widths, heights, angles)
+    response = GetCostmapResponse.__new__(GetCostmapResponse)  # every slot is set below, see _point
+    response.means = means
+    response.covs = covs
+    response.weights = weights
+    response.bottem_lefts = bottem_lefts
+    response.widths = widths
+    response.heights = heights
+    response.angles = angles
+    return response
 
 
 def grid_response(answer: CostmapAnswer, resolution: float) -> GetCostmapGridResponse:
