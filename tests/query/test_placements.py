@@ -123,6 +123,10 @@ def test_fallback_when_related_components_are_taken(real_placements: Placements,
     answer = real_placements.costmap("SPOON", placed=[("BOWL", *bowl.means[0]), ("SPOON", *spoon.means[related])])
     assert answer.step is Step.FALLBACK
     assert answer.indices == tuple(j for j in range(spoon.n_components) if j != related)
+    # The answer still says which relation was followed before falling back.
+    assert [(r.base_type, r.base_component, r.target_component) for r in answer.relations] == [
+        ("BowlLarge", 0, related)
+    ]
 
 
 def test_milk_has_relations_both_ways(real_placements: Placements, real_model: PlacementModel) -> None:
@@ -343,18 +347,6 @@ def test_placed_arrays_of_different_lengths_are_an_error(real_placements: Placem
     assert real_placements.costmap("SPOON", placed=placed) == real_placements.costmap(
         "SPOON", placed=[("BOWL", -0.7, 1.1)]
     )
-
-
-def test_fallback_lists_the_relations_it_followed(real_placements: Placements, real_model: PlacementModel) -> None:
-    group = _group(real_model)
-    bowl = group.items["BowlLarge"].destination
-    spoon = group.items["SpoonSoup"].destination
-    related = group.relations[("BowlLarge", "SpoonSoup")][0]
-    answer = real_placements.costmap("SPOON", placed=[("BOWL", *bowl.means[0]), ("SPOON", *spoon.means[related])])
-    assert answer.step is Step.FALLBACK
-    assert [(r.base_type, r.base_component, r.target_component) for r in answer.relations] == [
-        ("BowlLarge", 0, related)
-    ]
 
 
 def test_vocabulary_file_matching_ignores_case(real_placements: Placements, tmp_path: Path) -> None:
