@@ -275,6 +275,8 @@ def test_nil_rows_dropped_and_counted(tmp_path: Path) -> None:
     assert "dropped 4" in text
     assert "dropped 1 row(s) with a missing value in 'to-x'" in text
     assert "dropped lines: 3, 4, 5, 6" in text
+    assert dict(report.dropped_per_type) == {"SpoonSoup": 3, "(missing type)": 1}
+    assert "dropped rows per object type: (missing type) 1, SpoonSoup 3" in text
 
 
 def test_custom_missing_marker_argument(tmp_path: Path) -> None:

@@ -147,6 +147,7 @@ def parse_demonstrations(
     kept_lines: list[int] = []
     kept_episode: list[str] = []
     dropped_missing: Counter[str] = Counter()
+    dropped_types: Counter[str] = Counter()
     dropped_lines: list[int] = []
     wrapped = 0
     yaw_cols = (names.from_yaw, names.to_yaw)
@@ -162,6 +163,8 @@ def parse_demonstrations(
         missing_col = next((c for c in names.required if cells[c] in ("", marker)), None)
         if missing_col is not None:
             dropped_missing[missing_col] += 1
+            otype = cells[names.object_type]
+            dropped_types[otype if otype not in ("", marker) else "(missing type)"] += 1
             dropped_lines.append(line)
             continue
         values: dict[str, float] = {}
@@ -226,6 +229,7 @@ def parse_demonstrations(
         rows_kept=demos.n_rows,
         dropped_missing=dict(dropped_missing),
         dropped_lines=tuple(dropped_lines),
+        dropped_per_type=dict(sorted(dropped_types.items())),
         yaws_wrapped=wrapped,
         rows_per_type=dict(sorted(Counter(str(t) for t in demos.object_type).items())),
         below_minimum=below,

@@ -85,6 +85,8 @@ class LoadReport:
         several missing values counts once, under its first missing column).
     dropped_lines : tuple of int
         Line numbers of the dropped rows.
+    dropped_per_type : Mapping[str, int]
+        Dropped rows per object type (``(missing type)`` when the type itself was missing).
     yaws_wrapped : int
         Yaw values outside (-pi, pi] that were wrapped into it.
     rows_per_type : Mapping[str, int]
@@ -99,6 +101,7 @@ class LoadReport:
     rows_kept: int
     dropped_missing: Mapping[str, int] = field(default_factory=dict)
     dropped_lines: tuple[int, ...] = ()
+    dropped_per_type: Mapping[str, int] = field(default_factory=dict)
     yaws_wrapped: int = 0
     rows_per_type: Mapping[str, int] = field(default_factory=dict)
     below_minimum: tuple[tuple[GroupKey, str, int], ...] = ()
@@ -114,6 +117,11 @@ class LoadReport:
         out = [f"read {self.rows_read} rows from {self.source}: kept {self.rows_kept}, dropped {self.rows_dropped}"]
         for column, count in sorted(self.dropped_missing.items()):
             out.append(f"  dropped {count} row(s) with a missing value in {column!r}")
+        if self.dropped_per_type:
+            out.append(
+                "  dropped rows per object type: "
+                + ", ".join(f"{t} {n}" for t, n in sorted(self.dropped_per_type.items()))
+            )
         if self.dropped_lines:
             shown = ", ".join(str(n) for n in self.dropped_lines[:20])
             more = " ..." if len(self.dropped_lines) > 20 else ""
