@@ -77,6 +77,8 @@ def test_raster_of_a_full_answer(real_placements: Placements) -> None:
         answer.raster(1e300)
     with pytest.raises(QueryError, match="more than 4000000; use a coarser"):
         answer.raster(1e-5)
+    with pytest.raises(QueryError, match="inf cells"):
+        answer.raster(2.225073858507e-311)  # subnormal: the cell count overflows
 
 
 def test_samples_are_reproducible_and_validated(real_placements: Placements) -> None:

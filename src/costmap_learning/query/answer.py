@@ -275,10 +275,10 @@ class CostmapAnswer:
         means, covs, weights, boxes = self._arrays()
         width = float((boxes[:, 0] + boxes[:, 2]).max() - boxes[:, 0].min())
         height = float((boxes[:, 1] + boxes[:, 3]).max() - boxes[:, 1].min())
-        cells = math.ceil(width / resolution) * math.ceil(height / resolution)
-        if cells > MAX_CELLS:
+        cells = (width / resolution + 1.0) * (height / resolution + 1.0)  # float: a tiny resolution gives inf
+        if not cells <= MAX_CELLS:
             raise QueryError(
-                f"resolution {resolution} m gives {cells} cells over {width:.2f} x {height:.2f} m, more than "
+                f"resolution {resolution} m gives {cells:.3g} cells over {width:.2f} x {height:.2f} m, more than "
                 f"{MAX_CELLS}; use a coarser resolution"
             )
         bottom_left, values = density_grid(means, covs, weights, boxes, float(resolution))

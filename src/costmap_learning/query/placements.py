@@ -23,7 +23,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from numbers import Real
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -55,8 +55,7 @@ URDF_LINKS: Mapping[str, str] = {
 """CRAM's map from OWL furniture names to URDF links of the IAI kitchen (SPEC 2.2)."""
 
 
-@dataclass(frozen=True)
-class PlacedObject:
+class PlacedObject(NamedTuple):
     """An object already on the table: its type as the request named it, and its position (data frame)."""
 
     object_type: str
@@ -191,12 +190,13 @@ def _text(value: Any, what: str) -> str:
     return value.strip()
 
 
-def _finite(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise QueryError(f"{what} must be a number (metres in the data's frame), got {value!r}")
+def _coordinate(value: Any, i: int, otype: str, axis: str) -> float:
+    kind = type(value)
+    if kind is not float and kind is not int and (isinstance(value, bool) or not isinstance(value, Real)):
+        raise QueryError(f"placed[{i}] ({otype}) {axis} must be a number (metres in the data's frame), got {value!r}")
     f = float(value)
     if not math.isfinite(f):
-        raise QueryError(f"{what} must be a finite number (metres in the data's frame), got {f}")
+        raise QueryError(f"placed[{i}] ({otype}) {axis} must be a finite number (metres in the data's frame), got {f}")
     return f
 
 
@@ -215,20 +215,21 @@ def parse_placed(placed: Iterable[Any] | None) -> tuple[PlacedObject, ...]:
         raise QueryError(f"placed must be a list of (type, x, y), got {type(placed).__name__}")
     out = []
     for i, entry in enumerate(placed):
-        if isinstance(entry, PlacedObject):
-            entry = (entry.object_type, entry.x, entry.y)
-        if isinstance(entry, (str, bytes)) or not isinstance(entry, Sequence) or len(entry) != 3:
+        # Plain tuples and lists, the usual case, skip the slower abstract-base-class checks.
+        kind = type(entry)
+        if not (kind is tuple or kind is list or kind is PlacedObject) and (
+            isinstance(entry, (str, bytes)) or not isinstance(entry, Sequence)
+        ):
             raise QueryError(f"placed[{i}] must be a (type, x, y) triple, got {entry!r}")
-        otype = _text(entry[0], f"placed[{i}] type")
+        if len(entry) != 3:
+            raise QueryError(f"placed[{i}] must be a (type, x, y) triple, got {entry!r}")
+        otype = entry[0]
+        if type(otype) is not str:
+            otype = _text(otype, f"placed[{i}] type")
+        otype = otype.strip()
         if not otype:
             raise QueryError(f"placed[{i}] has an empty type; expected an object type such as BOWL")
-        out.append(
-            PlacedObject(
-                otype,
-                _finite(entry[1], f"placed[{i}] ({otype}) x"),
-                _finite(entry[2], f"placed[{i}] ({otype}) y"),
-            )
-        )
+        out.append(PlacedObject(otype, _coordinate(entry[1], i, otype, "x"), _coordinate(entry[2], i, otype, "y")))
     return tuple(out)
 
 
@@ -272,6 +273,7 @@ class Placements:
         self._resolved: dict[tuple[str, str, str, str], GroupKey] = {}
         # Keyed by the id of a prepared component tuple, which lives as long as this object.
         self._reweighted_memo: dict[tuple[int, tuple[int, ...], bool], tuple[Component, ...]] = {}
+        self._falls_memo: dict[tuple[GroupKey, str, float, float], tuple[str | None, int]] = {}
 
     # -- resolution -------------------------------------------------------------------------------------
 
@@ -352,6 +354,23 @@ class Placements:
             If ``object_type`` is not a string.
         """
         return self._item(self._groups[key], object_type).item
+
+    def _falls_into(self, key: GroupKey, group: _PreparedGroup, p: PlacedObject) -> tuple[str | None, int]:
+        """The VR type of a placed object (None if unknown) and the component it falls into; memoised.
+
+        A planner setting a table sends every object placed so far with each request, so the same placed
+        objects come back again and again.
+        """
+        memo_key = (key, p.object_type, p.x, p.y)
+        hit = self._falls_memo.get(memo_key)
+        if hit is not None:
+            return hit
+        t = self.vocabulary.resolve(p.object_type, group.known)
+        result = (t, -1) if t is None else (t, most_probable_component(group.items[t].terms, p.x, p.y))
+        if len(self._falls_memo) >= 65536:
+            self._falls_memo.clear()
+        self._falls_memo[memo_key] = result
+        return result
 
     def _reweighted(
         self, components: tuple[Component, ...], chosen: tuple[int, ...], equal_weights: bool
@@ -465,11 +484,10 @@ class Placements:
         own: set[int] = set()
         base: dict[str, list[int]] = {}
         for p in objects:
-            t = self.vocabulary.resolve(p.object_type, group.known)
+            t, j = self._falls_into(key, group, p)
             if t is None:
                 ignored.append(IgnoredObject(p.object_type, p.x, p.y, "object type not known in this group"))
                 continue
-            j = most_probable_component(group.items[t].terms, p.x, p.y)
             if t == o:
                 own.add(j)
             else:
