@@ -81,15 +81,19 @@ def decode_array(value: Any, what: str) -> np.ndarray:
         raise ModelFileError(f"{what}: base64 data is corrupt ({exc})") from exc
     if len(raw) != dtype.itemsize * math.prod(shape):
         raise ModelFileError(f"{what}: {len(raw)} bytes do not fill shape {shape}")
-    return np.frombuffer(raw, dtype=dtype).reshape(shape).astype(dtype.newbyteorder("="))
+    arr = np.frombuffer(raw, dtype=dtype).reshape(shape)  # read-only, like every array of a fitted model
+    return arr if dtype.isnative else arr.astype(dtype.newbyteorder("="))
 
 
 def _array(value: Any, shape: tuple[int | None, ...], what: str, dtype: type = np.float64) -> np.ndarray:
+    """``value`` as an array of ``shape`` (None: any size); finiteness is checked by the caller."""
     arr: np.ndarray = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=dtype)
-    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):
-        raise ModelFileError(f"{what}: expected an array of shape {shape}, got {arr.shape}")
-    if dtype is np.float64 and not np.isfinite(arr).all():
-        raise ModelFileError(f"{what}: expected finite numbers")
+    got = arr.shape
+    if len(got) != len(shape):
+        raise ModelFileError(f"{what}: expected an array of shape {shape}, got {got}")
+    for expected, size in zip(shape, got, strict=True):
+        if expected is not None and expected != size:
+            raise ModelFileError(f"{what}: expected an array of shape {shape}, got {got}")
     return arr
 
 
@@ -98,17 +102,30 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
     k = means.shape[0]
     if k < 1:
         raise ModelFileError(f"{what}: expected at least one component")
-    covariances = _array(d["covariances"], (k, 2, 2), f"{what}.covariances")
-    if np.any(np.linalg.eigvalsh(covariances) <= 0.0):
+    floats = {
+        "means": means,
+        "covariances": _array(d["covariances"], (k, 2, 2), f"{what}.covariances"),
+        "weights": _array(d["weights"], (k,), f"{what}.weights"),
+        "orientation_means": _array(d["orientation_means"], (k,), f"{what}.orientation_means"),
+        "orientation_variances": _array(d["orientation_variances"], (k,), f"{what}.orientation_variances"),
+        "points": _array(decode_array(d["points"], f"{what}.points"), (None, 2), f"{what}.points"),
+    }
+    n = floats["points"].shape[0]
+    floats["yaws"] = _array(decode_array(d["yaws"], f"{what}.yaws"), (n,), f"{what}.yaws")
+    # One finiteness check for all of them; the slow search for the culprit runs only when it fails.
+    if not np.isfinite(np.concatenate([a.ravel() for a in floats.values()])).all():
+        bad = next(name for name, a in floats.items() if not np.isfinite(a).all())
+        raise ModelFileError(f"{what}.{bad}: expected finite numbers")
+    covariances, weights = floats["covariances"], floats["weights"]
+    # As numpy's eigvalsh, read the lower triangle: a symmetric 2x2 matrix is positive definite iff its first
+    # entry and its determinant are positive.
+    det = covariances[:, 0, 0] * covariances[:, 1, 1] - covariances[:, 1, 0] ** 2
+    if not (np.all(covariances[:, 0, 0] > 0.0) and np.all(det > 0.0)):
         raise ModelFileError(f"{what}.covariances: expected positive definite matrices")
-    weights = _array(d["weights"], (k,), f"{what}.weights")
     if np.any(weights < 0.0) or not math.isclose(float(weights.sum()), 1.0, abs_tol=1e-6):
         raise ModelFileError(f"{what}.weights: expected non-negative weights summing to 1")
-    variances = _array(d["orientation_variances"], (k,), f"{what}.orientation_variances")
-    if np.any(variances <= 0.0):
+    if np.any(floats["orientation_variances"] <= 0.0):
         raise ModelFileError(f"{what}.orientation_variances: expected positive variances")
-    points = _array(decode_array(d["points"], f"{what}.points"), (None, 2), f"{what}.points")
-    n = points.shape[0]
     labels = _array(decode_array(d["labels"], f"{what}.labels"), (n,), f"{what}.labels", np.int64)
     if n and (labels.min() < 0 or labels.max() >= k):
         raise ModelFileError(f"{what}.labels: expected component indices in 0..{k - 1}")
@@ -116,10 +133,10 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
         means=means,
         covariances=covariances,
         weights=weights,
-        orientation_means=_array(d["orientation_means"], (k,), f"{what}.orientation_means"),
-        orientation_variances=variances,
-        points=points,
-        yaws=_array(decode_array(d["yaws"], f"{what}.yaws"), (n,), f"{what}.yaws"),
+        orientation_means=floats["orientation_means"],
+        orientation_variances=floats["orientation_variances"],
+        points=floats["points"],
+        yaws=floats["yaws"],
         labels=labels,
         silhouette={int(kk): float(s) for kk, s in d["silhouette"]},
         converged=bool(d["converged"]),
