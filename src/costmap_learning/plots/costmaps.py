@@ -165,7 +165,7 @@ def plot_costmap(
     answer = placements.costmap(
         object_type,
         location=location,
-        placed=[(p.object_type, p.x, p.y) for p in objects],
+        placed=objects,
         equal_weights=equal_weights,
         kitchen=kitchen,
         human=human,
@@ -176,7 +176,7 @@ def plot_costmap(
     rect = table_rect or TableRect()
 
     on_table = answer.step is not Step.STORAGE
-    placed_xy = [(p.object_type, p.x, p.y) for p in objects]
+    placed_xy = list(objects)
     returned = set(answer.indices)
 
     fig = new_figure(9.0, 7.6) if on_table else new_figure(7.0, 5.6)
@@ -366,7 +366,7 @@ def plot_overlay(
             f"plot overlay needs two different object types, got {type_a!r} and {type_b!r} "
             f"(both mean {items[0].object_type})"
         )
-    objects = [(p.object_type, p.x, p.y) for p in parse_placed(placed)]
+    objects = parse_placed(placed)  # (type, x, y) records, validated once
     fig, ax, xs, ys = table_figure(5.4, 9.0, table_rect)
     cmaps = (("Blues", "#1f5fa8"), ("Oranges", "#d9620b"))
     steps = []

@@ -262,8 +262,11 @@ class Placements:
 
     Notes
     -----
-    Everything a query needs is precomputed here, so a query touches no file and fits nothing. Instances
-    are immutable after construction and safe to share between threads.
+    Everything a query needs is precomputed here, so a query touches no file and fits nothing. The model
+    and the prepared parameters never change after construction; the only mutable state is three bounded
+    memo dicts of pure results (group names, reweighted components, the component a placed object falls
+    into), whose single-key reads and writes are atomic in CPython, so instances are safe to share between
+    threads.
     """
 
     def __init__(self, model: PlacementModel, vocabulary: Vocabulary | None = None) -> None:
