@@ -8,6 +8,7 @@ and what to do.
 from __future__ import annotations
 
 __all__ = [
+    "ECHO_LIMIT",
     "ConfigError",
     "CostmapLearningError",
     "DataFileError",
@@ -18,7 +19,30 @@ __all__ = [
     "QueryError",
     "UnknownNameError",
     "UnknownObjectTypeError",
+    "clip",
 ]
+
+ECHO_LIMIT = 80
+"""At most this many characters of a caller's input are echoed in a message or a log line."""
+
+
+def clip(value: object, limit: int = ECHO_LIMIT) -> str:
+    """``repr(value)`` cut to ``limit`` characters, saying how long it was, for echoing input in messages.
+
+    A planner that sends a 100,000-character name gets an error of readable size, and the log stays small.
+
+    Examples
+    --------
+    >>> clip("BOWL")
+    "'BOWL'"
+    >>> clip("x" * 200, limit=20)
+    "'xxxxxxxxxxxxxxxxxxx… (200 characters)"
+    """
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    size = len(value) if isinstance(value, (str, bytes, list, tuple)) else len(text)
+    return f"{text[: limit - 1]}… ({size} characters)"
 
 
 class CostmapLearningError(Exception):
