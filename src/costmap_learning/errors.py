@@ -36,7 +36,7 @@ def clip(value: object, limit: int = ECHO_LIMIT) -> str:
     >>> clip("BOWL")
     "'BOWL'"
     >>> clip("x" * 200, limit=20)
-    "'xxxxxxxxxxxxxxxxxxx… (200 characters)"
+    "'xxxxxxxxxxxxxxxxxx… (200 characters)"
     """
     text = repr(value)
     if len(text) <= limit:
