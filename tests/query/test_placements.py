@@ -246,9 +246,105 @@ def test_resolve_item_agrees_with_the_queries(bundled_placements: Placements) ->
         bundled_placements.resolve_item(key, 3)  # type: ignore[arg-type]
 
 
-def test_one_member_defaults(real_placements: Placements) -> None:
-    a = real_placements.costmap("SPOON", kitchen="NOWHERE", human="", context="ANY", table="x")
-    assert a == real_placements.costmap("SPOON")
+def test_one_member_defaults_take_only_empty_names(real_placements: Placements) -> None:
+    assert real_placements.costmap("SPOON", kitchen="", human="", context="", table="") == real_placements.costmap(
+        "SPOON"
+    )
+    assert real_placements.costmap("SPOON", human=" thomas ").group[1] == "THOMAS"
+    # A non-empty name that matches no member is an error even where the level has one member: a planner
+    # with a typo must not silently get another person's costmap.
+    for level, name in (("kitchen", "NOWHERE"), ("human", "BOB"), ("table", "x"), ("context", "ANY")):
+        with pytest.raises(UnknownNameError, match=rf"unknown {level} '{name}': the model's {level}s are \['"):
+            real_placements.costmap("SPOON", **{level: name})
+        with pytest.raises(UnknownNameError, match=rf"unknown {level} '{name}'"):
+            real_placements.symbolic_location("SPOON", storage=True, **{level: name})
+
+
+def test_unknown_name_suggests_the_nearest(real_placements: Placements, bundled_placements: Placements) -> None:
+    with pytest.raises(UnknownNameError, match=r"did you mean 'THOMAS'\?"):
+        real_placements.costmap("SPOON", human="THOMSA")
+    with pytest.raises(UnknownNameError, match=r"did you mean 'BREAKFAST'\?"):
+        bundled_placements.costmap("SPOON", human="ALICE", context="BRAEKFAST")
+    with pytest.raises(UnknownNameError) as info:
+        real_placements.costmap("SPOON", human="ZZZZZZ")
+    assert "did you mean" not in str(info.value)
+    with pytest.raises(UnknownObjectTypeError, match=r"did you mean 'SPOON'\?"):
+        real_placements.costmap("SPOOON")
+
+
+def test_lenient_names_take_the_only_member_and_warn_once(
+    real_model: PlacementModel, bundled_model: PlacementModel, caplog: pytest.LogCaptureFixture
+) -> None:
+    lenient = Placements(real_model, lenient_names=True)
+    strict = Placements(real_model)
+    with caplog.at_level("WARNING", logger="costmap_learning.query"):
+        for _ in range(3):
+            assert lenient.costmap("SPOON", human="BOB") == strict.costmap("SPOON")
+            assert lenient.costmap("SPOON", human="ALICE", context="DINNER") == strict.costmap("SPOON")
+    warnings = [r.getMessage() for r in caplog.records if r.name.startswith("costmap_learning.query")]
+    assert sorted(warnings) == sorted(
+        [
+            "unknown human 'BOB' taken as the only human 'THOMAS' (lenient names)",
+            "unknown human 'ALICE' taken as the only human 'THOMAS' (lenient names)",
+            "unknown context 'DINNER' taken as the only context 'TABLE-SETTING' (lenient names)",
+        ]
+    )
+    # Where a level has several members, lenience cannot choose: still an error.
+    with pytest.raises(UnknownNameError, match=r"unknown human 'CAROL'"):
+        Placements(bundled_model, lenient_names=True).costmap("SPOON", human="CAROL", context="BREAKFAST")
+
+
+def test_long_names_are_echoed_clipped_and_not_memoised(real_model: PlacementModel) -> None:
+    placements = Placements(real_model, lenient_names=True)
+    for i in range(200):
+        placements.costmap("SPOON", context=f"{i}" + "c" * 100_000, placed=[(f"{i}" + "t" * 100_000, -0.7, 1.1)])
+    assert len(placements._resolved) <= 2
+    assert len(placements._falls_memo) == 0
+    with pytest.raises(UnknownObjectTypeError) as info:
+        placements.costmap("S" * 100_000)
+    assert len(str(info.value)) < 1000
+    assert "(100000 characters)" in str(info.value)
+    with pytest.raises(UnknownNameError) as name_info:
+        Placements(real_model).costmap("SPOON", human="H" * 100_000)
+    assert len(str(name_info.value)) < 300
+
+
+def test_placed_coordinates_beyond_the_bound_are_refused(
+    real_placements: Placements, real_model: PlacementModel
+) -> None:
+    at_bound = real_placements.costmap("SPOON", placed=[("BOWL", 1e4, -1e4)])
+    assert at_bound.step is Step.RELATIONAL
+    for x, y in ((1e4 * (1 + 1e-12), 0.0), (0.0, -1e300), (1e300, 1e300)):
+        with pytest.raises(QueryError, match=r"placed\[0\] \('BOWL'\) [xy] = .* not a physical position"):
+            real_placements.costmap("SPOON", placed=[("BOWL", x, y)])
+    tight = Placements(real_model, max_abs_coordinate=2.0)
+    with pytest.raises(QueryError, match=r"at most 2 in absolute value"):
+        tight.costmap("SPOON", placed=[("BOWL", -0.7, 2.5)])
+    with pytest.raises(QueryError, match="max_abs_coordinate"):
+        Placements(real_model, max_abs_coordinate=math.nan)
+
+
+@pytest.mark.parametrize("scale", [1e150, 1e200, 1e300, 1.7e308])
+def test_most_probable_component_far_away_keeps_exact_order(scale: float) -> None:
+    """Far points: the squared distances overflow in floats, but the exact winner must still win."""
+    from fractions import Fraction
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        terms = []
+        for _ in range(4):
+            a, c = rng.uniform(1.0, 400.0, size=2)
+            b = rng.uniform(-0.9, 0.9) * math.sqrt(a * c)
+            terms.append((float(rng.uniform(-2, 2)), float(rng.uniform(-2, 2)), float(a), float(b), float(c), 0.0))
+        x, y = (float(v) * scale for v in rng.uniform(-1, 1, size=2))
+
+        def exact(t: tuple[float, ...], x: float = x, y: float = y) -> Fraction:
+            mx, my, a, b, c, const = (Fraction(v) for v in t)
+            dx, dy = Fraction(x) - mx, Fraction(y) - my
+            return const - (a * dx * dx + 2 * b * dx * dy + c * dy * dy) / 2
+
+        scores = [exact(t) for t in terms]
+        assert most_probable_component(terms, x, y) == scores.index(max(scores))
 
 
 def test_unknown_name_where_several_exist(bundled_placements: Placements) -> None:

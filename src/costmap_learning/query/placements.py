@@ -19,6 +19,8 @@ position. Placed objects of a type the group does not know are ignored and liste
 
 from __future__ import annotations
 
+import difflib
+import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -28,7 +30,13 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from costmap_learning.demonstrations.records import GroupKey
-from costmap_learning.errors import NoFreePlacementError, QueryError, UnknownNameError, UnknownObjectTypeError
+from costmap_learning.errors import (
+    NoFreePlacementError,
+    QueryError,
+    UnknownNameError,
+    UnknownObjectTypeError,
+    clip,
+)
 from costmap_learning.model.records import CostmapParams, Group, Item, PlacementModel
 from costmap_learning.query.answer import (
     Box,
@@ -41,7 +49,17 @@ from costmap_learning.query.answer import (
 )
 from costmap_learning.query.vocabulary import Vocabulary
 
-__all__ = ["URDF_LINKS", "PlacedObject", "Placements"]
+__all__ = ["MAX_ABS_COORDINATE", "URDF_LINKS", "PlacedObject", "Placements"]
+
+_log = logging.getLogger(__name__)
+
+MAX_ABS_COORDINATE = 1e4
+"""Default bound, in metres, on the absolute value of a placed object's coordinates: larger is not physical."""
+
+_MEMO_NAME_CHARS = 256
+"""Requests whose names are longer than this in total are answered without memoising the names."""
+
+_MEMO_ENTRIES = 4096
 
 URDF_LINKS: Mapping[str, str] = {
     "SinkDrawerLeftTop": "sink_area_left_upper_drawer_main",
@@ -111,11 +129,32 @@ def log_density_terms(params: CostmapParams) -> tuple[tuple[float, float, float,
 def most_probable_component(
     terms: Sequence[tuple[float, float, float, float, float, float]], x: float, y: float
 ) -> int:
-    """The index of the component with the highest posterior at (x, y); ties go to the lower index."""
+    """The index of the component with the highest posterior at (x, y); ties go to the lower index.
+
+    Far from every component (beyond about 1e100 m) the squared distances would overflow to infinity and
+    every score would tie; there the scores are compared divided by the squared scale of the point, which
+    keeps their order.
+    """
+    scale = max(abs(x), abs(y))
+    if scale > 1e100:
+        return _most_probable_far(terms, x / scale, y / scale, scale)
     best, best_score = 0, -math.inf
     for j, (mx, my, a, b, c, const) in enumerate(terms):
         dx, dy = x - mx, y - my
         score = const - 0.5 * (a * dx * dx + 2.0 * b * dx * dy + c * dy * dy)
+        if score > best_score:
+            best, best_score = j, score
+    return best
+
+
+def _most_probable_far(
+    terms: Sequence[tuple[float, float, float, float, float, float]], u: float, v: float, scale: float
+) -> int:
+    """:func:`most_probable_component` at ``(u, v) * scale``, with every score divided by ``scale**2``."""
+    best, best_score = 0, -math.inf
+    for j, (mx, my, a, b, c, const) in enumerate(terms):
+        du, dv = u - mx / scale, v - my / scale
+        score = const / scale / scale - 0.5 * (a * du * du + 2.0 * b * du * dv + c * dv * dv)
         if score > best_score:
             best, best_score = j, score
     return best
@@ -171,43 +210,80 @@ def _prepare(group: Group) -> _PreparedGroup:
     return _PreparedGroup(group, items, {t.casefold(): t for t in group.items}, base_order)
 
 
-def _level(name: str, members: Iterable[str], level: str) -> str:
+_LEVELS = ("kitchen", "human", "table", "context")
+
+
+def _unknown_name(name: str, members: Sequence[str], level: str) -> str:
+    """The message for a name that matches no member: the known ones, and the nearest as "did you mean"."""
+    folded = {m.casefold(): m for m in members}
+    near = difflib.get_close_matches(name.casefold(), list(folded), n=1, cutoff=0.6) if len(name) <= 256 else []
+    hint = f"; did you mean {folded[near[0]]!r}?" if near else ""
+    return f"unknown {level} {clip(name)}: the model's {level}s are {list(members)}{hint}"
+
+
+def _level(name: str, members: Iterable[str], level: str, lenient: bool) -> tuple[str, bool]:
+    """The member ``name`` means at one level, and whether it was an unknown name taken leniently.
+
+    An empty name means the only member; a non-empty name must match a member (case-insensitively), unless
+    ``lenient`` and the level has one member, which is then taken.
+    """
     members = sorted(set(members))
+    folded = name.casefold()
     for m in members:
-        if m.casefold() == name.casefold():
-            return m
-    if len(members) == 1:
-        return members[0]
-    given = f"unknown {level} {name!r}" if name else f"no {level} given"
-    raise UnknownNameError(f"{given}; the model has several, choose one of {members}")
+        if m.casefold() == folded:
+            return m, False
+    if not name:
+        if len(members) == 1:
+            return members[0], False
+        raise UnknownNameError(f"no {level} given; the model has several, choose one of {members}")
+    if lenient and len(members) == 1:
+        return members[0], True
+    raise UnknownNameError(_unknown_name(name, members, level))
 
 
 def _text(value: Any, what: str) -> str:
     if value is None:
         return ""
     if not isinstance(value, str):
-        raise QueryError(f"{what} must be a string, got {type(value).__name__} {value!r}")
+        raise QueryError(f"{what} must be a string, got {type(value).__name__} {clip(value)}")
     return value.strip()
 
 
-def _coordinate(value: Any, i: int, otype: str, axis: str) -> float:
+def _coordinate(value: Any, i: int, otype: str, axis: str, bound: float) -> float:
     kind = type(value)
     if kind is not float and kind is not int and (isinstance(value, bool) or not isinstance(value, Real)):
-        raise QueryError(f"placed[{i}] ({otype}) {axis} must be a number (metres in the data's frame), got {value!r}")
+        raise QueryError(
+            f"placed[{i}] ({clip(otype)}) {axis} must be a number (metres in the data's frame), got {clip(value)}"
+        )
     f = float(value)
     if not math.isfinite(f):
-        raise QueryError(f"placed[{i}] ({otype}) {axis} must be a finite number (metres in the data's frame), got {f}")
+        raise QueryError(
+            f"placed[{i}] ({clip(otype)}) {axis} must be a finite number (metres in the data's frame), got {f}"
+        )
+    if abs(f) > bound:
+        raise QueryError(
+            f"placed[{i}] ({clip(otype)}) {axis} = {f:g} m is not a physical position: expected metres in the "
+            f"data's frame, at most {bound:g} in absolute value"
+        )
     return f
 
 
-def parse_placed(placed: Iterable[Any] | None) -> tuple[PlacedObject, ...]:
+def parse_placed(
+    placed: Iterable[Any] | None, *, max_abs_coordinate: float = MAX_ABS_COORDINATE
+) -> tuple[PlacedObject, ...]:
     """Validate placed objects given as ``(type, x, y)`` sequences or :class:`PlacedObject`.
+
+    Parameters
+    ----------
+    placed : iterable of (type, x, y), optional
+    max_abs_coordinate : float
+        Coordinates beyond this absolute value, in metres, are refused as not physical.
 
     Raises
     ------
     QueryError
         If an entry is not a (type, x, y) triple, the type is not a non-empty string, or a coordinate is
-        not a finite number.
+        not a finite number within ``max_abs_coordinate``.
     """
     if placed is None:
         return ()
@@ -220,16 +296,17 @@ def parse_placed(placed: Iterable[Any] | None) -> tuple[PlacedObject, ...]:
         if not (kind is tuple or kind is list or kind is PlacedObject) and (
             isinstance(entry, (str, bytes)) or not isinstance(entry, Sequence)
         ):
-            raise QueryError(f"placed[{i}] must be a (type, x, y) triple, got {entry!r}")
+            raise QueryError(f"placed[{i}] must be a (type, x, y) triple, got {clip(entry)}")
         if len(entry) != 3:
-            raise QueryError(f"placed[{i}] must be a (type, x, y) triple, got {entry!r}")
+            raise QueryError(f"placed[{i}] must be a (type, x, y) triple, got {clip(entry)}")
         otype = entry[0]
         if type(otype) is not str:
             otype = _text(otype, f"placed[{i}] type")
         otype = otype.strip()
         if not otype:
             raise QueryError(f"placed[{i}] has an empty type; expected an object type such as BOWL")
-        out.append(PlacedObject(otype, _coordinate(entry[1], i, otype, "x"), _coordinate(entry[2], i, otype, "y")))
+        x = _coordinate(entry[1], i, otype, "x", max_abs_coordinate)
+        out.append(PlacedObject(otype, x, _coordinate(entry[2], i, otype, "y", max_abs_coordinate)))
     return tuple(out)
 
 
@@ -259,19 +336,40 @@ class Placements:
     model : PlacementModel
     vocabulary : Vocabulary, optional
         Planner-to-VR type mapping; the SPEC 2.2 default when omitted.
+    lenient_names : bool
+        A non-empty kitchen, human, table or context that matches no member is an
+        :class:`~costmap_learning.errors.UnknownNameError` (a typo must not silently give another person's
+        costmap). With ``lenient_names``, at a level with a single member, that member is taken instead and
+        one warning per distinct unknown name is logged; for planners that hard-code names.
+    max_abs_coordinate : float
+        Placed objects beyond this absolute coordinate, in metres, are refused as not physical.
 
     Notes
     -----
     Everything a query needs is precomputed here, so a query touches no file and fits nothing. The model
-    and the prepared parameters never change after construction; the only mutable state is three bounded
-    memo dicts of pure results (group names, reweighted components, the component a placed object falls
-    into), whose single-key reads and writes are atomic in CPython, so instances are safe to share between
-    threads.
+    and the prepared parameters never change after construction; the only mutable state is bounded memo
+    dicts of pure results (group names, reweighted components, the component a placed object falls into)
+    and the set of unknown names already warned about, whose single-key reads and writes are atomic in
+    CPython, so instances are safe to share between threads. Only short names are memoised, so distinct
+    long names sent by a client do not accumulate.
     """
 
-    def __init__(self, model: PlacementModel, vocabulary: Vocabulary | None = None) -> None:
+    def __init__(
+        self,
+        model: PlacementModel,
+        vocabulary: Vocabulary | None = None,
+        *,
+        lenient_names: bool = False,
+        max_abs_coordinate: float = MAX_ABS_COORDINATE,
+    ) -> None:
+        bound = max_abs_coordinate
+        if not (isinstance(bound, Real) and not isinstance(bound, bool) and 0 < bound < math.inf):
+            raise QueryError(f"max_abs_coordinate must be a positive finite number of metres, got {bound!r}")
         self.model = model
         self.vocabulary = vocabulary or Vocabulary()
+        self.lenient_names = bool(lenient_names)
+        self.max_abs_coordinate = float(max_abs_coordinate)
+        self._warned: set[tuple[str, str]] = set()
         self._groups = {key: _prepare(group) for key, group in model.groups.items()}
         self._resolved: dict[tuple[str, str, str, str], GroupKey] = {}
         # Keyed by the id of a prepared component tuple, which lives as long as this object.
@@ -283,13 +381,20 @@ class Placements:
     def resolve_group(self, *, kitchen: str = "", human: str = "", table: str = "", context: str = "") -> GroupKey:
         """The group a request means, with SPEC 4.2's one-member defaults.
 
+        An empty name picks the only member of its level. A non-empty name must match a member
+        (case-insensitively), unless the instance is ``lenient_names`` and the level has one member.
+
         Raises
         ------
         UnknownNameError
-            When a level has several members and the name matches none of them.
+            When a non-empty name matches no member (the message lists the known names and the nearest
+            one), or a name is empty at a level with several members.
+        QueryError
+            When a name is not a string.
         """
         raw = (kitchen, human, table, context)
-        if all(type(v) is str for v in raw):  # the usual request: answered from the cache, unvalidated
+        plain = all(type(v) is str for v in raw)
+        if plain:  # the usual request: answered from the memo, unvalidated
             hit = self._resolved.get(raw)
             if hit is not None:
                 return hit
@@ -300,22 +405,33 @@ class Placements:
             _text(context, "context"),
         )
         hit = self._resolved.get(asked)
-        if hit is not None:
-            if all(type(v) is str for v in raw) and len(self._resolved) < 4096:
+        if hit is None:
+            hit = self._resolve(asked)
+        if sum(len(v) for v in asked) <= _MEMO_NAME_CHARS and len(self._resolved) < _MEMO_ENTRIES:
+            self._resolved[asked] = hit
+            if plain and sum(len(v) for v in raw) <= _MEMO_NAME_CHARS:
                 self._resolved[raw] = hit
-            return hit
+        return hit
+
+    def _resolve(self, asked: Sequence[str]) -> GroupKey:
         keys = list(self._groups)
         chosen: list[str] = []
-        for level, (name, label) in enumerate(zip(asked, ("kitchen", "human", "table", "context"), strict=True)):
-            value = _level(name, (k[level] for k in keys), label)
+        for level, (name, label) in enumerate(zip(asked, _LEVELS, strict=True)):
+            value, lenient = _level(name, (k[level] for k in keys), label, self.lenient_names)
+            if lenient:
+                self._warn_unknown(label, name, value)
             chosen.append(value)
             keys = [k for k in keys if k[level] == value]
-        key: GroupKey = (chosen[0], chosen[1], chosen[2], chosen[3])
-        if len(self._resolved) < 4096:
-            self._resolved[asked] = key
-            if all(type(v) is str for v in raw):
-                self._resolved[raw] = key
-        return key
+        return (chosen[0], chosen[1], chosen[2], chosen[3])
+
+    def _warn_unknown(self, level: str, name: str, taken: str) -> None:
+        """Log once per distinct unknown name that lenient resolution replaced by the only member."""
+        seen = (level, name if len(name) <= _MEMO_NAME_CHARS else clip(name))
+        if seen in self._warned:
+            return
+        if len(self._warned) < _MEMO_ENTRIES:
+            self._warned.add(seen)
+        _log.warning("unknown %s %s taken as the only %s %r (lenient names)", level, clip(name), level, taken)
 
     def matching_groups(
         self, *, kitchen: str = "", human: str = "", table: str = "", context: str = ""
@@ -370,6 +486,8 @@ class Placements:
             return hit
         t = self.vocabulary.resolve(p.object_type, group.known)
         result = (t, -1) if t is None else (t, most_probable_component(group.items[t].terms, p.x, p.y))
+        if len(p.object_type) > _MEMO_NAME_CHARS:
+            return result
         if len(self._falls_memo) >= 65536:
             self._falls_memo.clear()
         self._falls_memo[memo_key] = result
@@ -410,7 +528,7 @@ class Placements:
     ) -> int:
         """The destination component of ``object_type`` that an object at (x, y) falls into (SPEC 4.2)."""
         group = self._groups[self.resolve_group(kitchen=kitchen, human=human, table=table, context=context)]
-        placed = parse_placed([(object_type, x, y)])[0]
+        placed = parse_placed([(object_type, x, y)], max_abs_coordinate=self.max_abs_coordinate)[0]
         return most_probable_component(self._item(group, object_type).terms, placed.x, placed.y)
 
     def _item(self, group: _PreparedGroup, object_type: Any) -> _PreparedItem:
@@ -419,9 +537,12 @@ class Placements:
         if resolved is None:
             known = sorted(group.items)
             planner = self.vocabulary.planner_types(known)
+            names = {n.casefold(): n for n in [*planner, *known]}
+            near = difflib.get_close_matches(name.casefold(), list(names), n=1) if len(name) <= 256 else []
+            hint = f"; did you mean {names[near[0]]!r}?" if near else ""
             raise UnknownObjectTypeError(
-                f"unknown object type {name!r} in {'/'.join(group.group.key)}; known are {planner} "
-                f"(planner vocabulary) and {known} (VR vocabulary)"
+                f"unknown object type {clip(name)} in {'/'.join(group.group.key)}; known are {planner} "
+                f"(planner vocabulary) and {known} (VR vocabulary){hint}"
             )
         return group.items[resolved]
 
@@ -461,7 +582,8 @@ class Placements:
         object_type : str
             Planner or VR type.
         context, human, kitchen, table : str
-            The group; empty or unknown names resolve to the only member of a one-member level.
+            The group; an empty name resolves to the only member of a one-member level (see
+            :meth:`resolve_group`).
         location : str, optional
             When it names the item's storage location (full OWL name, its prefix before ``_``, or CRAM's URDF
             link), the storage costmap is returned and ``placed`` plays no part.
@@ -478,7 +600,7 @@ class Placements:
         group = self._groups[key]
         target = self._item(group, object_type)
         o = target.item.object_type
-        objects = parse_placed(placed)
+        objects = parse_placed(placed, max_abs_coordinate=self.max_abs_coordinate)
         loc = _text(location, "location")
         if loc and loc.casefold() in target.storage_names:
             return self._answer(o, key, Step.STORAGE, target.storage, range(len(target.storage)), equal_weights, (), ())
