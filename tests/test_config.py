@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import pytest
@@ -156,7 +157,12 @@ def test_wrong_value_type(tmp_path: Path, text: str, pattern: str) -> None:
     ("text", "pattern"),
     [
         ("[fit]\nk_min = 5\nk_max = 3\n", r"need 1 <= k_min <= k_max, got k_min=5, k_max=3"),
-        ("[fit]\nminimum_sample_size = 0\n", r"minimum_sample_size must be >= 1, got 0"),
+        ("[fit]\nminimum_sample_size = 0\n", r"\[fit\]: minimum_sample_size must be >= 2 .*, got 0"),
+        ("[fit]\nminimum_sample_size = 1\n", r"\[fit\]: minimum_sample_size must be >= 2 .*single row.*, got 1"),
+        ("[loader]\nmax_abs_coordinate = 0\n", r"\[loader\]: max_abs_coordinate must be a positive finite"),
+        ("[loader]\nmax_abs_coordinate = -5.0\n", r"max_abs_coordinate must be a positive finite.*got -5\.0"),
+        ("[loader]\nmax_abs_coordinate = inf\n", r"max_abs_coordinate must be a positive finite.*got inf"),
+        ("[loader]\nmax_abs_coordinate = nan\n", r"max_abs_coordinate must be a positive finite.*got nan"),
         ("[table]\nx_min = 1.0\nx_max = 0.0\n", r"needs x_min < x_max and y_min < y_max"),
     ],
 )
@@ -201,7 +207,10 @@ def test_config_error_is_ours() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "pattern"),
     [
-        ({"minimum_sample_size": 0}, r"minimum_sample_size must be >= 1, got 0"),
+        ({"minimum_sample_size": 0}, r"minimum_sample_size must be >= 2 .*, got 0"),
+        ({"minimum_sample_size": 1}, r"minimum_sample_size must be >= 2 .*, got 1"),
+        ({"minimum_sample_size": 2.5}, r"minimum_sample_size must be an integer, got 2\.5"),
+        ({"n_jobs": True}, r"n_jobs must be an integer, got True"),
         ({"k_min": 0}, r"need 1 <= k_min <= k_max, got k_min=0, k_max=9"),
         ({"k_min": 4, "k_max": 3}, r"got k_min=4, k_max=3"),
         ({"storage_components": 0}, r"storage_components must be >= 1, got 0"),
@@ -214,8 +223,33 @@ def test_fit_config_validation(kwargs: dict[str, int], pattern: str) -> None:
 
 
 def test_fit_config_edge_values_are_valid() -> None:
-    config = FitConfig(minimum_sample_size=1, k_min=3, k_max=3, storage_components=1, n_jobs=1)
+    config = FitConfig(minimum_sample_size=2, k_min=3, k_max=3, storage_components=1, n_jobs=1)
     assert config.k_min == config.k_max == 3
+
+
+def test_minimum_sample_size_below_two_is_refused_by_replace_too() -> None:
+    # The CLI flag and the node parameter apply their value with dataclasses.replace, which validates.
+    with pytest.raises(ConfigError, match=r"minimum_sample_size must be >= 2"):
+        dataclasses.replace(FitConfig(), minimum_sample_size=1)
+
+
+def test_loader_max_abs_coordinate_default_and_file(tmp_path: Path) -> None:
+    assert LoaderConfig().max_abs_coordinate == 1e4
+    assert load_config(None).loader.max_abs_coordinate == 1e4
+    config = load_config(write(tmp_path, "[loader]\nmax_abs_coordinate = 50\n"))
+    assert config.loader.max_abs_coordinate == 50.0
+    assert isinstance(config.loader.max_abs_coordinate, float)
+
+
+@pytest.mark.parametrize("bound", [0.0, -1.0, math.inf, math.nan, "big", True])
+def test_loader_max_abs_coordinate_validation(bound: object) -> None:
+    with pytest.raises(ConfigError, match="max_abs_coordinate must be a positive finite number"):
+        LoaderConfig(max_abs_coordinate=bound)  # type: ignore[arg-type]
+
+
+def test_loader_max_abs_coordinate_wrong_type_in_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"\[loader\]\.max_abs_coordinate: expected a number of metres, got 'x'"):
+        load_config(write(tmp_path, '[loader]\nmax_abs_coordinate = "x"\n'))
 
 
 def test_fit_config_is_frozen() -> None:

@@ -9,6 +9,7 @@ A config file may hold any of these tables; every key is optional and defaults t
 
     [loader]
     missing_marker = "NIL"
+    max_abs_coordinate = 10000.0   # metres (and radians for yaws); larger values are refused at load
 
     [fit]
     minimum_sample_size = 10
@@ -33,12 +34,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from costmap_learning.errors import ConfigError
+from costmap_learning.errors import ConfigError, clip
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -97,10 +99,19 @@ class LoaderConfig:
         The column names.
     missing_marker : str
         The string that marks a missing value. Empty cells count as missing too.
+    max_abs_coordinate : float
+        Positions (metres) and yaws (radians) whose absolute value exceeds this are refused at load as
+        non-physical; they would overflow the fit's arithmetic. Default 1e4.
     """
 
     columns: ColumnNames = field(default_factory=ColumnNames)
     missing_marker: str = "NIL"
+    max_abs_coordinate: float = 1e4
+
+    def __post_init__(self) -> None:
+        bound = self.max_abs_coordinate
+        if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not 0.0 < bound < math.inf:
+            raise ConfigError(f"max_abs_coordinate must be a positive finite number of metres, got {clip(bound)}")
 
 
 @dataclass(frozen=True)
@@ -129,8 +140,15 @@ class FitConfig:
     n_jobs: int = 2
 
     def __post_init__(self) -> None:
-        if self.minimum_sample_size < 1:
-            raise ConfigError(f"minimum_sample_size must be >= 1, got {self.minimum_sample_size}")
+        for name in ("minimum_sample_size", "k_min", "k_max", "storage_components", "random_state", "n_jobs"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{name} must be an integer, got {clip(value)}")
+        if self.minimum_sample_size < 2:
+            raise ConfigError(
+                f"minimum_sample_size must be >= 2 (a Gaussian mixture cannot be fitted to a single row of an "
+                f"object type), got {self.minimum_sample_size}"
+            )
         if not 1 <= self.k_min <= self.k_max:
             raise ConfigError(f"need 1 <= k_min <= k_max, got k_min={self.k_min}, k_max={self.k_max}")
         if self.storage_components < 1:
@@ -188,7 +206,10 @@ def _build(cls: type[Any], table: Any, where: str) -> Any:
         expected: type | tuple[type, ...] = (int, float) if isinstance(default, float) else type(default)
         if (isinstance(value, bool) and expected is not bool) or not isinstance(value, expected):
             raise ConfigError(f"{where}.{key}: expected {type(default).__name__}, got {value!r}")
-    return cls(**table)
+    try:
+        return cls(**table)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
 
 
 def load_config(path: str | Path | None) -> Config:
@@ -229,10 +250,17 @@ def load_config(path: str | Path | None) -> Config:
 
 
 def _loader(columns: ColumnNames, table: dict[str, Any], path: Path) -> LoaderConfig:
-    unknown = sorted(set(table) - {"missing_marker"})
+    known = ["max_abs_coordinate", "missing_marker"]
+    unknown = sorted(set(table) - set(known))
     if unknown:
-        raise ConfigError(f"{path} [loader]: unknown key(s) {unknown}; known keys are ['missing_marker']")
+        raise ConfigError(f"{path} [loader]: unknown key(s) {unknown}; known keys are {known}")
     marker = table.get("missing_marker", "NIL")
     if not isinstance(marker, str):
-        raise ConfigError(f"{path} [loader].missing_marker: expected a string, got {marker!r}")
-    return LoaderConfig(columns=columns, missing_marker=marker)
+        raise ConfigError(f"{path} [loader].missing_marker: expected a string, got {clip(marker)}")
+    bound = table.get("max_abs_coordinate", LoaderConfig.max_abs_coordinate)
+    if isinstance(bound, bool) or not isinstance(bound, (int, float)):
+        raise ConfigError(f"{path} [loader].max_abs_coordinate: expected a number of metres, got {clip(bound)}")
+    try:
+        return LoaderConfig(columns=columns, missing_marker=marker, max_abs_coordinate=float(bound))
+    except ConfigError as exc:
+        raise ConfigError(f"{path} [loader]: {exc}") from exc

@@ -179,8 +179,114 @@ def test_header_only(tmp_path: Path) -> None:
 def test_unterminated_quote_is_not_csv(tmp_path: Path) -> None:
     path = tmp_path / "quote.csv"
     path.write_text(csv_text([make_row()]) + '"KITCHEN,THOMAS\n', encoding="utf-8")
-    with pytest.raises(DataFileError, match="not valid CSV at line"):
+    with pytest.raises(DataFileError, match="not valid CSV at line 3: a quoted field opened there is never closed"):
         load_demonstrations(path)
+
+
+def test_unterminated_quote_names_the_line_where_it_opens(tmp_path: Path) -> None:
+    # Issue 9: a quote opened on line 90 was reported at the end of the file (line 358).
+    rows = [make_row() for _ in range(356)]
+    rows[88] = make_row(**{"to-location": '"IslandArea'})  # line 90: header is line 1, rows[0] line 2
+    path = write_csv(tmp_path, rows)
+    with pytest.raises(DataFileError, match=r"not valid CSV at line 90: a quoted field .* to line 357") as info:
+        load_demonstrations(path)
+    assert "line 357:" not in str(info.value).split("(")[0]
+
+
+def test_quote_closed_on_a_later_line_names_the_opening_line(tmp_path: Path) -> None:
+    rows = [make_row() for _ in range(10)]
+    rows[3] = make_row(**{"to-location": '"IslandArea'})  # opens on line 5
+    rows[7] = make_row(**{"arm": 'RIGHT"x'})  # a quote on line 9 closes it; strict CSV then fails there
+    path = write_csv(tmp_path, rows)
+    with pytest.raises(DataFileError, match=r"not valid CSV at the record starting at line 5: .*noticed at line 9"):
+        load_demonstrations(path)
+
+
+def test_multiline_record_with_wrong_field_count_names_its_first_line(tmp_path: Path) -> None:
+    rows = [make_row() for _ in range(6)]
+    rows[2] = make_row(**{"to-location": '"Island'})  # line 4 opens a quote ...
+    rows[4] = make_row(**{"arm": 'RIGHT"'})  # ... that line 6 closes: one record of lines 4 to 6
+    with pytest.raises(DataRowError, match=r"line 4: expected 14 fields .* runs on to line 6: is a quote unclosed"):
+        load_demonstrations(write_csv(tmp_path, rows))
+
+
+@pytest.mark.parametrize("sep", ["\n", "\r\n", "\r"])
+def test_unterminated_quote_line_with_any_line_ending(tmp_path: Path, sep: str) -> None:
+    rows = [make_row() for _ in range(5)]
+    rows[2] = make_row(**{"to-location": '"IslandArea'})
+    path = tmp_path / "demos.csv"
+    path.write_bytes(csv_text(rows).replace("\n", sep).encode())
+    with pytest.raises(DataFileError, match=r"not valid CSV at line 4: a quoted field opened there"):
+        load_demonstrations(path)
+
+
+def test_duplicated_column_is_refused_naming_it(tmp_path: Path) -> None:
+    header = (*HEADER, "to-x")
+    path = tmp_path / "demos.csv"
+    path.write_text(",".join(header) + "\n" + ",".join([*make_row().values(), "5.0"]) + "\n", encoding="utf-8")
+    with pytest.raises(DataFileError, match=r"column\(s\) \['to-x'\] appear more than once in the header"):
+        load_demonstrations(path)
+
+
+def test_duplicated_column_is_refused_even_with_surrounding_spaces(tmp_path: Path) -> None:
+    path = tmp_path / "demos.csv"
+    path.write_text(",".join([*HEADER, " arm "]) + "\n" + ",".join([*make_row().values(), "L"]) + "\n", "utf-8")
+    with pytest.raises(DataFileError, match=r"\['arm'\] appear more than once"):
+        load_demonstrations(path)
+
+
+def test_several_empty_column_names_are_not_duplicates(tmp_path: Path) -> None:
+    path = tmp_path / "demos.csv"
+    path.write_text(",".join([*HEADER, "", ""]) + "\n" + ",".join([*make_row().values(), "", ""]) + "\n", "utf-8")
+    demos, _ = load_demonstrations(path)
+    assert demos.n_rows == 1
+
+
+def test_huge_coordinate_on_one_row_is_refused_naming_line_and_column(tmp_path: Path) -> None:
+    rows = [make_row() for _ in range(5)]
+    rows[2] = make_row(**{"to-x": "1e160"})
+    with pytest.raises(DataRowError, match=r"line 4, column 'to-x': '1e160' is not a physical value") as info:
+        load_demonstrations(write_csv(tmp_path, rows))
+    assert (info.value.line, info.value.column) == (4, "to-x")
+    assert "max_abs_coordinate" in str(info.value)
+
+
+@pytest.mark.parametrize("column", ["from-x", "from-y", "to-y", "from-orient", "to-orient"])
+def test_every_numeric_column_is_bounded(tmp_path: Path, column: str) -> None:
+    path = write_csv(tmp_path, [make_row(**{column: "-20000.5"})])
+    with pytest.raises(DataRowError, match=rf"line 2, column '{column}': '-20000\.5' is not a physical value"):
+        load_demonstrations(path)
+
+
+def test_coordinate_bound_is_configurable(tmp_path: Path) -> None:
+    path = write_csv(tmp_path, [make_row(**{"to-x": "50.0"})])
+    demos, _ = load_demonstrations(path)
+    assert demos.to_xy[0, 0] == 50.0
+    with pytest.raises(DataRowError, match="at most 10 metres"):
+        load_demonstrations(path, LoaderConfig(max_abs_coordinate=10.0))
+    config = load_config(_toml(tmp_path, "[loader]\nmax_abs_coordinate = 10\n"))
+    with pytest.raises(DataRowError, match="column 'to-x'"):
+        load_demonstrations(path, config.loader)
+
+
+def test_coordinate_at_the_bound_is_kept(tmp_path: Path) -> None:
+    demos, _ = load_demonstrations(write_csv(tmp_path, [make_row(**{"to-y": "-10000"})]))
+    assert demos.to_xy[0, 1] == -10000.0
+
+
+def test_summary_is_one_line_with_drops_per_column(tmp_path: Path) -> None:
+    rows = [make_row(), make_row(**{"to-x": "NIL"}), make_row(**{"to-x": ""}), make_row(**{"context": "NIL"})]
+    _, report = load_demonstrations(write_csv(tmp_path, rows))
+    summary = report.summary()
+    assert "\n" not in summary
+    assert summary.endswith("kept 1 of 4 rows, dropped 3 (missing value in 'context' 1, 'to-x' 2)")
+    assert summary.startswith(str(tmp_path))
+    assert report.summary(with_source=False) == "kept 1 of 4 rows, dropped 3 (missing value in 'context' 1, 'to-x' 2)"
+
+
+def test_summary_without_drops(tmp_path: Path) -> None:
+    _, report = load_demonstrations(write_csv(tmp_path, [make_row()]))
+    assert report.summary(with_source=False) == "kept 1 of 1 rows, dropped none"
 
 
 def test_missing_columns_named_and_found_listed(tmp_path: Path) -> None:
@@ -493,3 +599,9 @@ def test_arbitrary_values_in_well_formed_rows(rows: list[dict[str, str]]) -> Non
     for row in rows:
         lines.append(",".join('"' + row[h].replace('"', '""') + '"' for h in HEADER))
     _check_outcome(("\n".join(lines) + "\n").encode("utf-8", errors="surrogatepass"))
+
+
+def _toml(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "config.toml"
+    path.write_text(text, encoding="utf-8")
+    return path

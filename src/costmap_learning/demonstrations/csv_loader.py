@@ -21,7 +21,7 @@ import numpy as np
 from costmap_learning.circular import wrap_angle
 from costmap_learning.config import ColumnNames, LoaderConfig
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
-from costmap_learning.errors import DataFileError, DataRowError
+from costmap_learning.errors import DataFileError, DataRowError, clip
 
 __all__ = ["DEFAULT_DATA", "load_demonstrations", "parse_demonstrations", "read_data_file"]
 
@@ -88,6 +88,65 @@ def load_demonstrations(
     )
 
 
+def _read_records(text: str, source: str) -> tuple[list[str], list[tuple[int, int, list[str]]]]:
+    """The header and every record as (first line, last line, fields); CSV errors name the record's first line.
+
+    A record spans several lines only when a quoted field holds line breaks, so the line where the failing
+    record starts is where an unclosed quote was opened, not the end of the file where the parser noticed.
+    """
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    records: list[tuple[int, int, list[str]]] = []
+    end = 0
+    try:
+        header = [h.strip() for h in next(reader, [])]
+        end = reader.line_num
+        for row in reader:
+            records.append((end + 1, reader.line_num, row))
+            end = reader.line_num
+    except csv.Error as exc:
+        start = end + 1
+        opened = _unclosed_quote_line(text, start)
+        if opened is not None:
+            raise DataFileError(
+                f"demonstration file {source} is not valid CSV at line {opened}: a quoted field opened there is "
+                f"never closed (the parser read on to line {reader.line_num}: {exc}). Close or remove that quote."
+            ) from exc
+        where = f"line {start}" if reader.line_num <= start else f"the record starting at line {start}"
+        raise DataFileError(
+            f"demonstration file {source} is not valid CSV at {where}: {exc}"
+            + (f" (noticed at line {reader.line_num})" if reader.line_num > start else "")
+        ) from exc
+    return header, records
+
+
+def _unclosed_quote_line(text: str, start: int) -> int | None:
+    """The line (from ``start`` on) where a quoted field opens that no quote closes before the end, if any.
+
+    Follows the CSV quoting rules of :mod:`csv`'s default dialect: a field that starts with ``"`` is quoted
+    until a ``"`` that is not doubled.
+    """
+    opened: int | None = None
+    physical_lines = io.StringIO(text, newline="").readlines()  # split as the csv reader splits them
+    for line, physical in enumerate(physical_lines[start - 1 :], start):
+        if '"' not in physical:
+            continue  # no quote opens or closes here
+        at_field_start = True
+        escaped = False
+        for i, ch in enumerate(physical):
+            if escaped:
+                escaped = False
+            elif opened is None:
+                if ch == '"' and at_field_start:
+                    opened = line
+                at_field_start = ch == ","
+            elif ch == '"':
+                if physical.startswith('""', i):
+                    escaped = True
+                else:
+                    opened = None
+    return opened
+
+
 def parse_demonstrations(
     raw: bytes,
     source: str,
@@ -101,6 +160,7 @@ def parse_demonstrations(
     config = config or LoaderConfig()
     names = columns or config.columns
     marker = config.missing_marker if missing_marker is None else missing_marker
+    bound = config.max_abs_coordinate
 
     if not raw.strip():
         raise DataFileError(f"demonstration file {source} is empty; expected a CSV header and rows")
@@ -115,13 +175,14 @@ def parse_demonstrations(
     if not text.strip():  # e.g. only a byte-order mark
         raise DataFileError(f"demonstration file {source} is empty; expected a CSV header and rows")
 
-    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
-    try:
-        header = [h.strip() for h in next(reader, [])]
-        records = [(reader.line_num, row) for row in reader]
-    except csv.Error as exc:
-        raise DataFileError(f"demonstration file {source} is not valid CSV at line {reader.line_num}: {exc}") from exc
+    header, records = _read_records(text, source)
 
+    repeated = sorted(name for name, count in Counter(header).items() if name and count > 1)
+    if repeated:
+        raise DataFileError(
+            f"demonstration file {source}: column(s) {repeated} appear more than once in the header (line 1); "
+            "each column needs its own name. Rename or remove the copies."
+        )
     missing = [c for c in names.required if c not in header]
     if missing:
         raise DataFileError(
@@ -131,7 +192,8 @@ def parse_demonstrations(
     index = {name: header.index(name) for name in header}
     episode_col = index.get(names.episode)
 
-    records = [(n, row) for n, row in records if row and any(cell.strip() for cell in row)]
+    ends = {start: end for start, end, _ in records}
+    rows = [(start, row) for start, _, row in records if row and any(cell.strip() for cell in row)]
     str_cols = {
         "kitchen": names.kitchen,
         "human": names.human,
@@ -152,10 +214,11 @@ def parse_demonstrations(
     wrapped = 0
     yaw_cols = (names.from_yaw, names.to_yaw)
 
-    for line, row in records:
+    for line, row in rows:
         if len(row) != len(header):
             raise DataRowError(
-                f"{source}, line {line}: expected {len(header)} fields as in the header, got {len(row)}",
+                f"{source}, line {line}: expected {len(header)} fields as in the header, got {len(row)}"
+                + (f" (the record runs on to line {ends[line]}: is a quote unclosed?)" if ends[line] != line else ""),
                 line=line,
                 column="",
             )
@@ -176,7 +239,15 @@ def parse_demonstrations(
                 value = math.nan
             if not math.isfinite(value):
                 raise DataRowError(
-                    f"{source}, line {line}, column {column!r}: expected a finite number, got {cell!r}",
+                    f"{source}, line {line}, column {column!r}: expected a finite number, got {clip(cell)}",
+                    line=line,
+                    column=column,
+                )
+            if abs(value) > bound:
+                unit = "radians" if column in yaw_cols else "metres"
+                raise DataRowError(
+                    f"{source}, line {line}, column {column!r}: {clip(cell)} is not a physical value; expected "
+                    f"at most {bound:g} {unit} in absolute value (the [loader] max_abs_coordinate setting)",
                     line=line,
                     column=column,
                 )
@@ -192,7 +263,7 @@ def parse_demonstrations(
         if episode_col is not None:
             kept_episode.append(cells[names.episode])
 
-    if not records:
+    if not rows:
         raise DataFileError(f"demonstration file {source} has a header but no rows")
 
     def strings(key: str) -> np.ndarray:
@@ -225,7 +296,7 @@ def parse_demonstrations(
     )
     report = LoadReport(
         source=source,
-        rows_read=len(records),
+        rows_read=len(rows),
         rows_kept=demos.n_rows,
         dropped_missing=dict(dropped_missing),
         dropped_lines=tuple(dropped_lines),

@@ -112,6 +112,24 @@ class LoadReport:
         """Rows read but not kept."""
         return self.rows_read - self.rows_kept
 
+    def summary(self, *, with_source: bool = True) -> str:
+        """One line: rows kept, rows dropped and why. Printed to stderr by every command that loads a CSV.
+
+        Examples
+        --------
+        >>> LoadReport("d.csv", 10, 7, dropped_missing={"to-x": 2, "context": 1}).summary()
+        "d.csv: kept 7 of 10 rows, dropped 3 (missing value in 'context' 1, 'to-x' 2)"
+        """
+        text = f"kept {self.rows_kept} of {self.rows_read} rows"
+        if self.rows_dropped:
+            why = ", ".join(f"{column!r} {count}" for column, count in sorted(self.dropped_missing.items()))
+            text += f", dropped {self.rows_dropped} (missing value in {why})"
+        else:
+            text += ", dropped none"
+        if self.yaws_wrapped:
+            text += f"; wrapped {self.yaws_wrapped} yaw(s) into (-pi, pi]"
+        return f"{self.source}: {text}" if with_source else text
+
     def lines(self) -> list[str]:
         """The report as human-readable lines, for the CLI."""
         out = [f"read {self.rows_read} rows from {self.source}: kept {self.rows_kept}, dropped {self.rows_dropped}"]
