@@ -1,4 +1,21 @@
-"""Pictures of costmap answers: what a planner is told for one object type, and two types on one table."""
+"""Pictures of costmap answers: what a planner is told for one object type, and two types on one table.
+
+Heat maps
+---------
+The heat map is the answer's raster (see :mod:`costmap_learning.query.answer`) drawn with one of three
+scales (:data:`SCALES`):
+
+- ``"component"`` (the default): every component's own density divided by its peak, the largest of them per
+  cell, so every returned component shows its shape at full strength whatever its weight (the weights are
+  in the labels);
+- ``"log"``: the raster's values on a log colour scale from :data:`LOG_FLOOR` to 1, so a component of weight
+  0.02 still shows while the colours keep meaning the raster's values;
+- ``"global"``: the raster's values on a linear scale, exactly as :meth:`CostmapAnswer.raster` gives them; a
+  low-weight component is faint.
+
+Cells below :data:`MASK_BELOW` are masked and the colour map fades to transparent towards its low end, so
+the table and everything under the heat map show through where the costmap is (nearly) zero.
+"""
 
 from __future__ import annotations
 
@@ -6,12 +23,17 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+from matplotlib import colormaps
 from matplotlib.axes import Axes
+from matplotlib.colors import Colormap, ListedColormap, LogNorm, Normalize
 from matplotlib.figure import Figure
+from matplotlib.image import AxesImage
 from matplotlib.patches import Rectangle
 
 from costmap_learning.config import TableRect
-from costmap_learning.errors import QueryError
+from costmap_learning.demonstrations.records import GroupKey
+from costmap_learning.errors import CostmapLearningError, QueryError
 from costmap_learning.model.records import CostmapParams
 from costmap_learning.plots.drawing import (
     component_colour,
@@ -23,17 +45,33 @@ from costmap_learning.plots.drawing import (
     set_limits,
     table_figure,
 )
-from costmap_learning.query.answer import CostmapAnswer, Step
-from costmap_learning.query.placements import Placements, parse_placed
+from costmap_learning.plots.footprints import footprint_of, footprint_patch
+from costmap_learning.plots.labels import place_labels
+from costmap_learning.query.answer import CostmapAnswer, Raster, Step
+from costmap_learning.query.placements import PlacedObject, Placements, parse_placed
 
-__all__ = ["plot_costmap", "plot_overlay"]
+__all__ = ["LOG_FLOOR", "MASK_BELOW", "SCALES", "component_scaled", "heat_colormap", "plot_costmap", "plot_overlay"]
+
+SCALES = ("component", "log", "global")
+"""The heat map scales; the first is the default."""
+
+LOG_FLOOR = 1e-3
+"""Lowest value of the log colour scale, relative to the raster's maximum."""
+
+MASK_BELOW = 1e-3
+"""Cells whose (scaled) value is below this are not drawn at all."""
 
 _STEP_TEXT = {
-    Step.STORAGE: "where it is kept; placed objects play no part",
-    Step.ALL: "all components (nothing placed)",
-    Step.CUT: "cut (occupied components dropped)",
-    Step.RELATIONAL: "relational (followed the relations of the placed objects)",
-    Step.FALLBACK: "fallback to the cut (no relation left a free component)",
+    Step.ALL: "nothing is placed, so every component is returned",
+    Step.CUT: "only objects of this type are placed; the components they occupy are dropped",
+    Step.RELATIONAL: "followed the relations of the placed objects",
+    Step.FALLBACK: "no relation left a free component, so only the occupied components were dropped",
+}
+
+_SCALE_LABEL = {
+    "log": "costmap value (density / its maximum), log scale",
+    "global": "costmap value (density / its maximum)",
+    "component": "density / the peak of its own component",
 }
 
 
@@ -43,28 +81,74 @@ def _check_samples(samples: Any) -> int:
     return int(samples)
 
 
-def _draw_heat(ax: Axes, answer: CostmapAnswer, resolution: float, cmap: str, alpha: float) -> Any:
-    raster = answer.raster(resolution)
+def _check_scale(scale: Any) -> str:
+    if not isinstance(scale, str) or scale not in SCALES:
+        raise QueryError(f"scale must be one of {', '.join(SCALES)}, got {scale!r}")
+    return scale
+
+
+def heat_colormap(name: str) -> Colormap:
+    """Matplotlib's colour map ``name`` with an opacity that rises from 0 at its low end to 0.9 at 40 %."""
+    base = colormaps[name].resampled(256)
+    colours = base(np.linspace(0.0, 1.0, 256))
+    colours[:, 3] = 0.9 * np.clip(np.linspace(0.0, 1.0, 256) / 0.4, 0.0, 1.0)
+    cmap = ListedColormap(colours, name=f"{name}_fading")
+    cmap.set_bad((0.0, 0.0, 0.0, 0.0))
+    return cmap
+
+
+def component_scaled(answer: CostmapAnswer, raster: Raster) -> npt.NDArray[np.float64]:
+    """Per cell, the largest over the answer's components of the component's density divided by its peak.
+
+    Parameters
+    ----------
+    answer : CostmapAnswer
+    raster : Raster
+        A raster of ``answer``; its grid is used.
+
+    Returns
+    -------
+    ndarray, shape (raster.rows, raster.columns)
+        In [0, 1]; zero outside every component's 3-sigma box, like the raster.
+    """
+    r = raster.resolution
+    x0, y0 = raster.bottom_left
+    xs = x0 + (np.arange(raster.columns) + 0.5) * r
+    ys = y0 + (np.arange(raster.rows) + 0.5) * r
+    out = np.zeros((raster.rows, raster.columns))
+    for c in answer.components:
+        inv = np.linalg.inv(np.asarray(c.covariance, dtype=np.float64))
+        dx = (xs - c.mean[0])[None, :]
+        dy = (ys - c.mean[1])[:, None]
+        q = inv[0, 0] * dx * dx + (inv[0, 1] + inv[1, 0]) * dx * dy + inv[1, 1] * dy * dy
+        in_x = (xs + 0.5 * r >= c.box.x) & (xs - 0.5 * r <= c.box.x + c.box.width)
+        in_y = (ys + 0.5 * r >= c.box.y) & (ys - 0.5 * r <= c.box.y + c.box.height)
+        out = np.maximum(out, np.where(in_y[:, None] & in_x[None, :], np.exp(-0.5 * q), 0.0))
+    return out
+
+
+def _draw_heat(ax: Axes, answer: CostmapAnswer, raster: Raster, scale: str, cmap: str) -> AxesImage:
     x0, y0 = raster.bottom_left
     extent = (x0, x0 + raster.columns * raster.resolution, y0, y0 + raster.rows * raster.resolution)
-    values = np.ma.masked_less_equal(raster.values, 0.0)
-    return ax.imshow(
-        values,
+    values = component_scaled(answer, raster) if scale == "component" else np.asarray(raster.values)
+    norm: Normalize = LogNorm(LOG_FLOOR, 1.0, clip=True) if scale == "log" else Normalize(0.0, 1.0)
+    image = ax.imshow(
+        np.ma.masked_less(values, MASK_BELOW),
         extent=extent,
         origin="lower",
-        cmap=cmap,
-        vmin=0.0,
-        vmax=1.0,
-        alpha=alpha,
+        cmap=heat_colormap(cmap),
+        norm=norm,
         interpolation="nearest",
         zorder=1,
-    ), extent
+    )
+    image.set_gid(f"heat:{scale}")
+    return image
 
 
-def _colour_bar(fig: Figure, ax: Axes, image: Any, label: str, slot: int) -> None:
-    """A colour bar beside the (equal-aspect) axes; ``slot`` stacks several from the top."""
-    cax = ax.inset_axes((1.04, 0.55 - 0.5 * slot, 0.05, 0.4))
-    bar = fig.colorbar(image, cax=cax)
+def _colour_bar(fig: Figure, ax: Axes | list[Axes], image: AxesImage, label: str, shrink: float = 0.6) -> None:
+    """A colour bar beside ``ax`` in a slot of its own, so it never covers anything drawn in the axes."""
+    bar = fig.colorbar(image, ax=ax, location="right", shrink=shrink, pad=0.02, aspect=25)
+    bar.ax.set_gid("colorbar")
     bar.set_label(label, fontsize=7)
     bar.ax.tick_params(labelsize=6)
 
@@ -74,7 +158,6 @@ def _draw_points(
     params: CostmapParams,
     returned: set[int],
     object_type: str,
-    colour: Any = None,
     labelled: bool = True,
 ) -> tuple[list[float], list[float]]:
     """Training points, coloured by their component; points of components not returned are faded."""
@@ -83,12 +166,11 @@ def _draw_points(
         if not rows.any():
             continue
         kept = j in returned
-        c = colour if colour is not None else component_colour(j)
         ax.scatter(
             params.points[rows, 0],
             params.points[rows, 1],
-            s=14,
-            color=c,
+            s=14 if labelled else 8,
+            color=component_colour(j),
             alpha=0.9 if kept else 0.3,
             edgecolors="white",
             linewidths=0.4,
@@ -100,6 +182,67 @@ def _draw_points(
             ),
         )
     return params.points[:, 0].tolist(), params.points[:, 1].tolist()
+
+
+def _placed_yaw(placements: Placements, key: GroupKey, p: PlacedObject) -> tuple[str, float | None]:
+    """The VR type of a placed object and the mean yaw of its type's component nearest to it (None if unknown)."""
+    try:
+        item = placements.resolve_item(key, p.object_type)
+    except CostmapLearningError:
+        return p.object_type, None
+    d = item.destination
+    j = int(np.argmin(np.hypot(d.means[:, 0] - p.x, d.means[:, 1] - p.y)))
+    return item.object_type, float(d.orientation_means[j])
+
+
+def _draw_placed(
+    ax: Axes,
+    placements: Placements,
+    key: GroupKey,
+    placed: Sequence[PlacedObject],
+    ignored: set[str],
+    labelled: bool = True,
+) -> tuple[list[float], list[float]]:
+    """Each placed object as its nominal footprint (a box turned to the mean yaw of its nearest component).
+
+    Returns the extents of the footprints, for the limits.
+    """
+    xs: list[float] = []
+    ys: list[float] = []
+    for i, p in enumerate(placed):
+        vr, yaw = _placed_yaw(placements, key, p)
+        fp = footprint_of(p.object_type, vr)
+        unknown = p.object_type in ignored
+        patch = footprint_patch(
+            fp,
+            p.x,
+            p.y,
+            yaw or 0.0,
+            facecolor="#8c8c8c",
+            alpha=0.45,
+            edgecolor="#222222",
+            linewidth=1.0,
+            linestyle="--" if unknown else "-",
+            zorder=4,
+            label="placed objects (nominal footprints)" if labelled and i == 0 else None,
+        )
+        patch.set_gid(f"footprint:{i}:{p.object_type}")
+        ax.add_patch(patch)
+        reach = 0.5 * max(fp.length, fp.width)
+        xs += [p.x - reach, p.x + reach]
+        ys += [p.y - reach, p.y + reach]
+    centres = ax.scatter(
+        [p.x for p in placed], [p.y for p in placed], s=8 if labelled else 4, color="#222222", zorder=9
+    )
+    centres.set_gid("placed")
+    return xs, ys
+
+
+def _arrow_tips(xs: Sequence[float], ys: Sequence[float], yaws: Sequence[float], length: float) -> tuple[Any, Any]:
+    x = np.asarray(xs, dtype=np.float64)
+    y = np.asarray(ys, dtype=np.float64)
+    yaw = np.asarray(yaws, dtype=np.float64)
+    return (x + length * np.cos(yaw)).tolist(), (y + length * np.sin(yaw)).tolist()
 
 
 def plot_costmap(
@@ -116,14 +259,18 @@ def plot_costmap(
     seed: int = 0,
     equal_weights: bool = False,
     resolution: float = 0.01,
+    scale: str = "component",
     table_rect: TableRect | None = None,
 ) -> Figure:
     """Draw the costmap answer for ``object_type`` given the ``placed`` objects.
 
-    The picture holds the answer's raster as a heat map with a colour bar, the item's training points
-    coloured by component, the 1, 2 and 3 sigma ellipses of every returned component, the mean yaw of
-    every returned component, the table outline, the placed objects and ``samples`` sampled poses as
-    arrows. The title names the step of the costmap algorithm that produced the answer.
+    A destination costmap gets two panels: the whole table (gid ``overview``) with the heat map on it,
+    every training point of the item and the returned components' 3-sigma boxes; and the answer zoomed
+    (gid ``costmap``) with the heat map, the training points coloured by component, the 1, 2 and 3 sigma
+    ellipses, mean yaw and weight of every returned component, and ``samples`` sampled poses as arrows.
+    Placed objects are drawn at their nominal footprint (:mod:`costmap_learning.plots.footprints`). The
+    colour bar has a slot of its own beside the zoom. A storage costmap gets the zoom only, titled with the
+    storage location. The title names the step of the costmap algorithm that produced the answer.
 
     Parameters
     ----------
@@ -145,8 +292,10 @@ def plot_costmap(
         As in :meth:`Placements.costmap`.
     resolution : float
         Raster cell size, metres.
+    scale : {"component", "log", "global"}
+        Colour scale of the heat map; see the module docstring.
     table_rect : TableRect, optional
-        The table outline (default IslandArea); not drawn for the storage costmap.
+        The table (default IslandArea); not drawn for the storage costmap.
 
     Returns
     -------
@@ -155,9 +304,11 @@ def plot_costmap(
     Raises
     ------
     QueryError
-        For an unknown type or group name, bad placed objects, a bad sample count, or no free placement.
+        For an unknown type or group name, bad placed objects, a bad sample count or scale, or no free
+        placement.
     """
     n_samples = _check_samples(samples)
+    scale = _check_scale(scale)
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
     item = placements.resolve_item(key, object_type)
     objects = parse_placed(placed)
@@ -172,68 +323,68 @@ def plot_costmap(
         table=table,
         context=context,
     )
+    raster = answer.raster(resolution)
     params = item.storage if answer.step is Step.STORAGE else item.destination
     rect = table_rect or TableRect()
-
     on_table = answer.step is not Step.STORAGE
-    placed_xy = list(objects)
     returned = set(answer.indices)
+    ignored = {i.object_type for i in answer.ignored}
 
-    fig = new_figure(9.0, 7.6) if on_table else new_figure(7.0, 5.6)
+    fig = new_figure(9.4, 7.8) if on_table else new_figure(7.4, 5.8)
+    overview: Axes | None = None
     if on_table:
         grid = fig.add_gridspec(1, 2, width_ratios=(1.0, 2.3))
-        _draw_overview(fig.add_subplot(grid[0]), answer, params, placed_xy, rect)
+        overview = fig.add_subplot(grid[0])
         ax = fig.add_subplot(grid[1])
     else:
         ax = fig.add_subplot()
     ax.set_gid("costmap")
 
     # the answer, zoomed onto its boxes, the placed objects and the samples
-    image, extent = _draw_heat(ax, answer, resolution, "YlOrRd", 0.85)
-    _colour_bar(fig, ax, image, "costmap value (density / max)", 0)
+    image = _draw_heat(ax, answer, raster, scale, "YlOrRd")
+    x0, y0 = raster.bottom_left
+    xs = [x0, x0 + raster.columns * raster.resolution]
+    ys = [y0, y0 + raster.rows * raster.resolution]
     poses = answer.sample(n_samples, seed)
-    xs = [extent[0], extent[1], *(p[1] for p in placed_xy), *poses[:, 0].tolist()]
-    ys = [extent[2], extent[3], *(p[2] for p in placed_xy), *poses[:, 1].tolist()]
+    xs += poses[:, 0].tolist()
+    ys += poses[:, 1].tolist()
+    if objects:
+        fx, fy = _draw_placed(ax, placements, key, objects, ignored)
+        xs += fx
+        ys += fy
     # arrows scale with the view, so they read the same for a cup's and a plate's costmap
     length = 0.06 * max(max(xs) - min(xs), max(ys) - min(ys), 0.1)
     if on_table:
         draw_table(ax, rect)
     _draw_points(ax, params, returned, item.object_type)
     for c in answer.components:
-        colour = component_colour(c.index)
         draw_component_ellipses(
             ax,
             item.object_type,
             c.index,
             c.mean,
             c.covariance,
-            colour,
+            component_colour(c.index),
             label=f"component {c.index}: 1σ, 2σ, 3σ" if c.index == min(returned) else None,
         )
-        ax.annotate(
-            f"component {c.index}\nw={c.weight:.2f}",
-            c.mean,
-            xytext=(8, 8),
-            textcoords="offset points",
-            fontsize=7,
-            color="black",
-            zorder=8,
-        )
     means = np.array([c.mean for c in answer.components])
-    mean_yaws = draw_yaw_arrows(
+    mean_yaws = [c.orientation.mean for c in answer.components]
+    arrows = draw_yaw_arrows(
         ax,
         means[:, 0],
         means[:, 1],
-        [c.orientation.mean for c in answer.components],
+        mean_yaws,
         1.5 * length,
         color="black",
         width=0.006,
         zorder=7,
         label="mean yaw of a component",
     )
-    mean_yaws.set_gid("orientation")
-    if placed_xy:
-        _draw_placed(ax, placed_xy)
+    arrows.set_gid("orientation")
+    tx, ty = _arrow_tips(means[:, 0], means[:, 1], mean_yaws, 1.5 * length)
+    mean_tips = list(zip(tx, ty, strict=True))
+    xs += tx
+    ys += ty
     if n_samples:
         quiver = draw_yaw_arrows(
             ax,
@@ -248,35 +399,72 @@ def plot_costmap(
             label=f"{n_samples} sampled poses (seed {seed})",
         )
         quiver.set_gid("samples")
-    set_limits(ax, xs, ys, margin=0.05)
-    ax.set_title("the answer", fontsize=8)
+        tx, ty = _arrow_tips(poses[:, 0], poses[:, 1], poses[:, 2], length)
+        xs += tx
+        ys += ty
+    set_limits(ax, xs, ys, margin=0.03)
+    ax.set_title(f"storage location {location}" if location else "the answer", fontsize=8)
+    _colour_bar(fig, ax, image, _SCALE_LABEL[scale])
+    if overview is not None:
+        _draw_overview(overview, placements, key, answer, raster, scale, params, objects, ignored, rect)
     fig.legend(loc="outside lower center", fontsize=7, ncols=2, frameon=False)
+    fig.suptitle(_costmap_title(answer, key, location), fontsize=9)
 
-    kind = "destination" if on_table else "storage"
-    title = (
-        f"{answer.object_type} {kind} costmap, step: {answer.step.value}: {_STEP_TEXT[answer.step]}\n{group_title(key)}"
-    )
+    # labels last, once every limit and the layout are final
+    anchors = [c.mean for c in answer.components] + [(p.x, p.y) for p in objects]
+    texts = [f"component {c.index}\nw={c.weight:.2f}" for c in answer.components] + [
+        f"{p.object_type}{' (ignored)' if p.object_type in ignored else ''}" for p in objects
+    ]
+    gids = [f"label:component:{c.index}" for c in answer.components] + [
+        f"label:placed:{p.object_type}" for p in objects
+    ]
+    place_labels(ax, anchors, texts, gids=gids, obstacles=mean_tips, fontsize=7, zorder=10)
+    if overview is not None and objects:
+        place_labels(
+            overview,
+            [(p.x, p.y) for p in objects],
+            [p.object_type for p in objects],
+            gids=[f"label:placed:{p.object_type}" for p in objects],
+            fontsize=6,
+            fontweight="bold",
+            zorder=10,
+        )
+    return fig
+
+
+def _costmap_title(answer: CostmapAnswer, key: GroupKey, location: str | None) -> str:
+    """What was asked and which step answered, each said once."""
+    if location is not None:
+        title = f"{answer.object_type} storage costmap: kept in {location}; placed objects play no part"
+    else:
+        title = f"{answer.object_type} destination costmap, {answer.step.value} step: {_STEP_TEXT[answer.step]}"
+    title += f"\n{group_title(key)}"
     if answer.relations:
         title += "\nrelations followed: " + ", ".join(
             f"{r.base_type}[{r.base_component}] → {r.target_type}[{r.target_component}]" for r in answer.relations
         )
     if answer.ignored:
         title += "\nignored (unknown type): " + ", ".join(i.object_type for i in answer.ignored)
-    fig.suptitle(title, fontsize=9)
-    return fig
+    return title
 
 
 def _draw_overview(
     ax: Axes,
+    placements: Placements,
+    key: GroupKey,
     answer: CostmapAnswer,
+    raster: Raster,
+    scale: str,
     params: CostmapParams,
-    placed: Sequence[tuple[str, float, float]],
+    placed: Sequence[PlacedObject],
+    ignored: set[str],
     rect: TableRect,
 ) -> None:
-    """Where the answer lies among everything learned for the item: all points, the returned 3σ boxes."""
+    """The whole table with the heat map on it, every training point of the item, the returned 3σ boxes."""
     ax.set_gid("overview")
-    xs, ys = _draw_points(ax, params, set(answer.indices), answer.object_type, labelled=False)
     draw_table(ax, rect, labelled=False)
+    _draw_heat(ax, answer, raster, scale, "YlOrRd")
+    xs, ys = _draw_points(ax, params, set(answer.indices), answer.object_type, labelled=False)
     xs += [rect.x_min, rect.x_max]
     ys += [rect.y_min, rect.y_max]
     for c in answer.components:
@@ -295,40 +483,11 @@ def _draw_overview(
         xs += [c.box.x, c.box.x + c.box.width]
         ys += [c.box.y, c.box.y + c.box.height]
     if placed:
-        _draw_placed(ax, placed, labelled=False)
-        xs += [p[1] for p in placed]
-        ys += [p[2] for p in placed]
+        fx, fy = _draw_placed(ax, placements, key, placed, ignored, labelled=False)
+        xs += fx
+        ys += fy
     set_limits(ax, xs, ys, margin=0.05)
-    ax.set_title("everything learned; dashed: returned 3σ boxes", fontsize=8)
-
-
-def _draw_placed(ax: Axes, placed: Sequence[tuple[str, float, float]], labelled: bool = True) -> None:
-    """The placed objects as black crosses, each labelled with its type."""
-    xs = [p[1] for p in placed]
-    ys = [p[2] for p in placed]
-    markers = ax.scatter(
-        xs,
-        ys,
-        marker="X",
-        s=90 if labelled else 40,
-        color="#222222",
-        edgecolors="white",
-        linewidths=1.0,
-        zorder=9,
-        label="placed objects" if labelled else None,
-    )
-    markers.set_gid("placed")
-    for otype, x, y in placed:
-        ax.annotate(
-            otype,
-            (x, y),
-            xytext=(6, -10),
-            textcoords="offset points",
-            fontsize=7,
-            fontweight="bold",
-            color="#222222",
-            zorder=7,
-        )
+    ax.set_title("the whole table; dashed: returned 3σ boxes", fontsize=8)
 
 
 def plot_overlay(
@@ -342,13 +501,14 @@ def plot_overlay(
     context: str = "",
     placed: Iterable[Any] = (),
     resolution: float = 0.01,
+    scale: str = "component",
     table_rect: TableRect | None = None,
 ) -> Figure:
     """Draw the destination costmaps of two object types on one table, as the thesis showed bowls and spoons.
 
-    Each type gets its own heat map colour, its training points and the 1, 2 and 3 sigma ellipses of its
-    returned components. ``placed`` is passed to both queries, so the two answers are those a planner
-    would get for the same table state.
+    Each type gets its own heat map colour (``scale`` as in :func:`plot_costmap`), its training points and
+    the 1, 2 and 3 sigma ellipses of its returned components. ``placed`` is passed to both queries, so the
+    two answers are those a planner would get for the same table state.
 
     Returns
     -------
@@ -357,8 +517,9 @@ def plot_overlay(
     Raises
     ------
     QueryError
-        For an unknown type or group name, bad placed objects, or no free placement.
+        For an unknown type or group name, bad placed objects, a bad scale, or no free placement.
     """
+    scale = _check_scale(scale)
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
     items = [placements.resolve_item(key, t) for t in (type_a, type_b)]
     if items[0].object_type == items[1].object_type:
@@ -367,16 +528,20 @@ def plot_overlay(
             f"(both mean {items[0].object_type})"
         )
     objects = parse_placed(placed)  # (type, x, y) records, validated once
-    fig, ax, xs, ys = table_figure(5.4, 9.0, table_rect)
+    fig, ax, xs, ys = table_figure(5.8, 9.0, table_rect)
     cmaps = (("Blues", "#1f5fa8"), ("Oranges", "#d9620b"))
     steps = []
-    for n, (name, item, (cmap, colour)) in enumerate(zip((type_a, type_b), items, cmaps, strict=True)):
+    ignored: set[str] = set()
+    for name, item, (cmap, colour) in zip((type_a, type_b), items, cmaps, strict=True):
         answer = placements.costmap(name, placed=objects, kitchen=kitchen, human=human, table=table, context=context)
+        ignored |= {i.object_type for i in answer.ignored}
         steps.append(f"{item.object_type}: {answer.step.value}")
-        image, extent = _draw_heat(ax, answer, resolution, cmap, 0.6)
-        _colour_bar(fig, ax, image, f"{item.object_type} costmap value", n)
-        xs += [extent[0], extent[1]]
-        ys += [extent[2], extent[3]]
+        raster = answer.raster(resolution)
+        image = _draw_heat(ax, answer, raster, scale, cmap)
+        _colour_bar(fig, ax, image, f"{item.object_type}: {_SCALE_LABEL[scale]}", shrink=0.4)
+        x0, y0 = raster.bottom_left
+        xs += [x0, x0 + raster.columns * raster.resolution]
+        ys += [y0, y0 + raster.rows * raster.resolution]
         d = item.destination
         ax.scatter(
             d.points[:, 0],
@@ -402,9 +567,9 @@ def plot_overlay(
                 label=f"{item.object_type} 1/2/3σ" if c is answer.components[0] else None,
             )
     if objects:
-        _draw_placed(ax, objects)
-        xs += [p[1] for p in objects]
-        ys += [p[2] for p in objects]
+        fx, fy = _draw_placed(ax, placements, key, objects, ignored)
+        xs += fx
+        ys += fy
     set_limits(ax, xs, ys)
     ax.set_title(
         f"{items[0].object_type} and {items[1].object_type} destination costmaps\n"
@@ -412,4 +577,14 @@ def plot_overlay(
         fontsize=8,
     )
     fig.legend(loc="outside lower center", fontsize=7, ncols=2, frameon=False)
+    if objects:
+        place_labels(
+            ax,
+            [(p.x, p.y) for p in objects],
+            [p.object_type for p in objects],
+            gids=[f"label:placed:{p.object_type}" for p in objects],
+            fontsize=7,
+            fontweight="bold",
+            zorder=10,
+        )
     return fig

@@ -8,15 +8,19 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import FancyArrowPatch
+from matplotlib.ticker import FuncFormatter, MaxNLocator
 
-from costmap_learning.circular import wrapped_normal_pdf
+from costmap_learning.circular import circular_difference, wrapped_normal_pdf
 from costmap_learning.config import TableRect
 from costmap_learning.errors import QueryError
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.plots.drawing import (
+    ARROW_LENGTH,
     as_placements,
     component_colour,
+    draw_component_ellipses,
     draw_destinations,
+    draw_table,
     draw_yaw_arrows,
     group_title,
     new_figure,
@@ -24,12 +28,23 @@ from costmap_learning.plots.drawing import (
     table_figure,
     type_colour,
 )
+from costmap_learning.plots.labels import place_labels
 from costmap_learning.query.placements import Placements
 
 __all__ = ["plot_orientations", "plot_relations", "plot_silhouette", "plot_table"]
 
-_PI_TICKS = (-math.pi, -math.pi / 2, 0.0, math.pi / 2, math.pi)
-_PI_LABELS = ("−π", "−π/2", "0", "π/2", "π")
+MAX_BINS = 3600
+"""Most histogram bins in one orientation panel."""
+
+
+def _wrap_degrees(value: float) -> float:
+    """An angle in degrees, wrapped into (-180, 180]."""
+    wrapped = math.remainder(value, 360.0)
+    return 180.0 if wrapped == -180.0 else wrapped
+
+
+def _degree_label(value: float, _position: object = None) -> str:
+    return f"{_wrap_degrees(value):.0f}°"
 
 
 def plot_orientations(
@@ -41,13 +56,15 @@ def plot_orientations(
     table: str = "",
     context: str = "",
     storage: bool = False,
-    bins: int = 24,
+    bins_per_sigma: float = 3.0,
 ) -> Figure:
     """One panel per component: a histogram of the observed yaws and the fitted wrapped-normal density.
 
-    The rows of a component are those whose most probable component it is (the fit's labels). The axis
-    runs from -pi to pi and the density is wrapped, so a component whose yaws lie around ±pi shows one
-    mode split across the two edges of the panel, never two fitted modes.
+    The rows of a component are those whose most probable component it is (the fit's labels). Every panel
+    is centred on its component's mean yaw and reaches far enough to hold all of its rows (at most half a
+    turn each way), so a component around ±180° is one peak in the middle of its panel; tick labels are
+    wrapped into (-180°, 180°]. Everything is in degrees: the yaws, the density (per degree), the mean and σ
+    in the titles. Bins are σ / ``bins_per_sigma`` wide.
 
     Parameters
     ----------
@@ -58,16 +75,20 @@ def plot_orientations(
         The group, resolved as in any query.
     storage : bool
         The storage costmap's components instead of the destination's.
-    bins : int
-        Histogram bins on [-pi, pi].
+    bins_per_sigma : float
+        Histogram bins per standard deviation of the component's yaw, at least 1.
 
     Returns
     -------
     Figure
         With exactly one Axes per component.
     """
-    if isinstance(bins, bool) or not isinstance(bins, int) or bins < 1:
-        raise QueryError(f"bins must be a positive integer, got {bins!r}")
+    if (
+        isinstance(bins_per_sigma, bool)
+        or not isinstance(bins_per_sigma, (int, float))
+        or not (math.isfinite(bins_per_sigma) and 1.0 <= bins_per_sigma <= 100.0)
+    ):
+        raise QueryError(f"bins_per_sigma must be a number in [1, 100], got {bins_per_sigma!r}")
     placements = as_placements(source)
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
     item = placements.resolve_item(key, object_type)
@@ -75,16 +96,20 @@ def plot_orientations(
     k = params.n_components
     ncols = min(k, 3)
     nrows = math.ceil(k / ncols)
-    fig = new_figure(3.2 * ncols, 2.6 * nrows + 0.5)
+    fig = new_figure(3.3 * ncols, 2.7 * nrows + 0.6)
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     for ax in axes[k:]:
         ax.remove()
-    grid = np.linspace(-math.pi, math.pi, 721)
-    edges = np.linspace(-math.pi, math.pi, bins + 1)
     for j, ax in enumerate(axes[:k]):
-        yaws = params.yaws[params.labels == j]
-        mean = float(params.orientation_means[j])
-        variance = float(params.orientation_variances[j])
+        mean = math.degrees(float(params.orientation_means[j]))
+        sigma = math.degrees(math.sqrt(float(params.orientation_variances[j])))
+        # each yaw as mean + its signed circular difference from the mean: one unbroken axis around the mean
+        yaws = mean + np.degrees(circular_difference(params.yaws[params.labels == j], math.radians(mean)))
+        reach = max(5.0 * sigma, 5.0, 1.05 * float(np.max(np.abs(yaws - mean), initial=0.0)))
+        half = min(180.0, reach)
+        width = max(sigma / float(bins_per_sigma), 2.0 * half / MAX_BINS)
+        n_bins = max(1, math.ceil(2.0 * half / width))
+        edges = mean - half + width * np.arange(n_bins + 1)
         colour = component_colour(j)
         if yaws.size:
             ax.hist(
@@ -92,26 +117,23 @@ def plot_orientations(
                 bins=edges,
                 density=True,
                 color=colour,
-                alpha=0.45,
-                edgecolor="white",
-                label=f"observed ({yaws.size})",
+                alpha=0.55,
+                label=f"observed ({yaws.size}), bins {width:.1f}°",
             )
         else:
             ax.text(0.5, 0.5, "no rows", transform=ax.transAxes, ha="center", va="center", fontsize=8)
-        ax.plot(
-            grid, wrapped_normal_pdf(grid, mean, variance), color="black", linewidth=1.5, label="fitted wrapped normal"
-        )
+        grid = np.linspace(mean - half, mean + half, 721)
+        density = wrapped_normal_pdf(np.radians(grid), math.radians(mean), float(params.orientation_variances[j]))
+        ax.plot(grid, density * math.pi / 180.0, color="black", linewidth=1.3, label="fitted wrapped normal")
         ax.axvline(mean, color=colour, linestyle="--", linewidth=1.0)
-        ax.set_xlim(-math.pi, math.pi)
-        ax.set_xticks(_PI_TICKS, _PI_LABELS)
-        ax.set_xlabel("yaw (rad)", fontsize=8)
-        ax.set_ylabel("density", fontsize=8)
+        ax.set_xlim(mean - half, mean + half)
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]))
+        ax.xaxis.set_major_formatter(FuncFormatter(_degree_label))
+        ax.set_xlabel("yaw (°), centred on the component mean", fontsize=7)
+        ax.set_ylabel("density (1/°)", fontsize=7)
         ax.tick_params(labelsize=7)
-        ax.set_title(
-            f"component {j}: mean {math.degrees(mean):+.0f}°, σ {math.degrees(math.sqrt(variance)):.0f}°",
-            fontsize=8,
-        )
-        ax.legend(fontsize=6, loc="upper left")
+        ax.set_title(f"component {j}: mean {_wrap_degrees(mean):+.0f}°, σ {sigma:.1f}°", fontsize=8)
+        ax.legend(fontsize=6, loc="best")
     kind = "storage" if storage else "destination"
     fig.suptitle(f"{item.object_type} {kind} yaws per component\n{group_title(key)}", fontsize=9)
     return fig
@@ -278,7 +300,11 @@ def plot_table(
     context: str = "",
     table_rect: TableRect | None = None,
 ) -> Figure:
-    """Every object type's destination components of one group on the table: 2-sigma ellipses and mean yaws.
+    """Small multiples: one panel per object type of a group, each with the whole table.
+
+    A panel (gid ``table:<type>``) shows the type's training points, the 2-sigma ellipse, mean and mean yaw
+    of each destination component in the component's colour, and each component's weight ``w`` next to its
+    mean. All panels share their limits, so positions compare across types.
 
     Returns
     -------
@@ -287,29 +313,63 @@ def plot_table(
     placements = as_placements(source)
     key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
     group = placements.model.groups[key]
-    fig, ax, xs, ys = table_figure(7.6, 8.0, table_rect)
-    for n, (otype, item) in enumerate(group.items.items()):
-        colour = type_colour(n)
+    rect = table_rect or TableRect()
+    items = list(group.items.items())
+    n = max(len(items), 1)
+    ncols = min(n, 5)
+    nrows = math.ceil(n / ncols)
+    xs = [rect.x_min, rect.x_max, *(float(v) for _, it in items for v in it.destination.points[:, 0])]
+    ys = [rect.y_min, rect.y_max, *(float(v) for _, it in items for v in it.destination.points[:, 1])]
+    span_x = max(xs) - min(xs) + 0.1
+    span_y = max(ys) - min(ys) + 0.1
+    panel_w = 2.0
+    fig = new_figure(panel_w * ncols + 0.4, nrows * (panel_w * span_y / span_x + 0.5) + 0.8)
+    axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True).ravel()
+    for ax in axes[len(items) :]:
+        ax.set_axis_off()
+    for ax, (otype, item) in zip(axes, items, strict=False):
+        ax.set_gid(f"table:{otype}")
+        draw_table(ax, rect, labelled=False)
         d = item.destination
-        point_xs, point_ys = draw_destinations(
-            ax,
-            otype,
-            d,
-            colour,
-            point_size=5,
-            point_alpha=0.3,
-            mean_size=30,
-            linewidths=0.6,
-            label=f"{otype} (k={d.n_components})",
+        for j in range(d.n_components):
+            colour = component_colour(j)
+            rows = d.labels == j
+            ax.scatter(d.points[rows, 0], d.points[rows, 1], s=4, color=colour, alpha=0.45, zorder=2)
+            draw_component_ellipses(ax, otype, j, d.means[j], d.covariances[j], colour, sigmas=(2,))
+        ax.scatter(
+            d.means[:, 0],
+            d.means[:, 1],
+            s=16,
+            color=[component_colour(j) for j in range(d.n_components)],
+            edgecolors="black",
+            linewidths=0.5,
+            zorder=5,
         )
-        draw_yaw_arrows(ax, d.means[:, 0], d.means[:, 1], d.orientation_means, color=colour, width=0.005, zorder=6)
-        xs += point_xs
-        ys += point_ys
-    set_limits(ax, xs, ys)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
+        draw_yaw_arrows(ax, d.means[:, 0], d.means[:, 1], d.orientation_means, color="black", width=0.012, zorder=6)
+        set_limits(ax, xs, ys, margin=0.05)
+        ax.set_title(f"{otype}\nk={d.n_components}, {item.n_samples} rows", fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax.set_xlabel("")
+        ax.set_ylabel("")
+    fig.supxlabel("x (m, map frame)", fontsize=8)
+    fig.supylabel("y (m, map frame)", fontsize=8)
     left_out = f"\nleft out (too few rows): {', '.join(group.left_out)}" if group.left_out else ""
-    ax.set_title(
-        f"learned destinations: 2σ ellipses and mean yaw per component\n{group_title(key)}{left_out}",
-        fontsize=8,
+    fig.suptitle(
+        "learned destinations per object type: 2σ ellipse, mean yaw and weight w of each component\n"
+        f"{group_title(key)}{left_out}",
+        fontsize=9,
     )
+    for ax, (otype, item) in zip(axes, items, strict=False):
+        d = item.destination
+        tips = d.means + ARROW_LENGTH * np.column_stack([np.cos(d.orientation_means), np.sin(d.orientation_means)])
+        place_labels(
+            ax,
+            [(float(x), float(y)) for x, y in d.means],
+            [f"w={w:.2f}" for w in d.weights],
+            obstacles=[(float(x), float(y)) for x, y in tips],
+            marker_radius=3.0,
+            gids=[f"weight:{otype}:{j}" for j in range(d.n_components)],
+            fontsize=5.5,
+            zorder=9,
+        )
     return fig
