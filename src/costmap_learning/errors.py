@@ -13,6 +13,7 @@ __all__ = [
     "CostmapLearningError",
     "DataFileError",
     "DataRowError",
+    "EmptyModelError",
     "ModelFileError",
     "NoFreePlacementError",
     "NotFittedError",
@@ -76,6 +77,10 @@ class DataRowError(DataFileError):
 
 class ModelFileError(CostmapLearningError, ValueError):
     """A saved model file is truncated, tampered with, of another schema, or not a model at all."""
+
+
+class EmptyModelError(CostmapLearningError, ValueError):
+    """A model with no group, or a group with no object type, was built: it could answer no query."""
 
 
 class NotFittedError(CostmapLearningError, AttributeError):

@@ -11,7 +11,7 @@ import pytest
 
 from costmap_learning.config import Config, FitConfig, LoaderConfig
 from costmap_learning.demonstrations import DEFAULT_DATA
-from costmap_learning.model.cache import cache_key, default_cache_dir, fit_from_file, load_or_fit
+from costmap_learning.model.cache import cache_key, default_cache_dir, fit_and_cache, fit_from_file, load_or_fit
 from costmap_learning.model.persistence import load_model
 
 CACHE_LOGGER = "costmap_learning.model.cache"
@@ -217,3 +217,114 @@ def test_loader_settings_are_part_of_the_key(small_csv: Path, cache_dir: Path) -
     config = dataclasses.replace(Config(), loader=LoaderConfig(missing_marker="?"))
     _, info1 = load_or_fit(small_csv, config, cache_dir=cache_dir)
     assert info1.hit is False and info1.path != info0.path
+
+
+def test_max_abs_coordinate_is_part_of_the_key() -> None:
+    assert cache_key("a" * 64, Config(loader=LoaderConfig(max_abs_coordinate=5.0))) != cache_key("a" * 64, Config())
+
+
+# -- the load summary -----------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def csv_with_drops(small_csv: Path, tmp_path: Path) -> Path:
+    """The small CSV with two rows whose to-x is the missing-value marker."""
+    lines = small_csv.read_text(encoding="utf-8").splitlines()
+    header = lines[0].split(",")
+    column = header.index("to-x")
+    for i in (1, 2):
+        cells = lines[i].split(",")
+        cells[column] = "NIL"
+        lines[i] = ",".join(cells)
+    path = tmp_path / "drops.csv"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_load_summary_on_a_fit_and_on_a_hit(csv_with_drops: Path, cache_dir: Path) -> None:
+    _, miss = load_or_fit(csv_with_drops, cache_dir=cache_dir)
+    _, hit = load_or_fit(csv_with_drops, cache_dir=cache_dir)
+    assert miss.hit is False and hit.hit is True
+    assert miss.load_summary is not None
+    assert re.fullmatch(
+        rf"{re.escape(str(csv_with_drops))}: kept \d+ of \d+ rows, dropped 2 \(missing value in 'to-x' 2\)",
+        miss.load_summary,
+    )
+    assert hit.load_summary == miss.load_summary
+
+
+def test_load_summary_on_a_hit_names_the_file_as_given(csv_with_drops: Path, tmp_path: Path, cache_dir: Path) -> None:
+    _, first = load_or_fit(csv_with_drops, cache_dir=cache_dir)
+    copy = tmp_path / "copy.csv"
+    copy.write_bytes(csv_with_drops.read_bytes())
+    _, hit = load_or_fit(copy, cache_dir=cache_dir)
+    assert hit.hit and hit.path == first.path
+    assert hit.load_summary is not None and hit.load_summary.startswith(f"{copy}: kept ")
+
+
+def test_load_summary_without_cache_and_with_an_unwritable_one(csv_with_drops: Path, tmp_path: Path) -> None:
+    _, off = load_or_fit(csv_with_drops, use_cache=False)
+    assert off.load_summary is not None and "dropped 2" in off.load_summary
+    not_a_dir = tmp_path / "a-file"
+    not_a_dir.write_text("", encoding="utf-8")
+    _, failed = load_or_fit(csv_with_drops, cache_dir=not_a_dir)
+    assert failed.load_summary == off.load_summary
+
+
+def test_entry_without_load_summary_is_refitted(small_csv: Path, cache_dir: Path) -> None:
+    from costmap_learning.model.persistence import save_model
+
+    model, info = load_or_fit(small_csv, cache_dir=cache_dir)
+    assert info.path is not None
+    save_model(model, info.path)  # as an older version wrote it: no summary in the header
+    _, again = load_or_fit(small_csv, cache_dir=cache_dir)
+    assert again.hit is False and again.reason == "cache entry has no load summary"
+    assert again.load_summary is not None
+    _, third = load_or_fit(small_csv, cache_dir=cache_dir)
+    assert third.hit is True
+
+
+# -- fit_and_cache and progress -----------------------------------------------------------------------------
+
+
+def test_fit_and_cache_fills_the_cache(small_csv: Path, cache_dir: Path) -> None:
+    model, report = fit_and_cache(small_csv, cache_dir=cache_dir)
+    assert report.rows_kept > 0
+    cached, info = load_or_fit(small_csv, cache_dir=cache_dir)
+    assert info.hit is True
+    assert cached.same_as(model)
+    assert info.load_summary == report.summary()
+
+
+def test_fit_and_cache_refits_even_with_a_valid_entry(small_csv: Path, cache_dir: Path) -> None:
+    calls: list[int] = []
+    load_or_fit(small_csv, cache_dir=cache_dir)
+    fit_and_cache(small_csv, cache_dir=cache_dir, progress=lambda key, done, total: calls.append(done))
+    assert calls == [1]
+
+
+def test_fit_and_cache_uses_the_default_cache_dir(small_csv: Path, tmp_path: Path) -> None:
+    fit_and_cache(small_csv)
+    _, info = load_or_fit(small_csv)
+    assert info.hit and info.path is not None and info.path.parent == tmp_path / "env-cache"
+
+
+def test_fit_and_cache_with_an_unwritable_cache_returns_the_model(
+    small_csv: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    not_a_dir = tmp_path / "a-file"
+    not_a_dir.write_text("", encoding="utf-8")
+    with caplog.at_level(logging.WARNING, logger=CACHE_LOGGER):
+        model, _ = fit_and_cache(small_csv, cache_dir=not_a_dir)
+    assert model.groups
+    assert any("cannot write model cache" in r.getMessage() for r in caplog.records)
+
+
+def test_load_or_fit_reports_progress_only_when_it_fits(small_csv: Path, cache_dir: Path) -> None:
+    calls: list[tuple[int, int]] = []
+    load_or_fit(small_csv, cache_dir=cache_dir, progress=lambda key, done, total: calls.append((done, total)))
+    assert calls == [(1, 1)]
+    load_or_fit(small_csv, cache_dir=cache_dir, progress=lambda key, done, total: calls.append((done, total)))
+    assert calls == [(1, 1)]
+    load_or_fit(small_csv, use_cache=False, progress=lambda key, done, total: calls.append((done, total)))
+    assert calls == [(1, 1), (1, 1)]

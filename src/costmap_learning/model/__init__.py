@@ -4,8 +4,8 @@ Importing this package does not import scikit-learn; only fitting does (``model.
 ``model.costmap``), so loading a saved model and answering queries start fast.
 """
 
-from costmap_learning.model.cache import CacheInfo, fit_from_file, load_or_fit
-from costmap_learning.model.persistence import load_model, save_model
+from costmap_learning.model.cache import CacheInfo, fit_and_cache, fit_from_file, load_or_fit
+from costmap_learning.model.persistence import ModelFileInfo, load_model, read_model, save_model
 from costmap_learning.model.records import SCHEMA_VERSION, CostmapParams, Group, Item, PlacementModel
 
 __all__ = [
@@ -14,9 +14,12 @@ __all__ = [
     "CostmapParams",
     "Group",
     "Item",
+    "ModelFileInfo",
     "PlacementModel",
+    "fit_and_cache",
     "fit_from_file",
     "load_model",
     "load_or_fit",
+    "read_model",
     "save_model",
 ]

@@ -1,8 +1,10 @@
 """A model cache keyed by the hash of the data file and of the configuration, so a second start skips fitting.
 
 The cache file's name is derived from (data sha256, loader settings, fit parameters, schema and package
-version). On a hit the file is loaded with every check of :func:`load_model`; a file that fails them, or
-that belongs to other data or parameters, is never served: the model is refitted and the file replaced.
+version). On a hit the file is loaded with every check of :func:`load_model` (including its signature when a
+model key is configured); a file that fails them, or that belongs to other data or parameters, is never
+served: the model is refitted and the file replaced. An entry also keeps the loader's one-line summary, so a
+hit reports the rows kept and dropped as a fit does.
 """
 
 from __future__ import annotations
@@ -22,14 +24,25 @@ from costmap_learning.config import Config
 from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA, parse_demonstrations, read_data_file
 from costmap_learning.demonstrations.records import LoadReport
 from costmap_learning.errors import ModelFileError
-from costmap_learning.model.persistence import load_model, save_model
+from costmap_learning.model.persistence import read_model, save_model
 from costmap_learning.model.records import SCHEMA_VERSION, PlacementModel
+from costmap_learning.model.signing import FROM_ENVIRONMENT, ModelKey, resolve_key
 
-__all__ = ["CacheInfo", "cache_key", "default_cache_dir", "fit_from_file", "load_or_fit"]
+__all__ = [
+    "CacheInfo",
+    "Progress",
+    "cache_entry",
+    "cache_key",
+    "default_cache_dir",
+    "fit_and_cache",
+    "fit_from_file",
+    "load_or_fit",
+]
 
 logger = logging.getLogger(__name__)
 
 Progress = Callable[[tuple[str, str, str, str], int, int], None]
+"""A fit's progress callback: (group key, groups done, groups in all), called as each group is fitted."""
 
 
 @dataclass(frozen=True)
@@ -46,12 +59,17 @@ class CacheInfo:
         Time to load or fit, including reading the data.
     reason : str
         Why the cache was not used, when it was not.
+    load_summary : str or None
+        The loader's one line about the CSV: rows kept, rows dropped and why (:meth:`LoadReport.summary`),
+        also on a cache hit, where it is read from the cache entry. None when the model came from a model
+        file rather than a CSV.
     """
 
     path: Path | None
     hit: bool
     seconds: float
     reason: str = ""
+    load_summary: str | None = None
 
 
 def default_cache_dir() -> Path:
@@ -74,6 +92,11 @@ def cache_key(data_sha256: str, config: Config) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 
+def cache_entry(data_sha256: str, config: Config, cache_dir: str | Path | None = None) -> Path:
+    """The cache file of a data file's hash and a configuration, in ``cache_dir`` (default: the default)."""
+    return Path(cache_dir or default_cache_dir()) / f"{cache_key(data_sha256, config)[:40]}.model.json"
+
+
 def fit_from_file(
     path: str | Path | None, config: Config | None = None, *, progress: Progress | None = None
 ) -> tuple[PlacementModel, LoadReport]:
@@ -82,6 +105,51 @@ def fit_from_file(
     path = DEFAULT_DATA if path is None else Path(path)
     raw, digest = read_data_file(path)
     return _fit_bytes(raw, digest, str(path), config, progress)
+
+
+def fit_and_cache(
+    path: str | Path | None,
+    config: Config | None = None,
+    *,
+    progress: Progress | None = None,
+    cache_dir: str | Path | None = None,
+    key: ModelKey = FROM_ENVIRONMENT,
+) -> tuple[PlacementModel, LoadReport]:
+    """Fit a CSV anew, like :func:`fit_from_file`, and store the model in the cache for later loads.
+
+    A later :func:`load_or_fit` of the same file and configuration then loads instead of fitting. A cache
+    that cannot be written is logged as a warning; the model is returned all the same.
+
+    Parameters
+    ----------
+    path : path or None
+        The CSV; ``None`` is the bundled data.
+    config : Config, optional
+    progress : callable, optional
+        Called with (group key, groups done, groups in all) as each group is fitted.
+    cache_dir : path, optional
+        Defaults to :func:`default_cache_dir`.
+    key : bytes, None or FROM_ENVIRONMENT
+        Signing key of the cache entry; by default the configured one.
+    """
+    config = config or Config()
+    path = DEFAULT_DATA if path is None else Path(path)
+    secret = resolve_key(key)
+    raw, digest = read_data_file(path)
+    model, report = _fit_bytes(raw, digest, str(path), config, progress)
+    _store(model, report, cache_entry(digest, config, cache_dir), secret)
+    return model, report
+
+
+def _store(model: PlacementModel, report: LoadReport, entry: Path, key: bytes | None) -> str:
+    """Write a cache entry; returns "" or why it could not be written (logged as a warning)."""
+    try:
+        save_model(model, entry, key=key, load_summary=report.summary(with_source=False))
+    except OSError as exc:
+        logger.warning("cannot write model cache %s: %s", entry, exc.strerror or exc)
+        return f"cache not writable: {exc.strerror or exc}"
+    logger.info("stored model in cache %s", entry)
+    return ""
 
 
 def _fit_bytes(
@@ -99,6 +167,8 @@ def load_or_fit(
     *,
     cache_dir: str | Path | None = None,
     use_cache: bool = True,
+    progress: Progress | None = None,
+    key: ModelKey = FROM_ENVIRONMENT,
 ) -> tuple[PlacementModel, CacheInfo]:
     """The model of a demonstration file, from the cache when a valid entry exists, else fitted and cached.
 
@@ -111,30 +181,45 @@ def load_or_fit(
         Defaults to :func:`default_cache_dir`.
     use_cache : bool
         False fits without reading or writing the cache.
+    progress : callable, optional
+        Called with (group key, groups done, groups in all) as each group is fitted, when it is fitted.
+    key : bytes, None or FROM_ENVIRONMENT
+        The model key: cache entries are signed with it, and an entry that does not verify is refitted.
+        By default the configured one (:mod:`costmap_learning.model.signing`).
+
+    Returns
+    -------
+    model : PlacementModel
+    info : CacheInfo
+        Whether the cache was hit, and the loader's one-line summary (:attr:`CacheInfo.load_summary`).
     """
     start = time.perf_counter()
     config = config or Config()
     path = DEFAULT_DATA if path is None else Path(path)
+    secret = resolve_key(key)
     raw, digest = read_data_file(path)
     if not use_cache:
-        model, _ = _fit_bytes(raw, digest, str(path), config)
-        return model, CacheInfo(None, False, time.perf_counter() - start, "cache disabled")
-    entry = Path(cache_dir or default_cache_dir()) / f"{cache_key(digest, config)[:40]}.model.json"
+        model, report = _fit_bytes(raw, digest, str(path), config, progress)
+        return model, CacheInfo(None, False, time.perf_counter() - start, "cache disabled", report.summary())
+    entry = cache_entry(digest, config, cache_dir)
     reason = "no cache entry"
     if entry.exists():
         try:
-            model = load_model(entry)
-            if model.data_sha256 == digest and model.fit_config.fingerprint() == config.fit.fingerprint():
+            model, header = read_model(entry, key=secret)
+            if header.load_summary is None:
+                reason = "cache entry has no load summary"
+            elif model.data_sha256 == digest and model.fit_config.fingerprint() == config.fit.fingerprint():
                 logger.info("loaded cached model %s", entry)
-                return model, CacheInfo(entry, True, time.perf_counter() - start)
-            reason = "cache entry belongs to other data or parameters"
+                summary = f"{path}: {header.load_summary}"
+                return model, CacheInfo(entry, True, time.perf_counter() - start, load_summary=summary)
+            else:
+                reason = "cache entry belongs to other data or parameters"
         except ModelFileError as exc:
             reason = f"cache entry refused: {exc}"
         logger.warning("%s; refitting", reason)
-    model, _ = _fit_bytes(raw, digest, str(path), config)
-    try:
-        save_model(model, entry)
-    except OSError as exc:
-        logger.warning("cannot write model cache %s: %s", entry, exc)
-        return model, CacheInfo(None, False, time.perf_counter() - start, f"cache not writable: {exc}")
-    return model, CacheInfo(entry, False, time.perf_counter() - start, reason)
+    model, report = _fit_bytes(raw, digest, str(path), config, progress)
+    failure = _store(model, report, entry, secret)
+    seconds = time.perf_counter() - start
+    if failure:
+        return model, CacheInfo(None, False, seconds, failure, report.summary())
+    return model, CacheInfo(entry, False, seconds, reason, report.summary())

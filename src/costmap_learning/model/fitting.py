@@ -44,7 +44,10 @@ def storage_locations(demos: Demonstrations) -> dict[tuple[str, str], str]:
     return {key: most_frequent(locs) for key, locs in sorted(by_key.items())}
 
 
-def _fit_group(key: GroupKey, demos: Demonstrations, storage: dict[tuple[str, str], str], config: FitConfig) -> Group:
+def _fit_group(
+    key: GroupKey, demos: Demonstrations, storage: dict[tuple[str, str], str], config: FitConfig
+) -> Group | None:
+    """The group's model; None when no object type has enough rows (the model leaves such groups out)."""
     items: dict[str, Item] = {}
     left_out: dict[str, int] = {}
     with threadpool_limits(limits=1):
@@ -67,6 +70,14 @@ def _fit_group(key: GroupKey, demos: Demonstrations, storage: dict[tuple[str, st
                 storage_location=storage[(key[0], otype)],
                 destination_location=most_frequent(str(v) for v in demos.to_location[rows]),
             )
+    if not items:
+        logger.warning(
+            "group %s left out of the model: no object type has minimum_sample_size=%d rows (%s)",
+            "/".join(key),
+            config.minimum_sample_size,
+            ", ".join(f"{t} {n}" for t, n in sorted(left_out.items())),
+        )
+        return None
     relations = {
         (a, b): nearest_components(items[a].destination.means, items[b].destination.means)
         for a in items
@@ -101,6 +112,8 @@ def fit_model(
     Returns
     -------
     PlacementModel
+        Every group with at least one object type of ``minimum_sample_size`` rows; the other groups are
+        left out, with a warning, since they could answer no query.
 
     Raises
     ------
@@ -124,11 +137,12 @@ def fit_model(
     else:
         results = (_fit_group(key, sub, storage, config) for key, sub in zip(keys, subsets, strict=True))
     groups: dict[GroupKey, Group] = {}
-    for done, group in enumerate(results, 1):
-        groups[group.key] = group
+    for done, (key, group) in enumerate(zip(keys, results, strict=True), 1):
+        if group is not None:
+            groups[key] = group
         if progress is not None:
-            progress(group.key, done, len(keys))
-    if not any(g.items for g in groups.values()):
+            progress(key, done, len(keys))
+    if not groups:
         raise DataFileError(
             f"{source or 'the data'}: no object type has at least minimum_sample_size="
             f"{config.minimum_sample_size} rows in any group; lower minimum_sample_size or add demonstrations"

@@ -8,8 +8,18 @@ The file has two lines of JSON: a header, then the payload::
 ``sha256`` is the hash of the payload line's bytes, so a check needs no re-serialisation. Parameters are JSON
 numbers written with Python's shortest round-trip repr; the training rows kept for plots and inspection are
 base64 of little-endian float64/int64 bytes (:func:`encode_array`). Both load back bit-identical. A file whose
-payload does not match its ``sha256``, whose schema version differs, that is truncated, or whose arrays have
-the wrong shapes is refused with :class:`~costmap_learning.errors.ModelFileError`.
+payload does not match its ``sha256``, whose schema version differs, that is truncated, whose arrays have
+the wrong shapes, or that holds no group or a group without object types is refused with
+:class:`~costmap_learning.errors.ModelFileError`.
+
+The sha256 protects against accidents only: whoever edits the payload can recompute it. Authenticity needs a
+key (:mod:`costmap_learning.model.signing`). With a key, the header also holds ``hmac_sha256``, the HMAC of
+the header's other fields in canonical JSON (which include the payload's sha256, so it covers the payload).
+When a key is configured, a file without a valid signature is refused. A signed file loaded without a key is
+accepted, as an unsigned one would be, and a warning says its authenticity was not checked.
+
+The header may also hold ``load_summary``, the loader's one-line summary of the CSV the model was fitted on
+(the cache stores it so that a cache hit can report it).
 """
 
 from __future__ import annotations
@@ -18,9 +28,11 @@ import base64
 import binascii
 import hashlib
 import json
+import logging
 import math
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,10 +42,53 @@ from costmap_learning._version import __version__
 from costmap_learning.config import FitConfig
 from costmap_learning.errors import ConfigError, ModelFileError
 from costmap_learning.model.records import SCHEMA_VERSION, CostmapParams, Group, Item, PlacementModel
+from costmap_learning.model.signing import ENV_KEY, ENV_KEY_FILE, FROM_ENVIRONMENT, ModelKey, resolve_key, sign, verify
 
-__all__ = ["FORMAT", "decode_array", "encode_array", "load_model", "model_from_dict", "model_to_dict", "save_model"]
+__all__ = [
+    "FORMAT",
+    "ModelFileInfo",
+    "decode_array",
+    "encode_array",
+    "load_model",
+    "model_from_dict",
+    "model_to_dict",
+    "read_model",
+    "save_model",
+]
+
+logger = logging.getLogger(__name__)
 
 FORMAT = "costmap_learning.model"
+
+_SIGNATURE = "hmac_sha256"
+
+
+@dataclass(frozen=True)
+class ModelFileInfo:
+    """What a model file's header says besides the model.
+
+    Attributes
+    ----------
+    package_version : str
+        The version of costmap_learning that wrote it.
+    signed : bool
+        Whether the header holds a signature (checked only when a key is configured).
+    verified : bool
+        Whether the signature was checked against a configured key (and matched).
+    load_summary : str or None
+        The loader's one-line summary of the CSV it was fitted on, without the file name, when recorded.
+    """
+
+    package_version: str
+    signed: bool
+    verified: bool
+    load_summary: str | None = None
+
+
+def _signed_bytes(header: dict[str, Any]) -> bytes:
+    """The header without its signature, as canonical JSON: what the signature covers."""
+    rest = {k: v for k, v in header.items() if k != _SIGNATURE}
+    return json.dumps(rest, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False).encode()
 
 
 def _costmap_to_dict(c: CostmapParams) -> dict[str, Any]:
@@ -186,12 +241,21 @@ def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
         If a field is missing or of the wrong kind or shape.
     """
     try:
+        if payload["groups"] == []:
+            raise ModelFileError(
+                "the model has no groups: it can answer no query. Refit it from demonstrations that have at "
+                "least minimum_sample_size rows of some object type"
+            )
         groups: dict[tuple[str, str, str, str], Group] = {}
         for g in payload["groups"]:
             key = tuple(str(v) for v in g["key"])
             if len(key) != 4:
                 raise ModelFileError(f"group key {g['key']!r}: expected (kitchen, human, table, context)")
             where = "/".join(key)
+            if g["items"] == []:
+                raise ModelFileError(f"group {where} has no object types: it can answer no query; refit the model")
+            if key in groups:
+                raise ModelFileError(f"group {where} appears more than once")
             items = {}
             for it in g["items"]:
                 otype = str(it["object_type"])
@@ -237,16 +301,41 @@ def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
         raise ModelFileError(f"malformed model payload ({type(exc).__name__}: {exc})") from exc
 
 
-def save_model(model: PlacementModel, path: str | Path) -> Path:
-    """Write the model to ``path`` as JSON, atomically (a temporary file renamed into place)."""
+def save_model(
+    model: PlacementModel, path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT, load_summary: str | None = None
+) -> Path:
+    """Write the model to ``path`` as JSON, atomically (a temporary file renamed into place).
+
+    Parameters
+    ----------
+    model : PlacementModel
+    path : path
+    key : bytes, None or FROM_ENVIRONMENT
+        The signing key; by default the configured one (:mod:`costmap_learning.model.signing`). Without a
+        key the file is not signed.
+    load_summary : str, optional
+        The loader's one-line summary, kept in the header.
+
+    Raises
+    ------
+    ConfigError
+        If the configured key cannot be read or is too short.
+    OSError
+        If the file cannot be written.
+    """
     path = Path(path)
+    secret = resolve_key(key)
     payload = json.dumps(model_to_dict(model), separators=(",", ":"), allow_nan=False).encode()
-    header = {
+    header: dict[str, Any] = {
         "format": FORMAT,
         "schema_version": SCHEMA_VERSION,
         "package_version": __version__,
         "sha256": hashlib.sha256(payload).hexdigest(),
     }
+    if load_summary is not None:
+        header["load_summary"] = str(load_summary)
+    if secret is not None:
+        header[_SIGNATURE] = sign(secret, _signed_bytes(header))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -260,16 +349,32 @@ def save_model(model: PlacementModel, path: str | Path) -> Path:
     return path
 
 
-def load_model(path: str | Path) -> PlacementModel:
-    """Load a model saved by :func:`save_model`.
+def load_model(path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT) -> PlacementModel:
+    """Load a model saved by :func:`save_model`; see :func:`read_model`, which also returns the header."""
+    return read_model(path, key=key)[0]
+
+
+def read_model(path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT) -> tuple[PlacementModel, ModelFileInfo]:
+    """Load a model saved by :func:`save_model`, with what its header says.
+
+    Parameters
+    ----------
+    path : path
+    key : bytes, None or FROM_ENVIRONMENT
+        The key to check the signature with; by default the configured one. With a key, a file that is not
+        signed, or whose signature does not match, is refused.
 
     Raises
     ------
     ModelFileError
-        If the file is missing, truncated, not a model, of another schema version, or its checksum does not
-        match its contents.
+        If the file is missing, truncated, not a model, of another schema version, its checksum does not
+        match its contents, it holds no group or an empty group, or a key is configured and the file is
+        unsigned or its signature does not verify.
+    ConfigError
+        If the configured key cannot be read or is too short.
     """
     path = Path(path)
+    secret = resolve_key(key)
     try:
         text = path.read_bytes()
     except OSError as exc:
@@ -286,6 +391,30 @@ def load_model(path: str | Path) -> PlacementModel:
             f"model file {path} has schema version {header.get('schema_version')!r}, this package reads "
             f"version {SCHEMA_VERSION}; refit it with `costmap-learning fit`"
         )
+    signed = _SIGNATURE in header
+    if secret is not None:
+        if not signed:
+            raise ModelFileError(
+                f"model file {path} is not signed, but a model key is configured (${ENV_KEY} or "
+                f"${ENV_KEY_FILE}); refusing to serve it. Refit and save it with the key set."
+            )
+        try:
+            message = _signed_bytes(header)
+        except ValueError as exc:  # NaN or infinity in a header field
+            raise ModelFileError(f"model file {path}: malformed header ({exc})") from exc
+        if not verify(secret, message, header[_SIGNATURE]):
+            raise ModelFileError(
+                f"model file {path}: its signature does not verify with the configured model key; it was "
+                "modified after signing or signed with another key. Refusing to serve it."
+            )
+    elif signed:
+        logger.warning(
+            "model file %s is signed, but no model key is configured ($%s or $%s): its authenticity is not "
+            "checked, only its checksum",
+            path,
+            ENV_KEY,
+            ENV_KEY_FILE,
+        )
     body = body.rstrip(b"\n")
     if hashlib.sha256(body).hexdigest() != header.get("sha256"):
         raise ModelFileError(
@@ -299,6 +428,14 @@ def load_model(path: str | Path) -> PlacementModel:
     if not isinstance(payload, dict):
         raise ModelFileError(f"model file {path} has no payload object")
     try:
-        return model_from_dict(payload)
+        model = model_from_dict(payload)
     except ModelFileError as exc:
         raise ModelFileError(f"model file {path}: {exc}") from exc
+    summary = header.get("load_summary")
+    info = ModelFileInfo(
+        package_version=str(header.get("package_version", "")),
+        signed=signed,
+        verified=secret is not None,
+        load_summary=summary if isinstance(summary, str) else None,
+    )
+    return model, info

@@ -10,6 +10,7 @@ import numpy.typing as npt
 
 from costmap_learning.config import FitConfig
 from costmap_learning.demonstrations.records import GroupKey
+from costmap_learning.errors import EmptyModelError
 
 __all__ = ["SCHEMA_VERSION", "CostmapParams", "Group", "Item", "PlacementModel"]
 
@@ -146,6 +147,10 @@ class Group:
     relations: Mapping[tuple[str, str], tuple[int, ...]]
     left_out: Mapping[str, int]
 
+    def __post_init__(self) -> None:
+        if not self.items:
+            raise EmptyModelError(f"group {'/'.join(self.key)} has no object type; it could answer no query")
+
     def same_as(self, other: Group) -> bool:
         """Exact equality of every field."""
         return (
@@ -177,6 +182,10 @@ class PlacementModel:
     fit_config: FitConfig
     data_sha256: str
     source: str
+
+    def __post_init__(self) -> None:
+        if not self.groups:
+            raise EmptyModelError("a placement model needs at least one group; this one could answer no query")
 
     def same_as(self, other: PlacementModel) -> bool:
         """Exact equality of every parameter (the source path may differ)."""
