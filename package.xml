@@ -7,7 +7,13 @@
     roslaunch costmap_learning costmap_learning.launch
 
   The Python package itself is built and installed with pip (pyproject.toml); the service classes of
-  src/costmap_learning/srv/*.srv are generated with genpy on first import, so no catkin build is needed.
+  src/costmap_learning/srv/*.srv are generated with genpy on first import, so Python users need no catkin
+  build. Lisp and C++ clients (CRAM) build the package in a catkin workspace, which generates the service
+  types with every installed generator (CMakeLists.txt):
+
+    mkdir -p ~/ws/src && ln -s /path/to/costmap_learning ~/ws/src/ && cd ~/ws && catkin_make
+    source devel/setup.bash
+    rosrun costmap_learning costmap_learning_node
 -->
 <package format="2">
   <name>costmap_learning</name>
