@@ -239,7 +239,7 @@ def add_plot_parser(subparsers: Any, add_source: AddArguments, add_group: AddArg
     p.add_argument("--storage", action="store_true", help="the storage costmap instead of the destination")
     p.add_argument("--samples", type=int, default=0, metavar="N", help="draw N sampled poses as arrows")
     p.add_argument("--seed", type=int, default=0, help="seed of the samples")
-    p.add_argument("--equal-weights", action="store_true")
+    p.add_argument("--equal-weights", action="store_true", help="give every component the same weight")
     p.add_argument("--resolution", type=float, default=0.01, help="raster cell size, metres")
 
     p = command("overlay", cmd_plot_overlay, "two object types' destination costmaps on one table", "type_a", "type_b")
