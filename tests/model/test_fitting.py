@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import Counter
 from pathlib import Path
@@ -150,3 +151,39 @@ def test_circular_statistics() -> None:
     assert circular_mean_variance([1.0])[1] > 0
     assert wrap_angle(-math.pi) == math.pi
     assert Counter(round(wrap_angle(a), 9) for a in (math.pi, 3 * math.pi, -math.pi)) == {round(math.pi, 9): 3}
+
+
+def test_groups_without_a_fittable_type_are_left_out(caplog: pytest.LogCaptureFixture) -> None:
+    demos, _ = load_demonstrations(None)
+    keys = demos.group_keys()
+    sparse = keys[0]
+    in_sparse = (demos.human == sparse[1]) & (demos.context == sparse[3])
+    keep = ~in_sparse | (np.cumsum(in_sparse) <= 5)  # five rows of the first group, of at most five types
+    with caplog.at_level(logging.WARNING, logger="costmap_learning.model.fitting"):
+        model = fit_model(demos.select(np.asarray(keep)), FitConfig(minimum_sample_size=6, n_jobs=1))
+    assert sparse not in model.groups
+    assert set(model.groups) == set(keys[1:])
+    assert any(f"group {'/'.join(sparse)} left out of the model" in r.getMessage() for r in caplog.records)
+
+
+def test_huge_coordinate_refused_before_fitting(tmp_path: Path) -> None:
+    # Issue 9: to-x = 1e160 on one row crashed fitting with a scikit-learn traceback.
+    from costmap_learning.demonstrations import DEFAULT_DATA
+    from costmap_learning.errors import DataRowError
+
+    lines = DEFAULT_DATA.read_text(encoding="utf-8").splitlines()
+    column = lines[0].split(",").index("to-x")
+    cells = lines[7].split(",")
+    cells[column] = "1e160"
+    lines[7] = ",".join(cells)
+    path = tmp_path / "huge.csv"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with pytest.raises(DataRowError, match=r"line 8, column 'to-x': '1e160' is not a physical value"):
+        fit_from_file(path)
+
+
+def test_minimum_sample_size_one_is_refused_before_fitting() -> None:
+    from costmap_learning.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="minimum_sample_size must be >= 2"):
+        fit_from_file(None, Config(fit=FitConfig(minimum_sample_size=1)))

@@ -473,3 +473,57 @@ def test_arbitrary_damage_gives_only_model_file_error(
         load_model(file)
     except CostmapLearningError as exc:
         assert isinstance(exc, ModelFileError)
+
+
+# -- empty models and groups ------------------------------------------------------------------------------------
+
+
+def test_empty_model_with_a_valid_checksum_is_refused(saved: Path) -> None:
+    # Issue 9: such a file loaded, the node logged "ready", then refused every request with "choose one of []".
+    header, payload = read_document(saved)
+    payload["groups"] = []
+    write_document(saved, header, payload)
+    with pytest.raises(ModelFileError, match=r"the model has no groups: it can answer no query") as info:
+        load_model(saved)
+    assert str(saved) in str(info.value)
+
+
+def test_group_without_object_types_is_refused(saved: Path) -> None:
+    header, payload = read_document(saved)
+    payload["groups"][1]["items"] = []
+    payload["groups"][1]["relations"] = []
+    write_document(saved, header, payload)
+    key = "/".join(payload["groups"][1]["key"])
+    with pytest.raises(ModelFileError, match=rf"group {re.escape(key)} has no object types"):
+        load_model(saved)
+
+
+def test_repeated_group_is_refused(saved: Path) -> None:
+    header, payload = read_document(saved)
+    payload["groups"].append(copy.deepcopy(payload["groups"][0]))
+    write_document(saved, header, payload)
+    with pytest.raises(ModelFileError, match="appears more than once"):
+        load_model(saved)
+
+
+def test_empty_model_cannot_be_built(bundled_model: PlacementModel) -> None:
+    import dataclasses
+
+    from costmap_learning.errors import EmptyModelError
+
+    with pytest.raises(EmptyModelError, match="needs at least one group"):
+        dataclasses.replace(bundled_model, groups={})
+    group = next(iter(bundled_model.groups.values()))
+    with pytest.raises(EmptyModelError, match=r"group KITCHEN/.* has no object type"):
+        dataclasses.replace(group, items={}, relations={})
+    assert issubclass(EmptyModelError, CostmapLearningError)
+
+
+def test_load_summary_is_kept_in_the_header(bundled_model: PlacementModel, tmp_path: Path) -> None:
+    from costmap_learning.model.persistence import read_model
+
+    path = save_model(bundled_model, tmp_path / "m.json", load_summary="kept 3 of 4 rows, dropped 1")
+    model, info = read_model(path)
+    assert info.load_summary == "kept 3 of 4 rows, dropped 1"
+    assert model.same_as(bundled_model)
+    assert read_model(save_model(bundled_model, tmp_path / "n.json"))[1].load_summary is None
