@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import argparse
 import io
 import json
 import math
 import os
 import re
+import signal
 import subprocess
 import sys
 from collections.abc import Callable
@@ -15,7 +17,7 @@ from typing import NamedTuple
 
 import pytest
 
-from costmap_learning.adapters.cli import main
+from costmap_learning.adapters.cli import build_parser, main
 from costmap_learning.adapters.cli_common import parse_placed_arg as parse_placed
 from costmap_learning.demonstrations import DEFAULT_DATA, load_demonstrations
 from costmap_learning.errors import QueryError
@@ -66,7 +68,7 @@ def run(
         path = os.pathsep.join(p for p in (str(SRC), os.environ.get("PYTHONPATH", "")) if p)
         env = {**os.environ, "PYTHONPATH": path, "COSTMAP_LEARNING_CACHE": str(cache_dir)}
         done = subprocess.run(
-            [sys.executable, "-m", "costmap_learning.adapters.cli", *args],
+            [sys.executable, "-m", "costmap_learning", *args],
             capture_output=True,
             text=True,
             env=env,
@@ -99,7 +101,8 @@ def test_fit_bundled(run: Run) -> None:
     assert "fitted 4 group(s) (k = 2..9 by silhouette" in result.out
     for human in ("ALICE", "BOB"):
         assert f"KITCHEN / {human} / rectangular_table / BREAKFAST: " in result.out
-    assert "fitting groups" in result.err  # the progress bar over the groups
+    # stderr is not a terminal here: progress is logged as lines instead of a bar
+    assert re.search(r"^costmap-learning: fitted 4 of 4 group\(s\) in ", result.err, flags=re.MULTILINE), result.err
     assert "saved model" not in result.out
 
 
@@ -113,12 +116,12 @@ def two_group_csv(tmp_path: Path) -> Path:
     return path
 
 
-def test_fit_quiet_has_no_progress_bar(run: Run, two_group_csv: Path) -> None:
+def test_fit_quiet_has_no_progress(run: Run, two_group_csv: Path) -> None:
     loud = ok(run("fit", str(two_group_csv)))
-    assert "fitting groups" in loud.err
+    assert "fitted 2 of 2 group(s)" in loud.err
     assert "fitted 2 group(s)" in loud.out
     quiet = ok(run("fit", "-q", str(two_group_csv)))
-    assert "fitting groups" not in quiet.err
+    assert quiet.err == ""
     assert quiet.out == loud.out
 
 
@@ -131,7 +134,6 @@ def test_fit_real_saves_the_model(run: Run, real_data: Path, real_model: Placeme
     assert "KITCHEN / THOMAS / rectangular_table / TABLE-SETTING: " in result.out
     assert re.search(r"SpoonSoup k=[2-9]\b", result.out)
     assert f"saved model to {output}" in result.out
-    assert "fitting groups" not in result.err  # one group: no bar
     assert load_model(output).same_as(real_model)
 
 
@@ -203,7 +205,9 @@ def test_query_location_storage(run: Run, real_data: Path, real_placements: Plac
     result = ok(run("query", "location", "SPOON", "--storage", "--data", str(real_data)))
     data = json.loads(result.out)
     assert data == {
-        "object_type": "SPOON",
+        "requested_type": "SPOON",
+        "object_type": "SpoonSoup",
+        "group": {"kitchen": "KITCHEN", "human": "THOMAS", "table": "rectangular_table", "context": "TABLE-SETTING"},
         "storage": True,
         "location": real_placements.symbolic_location("SPOON", storage=True),
     }
@@ -211,15 +215,17 @@ def test_query_location_storage(run: Run, real_data: Path, real_placements: Plac
 
 
 def test_query_location_destination(run: Run, real_data: Path) -> None:
-    data = json.loads(ok(run("query", "location", "SpoonSoup", "--data", str(real_data))).out)
-    assert data == {"object_type": "SpoonSoup", "storage": False, "location": "IslandArea"}
+    data = json.loads(ok(run("query", "location", "spoonsoup", "--data", str(real_data))).out)
+    assert data["requested_type"] == "spoonsoup"  # as given
+    assert data["object_type"] == "SpoonSoup"  # as resolved
+    assert (data["storage"], data["location"]) == (False, "IslandArea")
 
 
 def test_query_costmap_json(run: Run, real_data: Path, real_placements: Placements) -> None:
     result = ok(run("query", "costmap", "SPOON", *PLACED, "--data", str(real_data)))
     data = json.loads(result.out)
     expected = real_placements.costmap("SPOON", placed=[("BOWL", -0.75, 1.06), ("SPOON", -0.68, 1.21)])
-    assert data == json.loads(json.dumps(expected.to_dict()))
+    assert data == {"requested_type": "SPOON", **json.loads(json.dumps(expected.to_dict()))}
     assert data["object_type"] == "SpoonSoup"
     assert data["step"] in {"all", "cut", "relational", "fallback"}
     assert data["components"]
@@ -274,7 +280,8 @@ def test_query_bundled_with_group(run: Run, bundled_placements: Placements) -> N
     key = ("KITCHEN", "BOB", "rectangular_table", "BRUNCH")
     data = json.loads(ok(run("query", "costmap", "CUP", *group_args(key))).out)
     assert data["group"] == dict(zip(("kitchen", "human", "table", "context"), key, strict=True))
-    assert data == json.loads(json.dumps(bundled_placements.costmap("CUP", human="BOB", context="BRUNCH").to_dict()))
+    expected = bundled_placements.costmap("CUP", human="BOB", context="BRUNCH").to_dict()
+    assert data == {"requested_type": "CUP", **json.loads(json.dumps(expected))}
 
 
 # -- demo and generate ----------------------------------------------------------------------------------
@@ -350,12 +357,12 @@ BAD_INPUT = [
     ),
     pytest.param(
         ["query", "costmap", "SPOON", "--data", "{REAL}", "--placed", "BOWL:nan,1"],
-        r"placed\[0\] \(BOWL\) x must be a finite number .* got nan",
+        r"--placed 'BOWL:nan,1': x must be a finite number of metres, got nan",
         id="placed-nan",
     ),
     pytest.param(
         ["query", "costmap", "SPOON", "--data", "{REAL}", "--placed", "BOWL:1,-inf"],
-        r"placed\[0\] \(BOWL\) y must be a finite number .* got -inf",
+        r"--placed 'BOWL:1,-inf': y must be a finite number of metres, got -inf",
         id="placed-inf",
     ),
     pytest.param(
@@ -370,7 +377,7 @@ BAD_INPUT = [
     ),
     pytest.param(
         ["query", "location", "SPOON", "--human", "NOBODY"],
-        r"unknown human 'NOBODY'; the model has several, choose one of \['ALICE', 'BOB'\]",
+        r"unknown human 'NOBODY': the model's humans are \['ALICE', 'BOB'\]$",
         id="unknown-human",
     ),
     pytest.param(
@@ -391,17 +398,31 @@ BAD_INPUT = [
         id="csv-as-model",
     ),
     pytest.param(
-        ["query", "costmap", "SPOON", "--data", "{REAL}", "--samples", "-1"],
-        "number of samples must be an integer in 0..1000000, got -1",
-        id="negative-samples",
+        ["query", "costmap", "SPOON", "--data", "{REAL}", "--placed", "BOWL:1e300,1"],
+        r"--placed 'BOWL:1e300,1': x = 1e\+300 m is not a physical position; .* at most 10000 in absolute value",
+        id="placed-huge",
     ),
     pytest.param(
-        ["query", "costmap", "SPOON", "--data", "{REAL}", "--raster", "--resolution", "0"],
-        "raster resolution must be a positive number",
-        id="zero-resolution",
+        ["query", "location", "SPOON", "--human", "ALIC", "--context", "BREAKFAST"],
+        r"unknown human 'ALIC': the model's humans are \['ALICE', 'BOB'\]; did you mean 'ALICE'\?",
+        id="near-miss-human",
+    ),
+    pytest.param(
+        ["query", "location", "SPOON", "--data", "{REAL}", "--human", "BOB"],
+        r"unknown human 'BOB': the model's humans are \['THOMAS'\]",
+        id="unknown-human-one-member",
+    ),
+    pytest.param(
+        ["query", "costmap", "SPOON", "--data", "{REAL}", "--context", "BREKFAST"],
+        r"unknown context 'BREKFAST': .*\['TABLE-SETTING'\]",
+        id="unknown-context-one-member",
+    ),
+    pytest.param(
+        ["demo", "--data", "{REAL}", "--kitchen", "KITCHN"],
+        r"unknown kitchen 'KITCHN': .*\['KITCHEN'\]; did you mean 'KITCHEN'\?",
+        id="demo-unknown-kitchen-one-member",
     ),
     pytest.param(["fit", "--config", "{TMP}/absent.toml"], "cannot read config file", id="missing-config"),
-    pytest.param(["fit", "--minimum-sample-size", "0"], "minimum_sample_size must be >= 1", id="bad-minimum"),
     pytest.param(["generate", "-o", "{TMP}/no/such/dir/x.csv"], "cannot write demonstrations", id="generate-bad-dir"),
 ]
 
@@ -420,9 +441,11 @@ def test_bad_input(run: Run, request: pytest.FixtureRequest, tmp_path: Path, arg
     assert result.code == 2
     assert "Traceback" not in result.err
     assert result.out == ""
-    assert result.err.startswith("costmap-learning: error: ")
-    assert len(result.err.strip().splitlines()) == 1
-    assert re.search(pattern, result.err), result.err
+    *before, last = result.err.strip().splitlines()
+    assert last.startswith("costmap-learning: error: ")
+    # before the one error line, at most what loading said (progress, the load summary)
+    assert all(re.match(r"costmap-learning: (fitt|\S+\.csv: kept )", line) for line in before), result.err
+    assert re.search(pattern, last), result.err
 
 
 def test_usage_error_is_exit_code_2(run: Run) -> None:
@@ -458,3 +481,415 @@ def test_parse_placed(text: str, expected: tuple[str, float, float]) -> None:
 def test_parse_placed_rejects(text: str) -> None:
     with pytest.raises(QueryError, match=r"expected TYPE:x,y, e\.g\. BOWL:-0\.75,1\.06"):
         parse_placed(text)
+
+
+# -- conventions: help, -v/-q, usage errors, exit codes -------------------------------------------------
+
+
+def all_parsers(parser: argparse.ArgumentParser | None = None) -> list[argparse.ArgumentParser]:
+    """The top-level parser and every (sub)command's, plot's and ros's included."""
+    parser = parser or build_parser()
+    found = [parser]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in dict.fromkeys(action.choices.values()):
+                found.extend(all_parsers(sub))
+    return found
+
+
+COMMANDS = {p.prog: p for p in all_parsers()}
+
+
+def test_every_command_is_walked() -> None:
+    names = {prog.removeprefix("costmap-learning").strip() for prog in COMMANDS}
+    assert {"", "fit", "inspect", "query", "query location", "query costmap", "demo", "generate", "ros"} <= names
+    assert {"plot costmap", "plot orientations", "plot demo"} <= names
+
+
+ROS_HELP_GAPS = pytest.mark.xfail(
+    reason="adapters/ros/arguments.py (the ROS engineer's) does not yet show every option's default", strict=False
+)
+
+
+@pytest.mark.parametrize(
+    "prog", [pytest.param(p, marks=ROS_HELP_GAPS) if p.endswith(" ros") else p for p in sorted(COMMANDS)]
+)
+def test_help_says_what_every_option_does_and_its_default(prog: str) -> None:
+    parser = COMMANDS[prog]
+    formatter = parser._get_formatter()
+    text = parser.format_help()
+    assert text.startswith(f"usage: {prog}")
+    for action in parser._actions:
+        if isinstance(action, (argparse._HelpAction, argparse._VersionAction, argparse._SubParsersAction)):
+            continue
+        name = "/".join(action.option_strings) or action.dest
+        assert action.help and action.help is not argparse.SUPPRESS, f"{prog} {name}: no help"
+        shown = formatter._expand_help(action)
+        assert shown in " ".join(text.split()) or shown.split()[0] in text
+        if action.option_strings and not action.required:
+            assert "default" in shown, f"{prog} {name}: the help does not show the default: {shown!r}"
+        if action.option_strings:
+            assert "None" not in shown, f"{prog} {name}: 'None' tells a user nothing: {shown!r}"
+
+
+def test_top_level_help_documents_the_exit_codes(run: Run) -> None:
+    result = ok(run("--help"))
+    assert "exit codes:" in result.out
+    for code, meaning in (("0", "an answer"), ("2", "bad input"), ("3", "no free placement"), ("130", "Ctrl-C")):
+        assert re.search(rf"^\s+{code}\s+.*{meaning}", result.out, flags=re.MULTILINE), (code, result.out)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["-q", "query", "location", "SPOON"],
+        ["query", "-q", "location", "SPOON"],
+        ["query", "location", "SPOON", "-q"],
+        ["query", "location", "--quiet", "SPOON"],
+    ],
+)
+def test_quiet_before_or_after_the_subcommand(argv: list[str]) -> None:
+    args = build_parser().parse_args(argv)
+    assert args.quiet is True and args.verbose is False
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["-v", "fit"],
+        ["fit", "-v"],
+        ["--verbose", "plot", "table", "-o", "t.png"],
+        ["plot", "table", "-v", "-o", "t.png"],
+    ],
+)
+def test_verbose_before_or_after_the_subcommand(argv: list[str]) -> None:
+    args = build_parser().parse_args(argv)
+    assert args.verbose is True and args.quiet is False
+
+
+def test_a_subcommand_flag_does_not_undo_the_top_level_one() -> None:
+    assert build_parser().parse_args(["-q", "demo"]).quiet is True
+    assert build_parser().parse_args(["demo"]).quiet is False
+
+
+def test_verbose_and_quiet_together_is_bad_input(run: Run) -> None:
+    result = run("-v", "inspect", "-q")
+    assert result.code == 2
+    assert result.err.strip() == "costmap-learning: error: give -v or -q, not both"
+
+
+def test_quiet_after_the_subcommand_silences_progress(run: Run, two_group_csv: Path) -> None:
+    loud = ok(run("fit", "--no-cache", str(two_group_csv)))
+    quiet = ok(run("fit", str(two_group_csv), "-q"))
+    quiet_first = ok(run("-q", "fit", str(two_group_csv)))
+    assert loud.err
+    assert quiet.err == quiet_first.err == ""
+    assert quiet.out == quiet_first.out == loud.out
+
+
+USAGE_ERRORS = [
+    pytest.param(
+        ["query", "costmap", "SPOON", "--placd", "BOWL:1,2"],
+        "costmap-learning query costmap",
+        r"unrecognized arguments: --placd BOWL:1,2; did you mean '--placed'\?",
+        id="mistyped-option",
+    ),
+    pytest.param(
+        ["demo", "--sed", "3"],
+        "costmap-learning demo",
+        r"unrecognized arguments: --sed 3; did you mean '--seed'\?",
+        id="mistyped-demo-option",
+    ),
+    pytest.param(
+        ["query", "location", "SPOON", "--strage"],
+        "costmap-learning query location",
+        r"did you mean '--storage'\?",
+        id="mistyped-flag",
+    ),
+    pytest.param(
+        ["plot", "table", "-o", "t.png", "--humna", "ALICE"],
+        "costmap-learning plot table",
+        r"did you mean '--human'\?",
+        id="mistyped-plot-option",
+    ),
+    pytest.param(
+        ["query", "--bogus", "location", "SPOON"],
+        "costmap-learning query",
+        r"unrecognized arguments: --bogus$",
+        id="option-of-the-wrong-level",
+    ),
+    pytest.param(
+        ["qeury", "location", "SPOON"],
+        "costmap-learning",
+        r"invalid choice: 'qeury'; did you mean 'query'\? \(choose from fit, inspect, query,",
+        id="mistyped-command",
+    ),
+    pytest.param(
+        ["query", "costmpa", "SPOON"],
+        "costmap-learning query",
+        r"invalid choice: 'costmpa'; did you mean 'costmap'\?",
+        id="mistyped-query",
+    ),
+    pytest.param(
+        ["query", "location", "SPOON", "BOWL"],
+        "costmap-learning query location",
+        r"unrecognized arguments: BOWL$",
+        id="extra-argument",
+    ),
+    pytest.param(
+        ["query", "costmap"],
+        "costmap-learning query costmap",
+        r"the following arguments are required: TYPE$",
+        id="missing-type",
+    ),
+    pytest.param(
+        ["query", "costmap", "SPOON", "--samples", "-1"],
+        "costmap-learning query costmap",
+        r"argument --samples: expected an integer in 0\.\.1000000, got -1$",
+        id="negative-samples",
+    ),
+    pytest.param(
+        ["query", "costmap", "SPOON", "--samples", "many"],
+        "costmap-learning query costmap",
+        r"argument --samples: expected an integer in 0\.\.1000000, got 'many'$",
+        id="samples-not-a-number",
+    ),
+    pytest.param(
+        ["query", "costmap", "SPOON", "--raster", "--resolution", "0"],
+        "costmap-learning query costmap",
+        r"argument --resolution: expected a number in \(0, 1\], got '0'$",
+        id="zero-resolution",
+    ),
+    pytest.param(
+        ["query", "costmap", "SPOON", "--resolution", "nan"],
+        "costmap-learning query costmap",
+        r"argument --resolution: expected a number in \(0, 1\], got 'nan'$",
+        id="nan-resolution",
+    ),
+    pytest.param(
+        ["demo", "--seed", "-3"],
+        "costmap-learning demo",
+        r"argument --seed: expected an integer in 0\.\.9223372036854775807, got -3$",
+        id="negative-seed",
+    ),
+    pytest.param(
+        ["fit", "--minimum-sample-size", "1"],
+        "costmap-learning fit",
+        r"argument --minimum-sample-size: expected an integer >= 2, got 1$",
+        id="minimum-sample-size-1",
+    ),
+    pytest.param(
+        ["generate", "-o", "x.csv", "--groups", "0"],
+        "costmap-learning generate",
+        r"argument --groups: expected an integer in 1\.\.100000, got 0$",
+        id="generate-zero-groups",
+    ),
+    pytest.param(
+        ["generate", "-o", "x.csv", "--groups", "1000000000"],
+        "costmap-learning generate",
+        r"argument --groups: expected an integer in 1\.\.100000, got 1000000000$",
+        id="generate-too-many-groups",
+    ),
+]
+
+
+@pytest.mark.parametrize(("argv", "prog", "pattern"), USAGE_ERRORS)
+def test_usage_errors_show_that_commands_usage(run: Run, argv: list[str], prog: str, pattern: str) -> None:
+    result = run(*argv)
+    assert result.code == 2
+    assert result.out == ""
+    assert "Traceback" not in result.err
+    assert result.err.startswith(f"usage: {prog} "), result.err
+    last = result.err.strip().splitlines()[-1]
+    assert last.startswith(f"{prog}: error: "), result.err
+    assert re.search(pattern, last), last
+    assert "n_groups" not in result.err and "object_type" not in result.err
+
+
+def test_generate_groups(run: Run, tmp_path: Path) -> None:
+    output = tmp_path / "one.csv"
+    result = ok(run("generate", "-o", str(output), "--groups", "1"))
+    assert re.fullmatch(rf"wrote \d+ rows in 1 groups to {re.escape(str(output))}\n", result.out)
+
+
+def full_spoon_placed(model: PlacementModel) -> list[str]:
+    """``--placed`` arguments that put one SPOON at every SpoonSoup component mean of ALICE's breakfast."""
+    means = model.groups[ALICE_BREAKFAST].items["SpoonSoup"].destination.means
+    return [a for x, y in means.tolist() for a in ("--placed", f"SPOON:{x!r},{y!r}")]
+
+
+ALICE_BREAKFAST = ("KITCHEN", "ALICE", "rectangular_table", "BREAKFAST")
+
+
+def test_no_free_placement_is_exit_code_3(run: Run, bundled_model: PlacementModel) -> None:
+    placed = full_spoon_placed(bundled_model)
+    result = run("query", "costmap", "SPOON", *group_args(ALICE_BREAKFAST), *placed)
+    assert result.code == 3, result.err
+    assert result.out == ""
+    assert "Traceback" not in result.err
+    last = result.err.strip().splitlines()[-1]
+    assert re.fullmatch(r"costmap-learning: no free placement left for SpoonSoup in KITCHEN/ALICE/\S+ .*", last)
+    assert "error" not in result.err
+    # one placement fewer still answers
+    ok(run("query", "costmap", "SPOON", *group_args(ALICE_BREAKFAST), *placed[:-2]))
+
+
+def test_ctrl_c_is_exit_code_130_without_traceback(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from costmap_learning.adapters import cli
+
+    def interrupted(args: argparse.Namespace, out: object) -> int:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "cmd_inspect", interrupted)
+    assert main(["inspect"], out=io.StringIO()) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == "costmap-learning: interrupted"
+
+
+def test_ctrl_c_in_a_real_process(cache_dir: Path) -> None:
+    """SIGINT to a running command: exit 130, one line, no traceback."""
+    script = (
+        "import sys, time\n"
+        "from costmap_learning.adapters import cli\n"
+        "def slow(args, out):\n"
+        "    print('started', file=sys.stderr, flush=True)\n"
+        "    time.sleep(120)\n"
+        "    return 0\n"
+        "cli.cmd_demo = slow\n"
+        "sys.exit(cli.main(['demo']))\n"
+    )
+    path = os.pathsep.join(p for p in (str(SRC), os.environ.get("PYTHONPATH", "")) if p)
+    env = {**os.environ, "PYTHONPATH": path, "COSTMAP_LEARNING_CACHE": str(cache_dir)}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env
+    )
+    try:
+        assert proc.stderr is not None
+        assert proc.stderr.readline() == "started\n"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    assert "Traceback" not in err
+    assert err.strip() == "costmap-learning: interrupted"
+
+
+def test_python_dash_m_costmap_learning() -> None:
+    from costmap_learning import __version__
+
+    path = os.pathsep.join(p for p in (str(SRC), os.environ.get("PYTHONPATH", "")) if p)
+    done = subprocess.run(
+        [sys.executable, "-m", "costmap_learning", "--version"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": path},
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == f"costmap-learning {__version__}"
+
+
+# -- query output ---------------------------------------------------------------------------------------
+
+
+def test_compact_is_one_line_of_the_same_json(run: Run) -> None:
+    args = ["query", "costmap", "SPOON", *group_args(ALICE_BREAKFAST), "--placed", "BOWL:-0.65,2.22", "--samples", "3"]
+    pretty = ok(run(*args))
+    compact = ok(run(*args, "--compact"))
+    assert len(compact.out.splitlines()) == 1 and compact.out.endswith("\n")
+    assert len(pretty.out.splitlines()) > 10
+    assert json.loads(compact.out) == json.loads(pretty.out)
+    location = ok(run("query", "location", "BOWL", "--compact", *group_args(ALICE_BREAKFAST)))
+    assert location.out.count("\n") == 1
+    assert json.loads(location.out)["requested_type"] == "BOWL"
+
+
+def test_requested_type_is_echoed_as_given(run: Run) -> None:
+    data = json.loads(ok(run("query", "costmap", "bowl", *group_args(ALICE_BREAKFAST))).out)
+    assert (data["requested_type"], data["object_type"]) == ("bowl", "BowlLarge")
+
+
+def test_unknown_placed_type_warns_once_per_type(run: Run) -> None:
+    args = ["query", "costmap", "SPOON", *group_args(ALICE_BREAKFAST)]
+    placed = ["--placed", "BOWLL:-0.65,2.22", "--placed", "BOWLL:-1.2,2.2", "--placed", "TEAPOT:0,0"]
+    result = ok(run(*args, *placed))
+    data = json.loads(result.out)
+    assert [i["object_type"] for i in data["ignored"]] == ["BOWLL", "BOWLL", "TEAPOT"]
+    warnings = [line for line in result.err.splitlines() if "warning" in line]
+    assert warnings == [
+        "costmap-learning: warning: placed object type 'BOWLL' was ignored: object type not known in this group; "
+        "did you mean 'BOWL'?",
+        "costmap-learning: warning: placed object type 'TEAPOT' was ignored: object type not known in this group",
+    ]
+    # the answer is the one without the unknown objects
+    assert data["components"] == json.loads(ok(run(*args)).out)["components"]
+    # the warning is shown even with -q
+    assert warnings == [line for line in ok(run(*args, *placed, "-q")).err.splitlines() if "warning" in line]
+
+
+# -- loading: one summary line, the cache, progress -----------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["query", "location", "SPOON", "--data", "{CSV}", "--human", "ALICE", "--context", "BREAKFAST"],
+        ["query", "costmap", "SPOON", "--data", "{CSV}", "--human", "ALICE", "--context", "BREAKFAST"],
+        ["inspect", "{CSV}"],
+        ["demo", "--data", "{CSV}", "--human", "ALICE", "--context", "BREAKFAST"],
+    ],
+    ids=["location", "costmap", "inspect", "demo"],
+)
+def test_every_command_that_loads_a_csv_says_what_was_kept(run: Run, two_group_csv: Path, argv: list[str]) -> None:
+    # one row with a missing value, so something is dropped
+    lines = two_group_csv.read_text(encoding="utf-8").splitlines()
+    header = lines[0].split(",")
+    broken = lines[1].split(",")
+    broken[header.index("to-x")] = "NIL"
+    two_group_csv.write_text("\n".join([lines[0], ",".join(broken), *lines[2:]]) + "\n", encoding="utf-8")
+    args = [a.replace("{CSV}", str(two_group_csv)) for a in argv]
+    for attempt in ("fitted", "cached"):
+        result = ok(run(*args))
+        summary = [line for line in result.err.splitlines() if "kept" in line]
+        assert len(summary) == 1, (attempt, result.err)
+        assert re.search(rf"kept {len(lines) - 2}\b.*dropped 1\b.*to-x", summary[0]), summary
+        assert ok(run(*args, "-q")).err == ""
+
+
+def test_fit_stores_the_model_in_the_cache(
+    run: Run, two_group_csv: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from costmap_learning.config import Config
+    from costmap_learning.model.cache import load_or_fit
+
+    cache = tmp_path / "fresh-cache"
+    monkeypatch.setenv("COSTMAP_LEARNING_CACHE", str(cache))
+    ok(run("fit", str(two_group_csv)))
+    entries = list(cache.glob("*.model.json"))
+    assert len(entries) == 1
+    _, info = load_or_fit(two_group_csv, Config(), cache_dir=cache)
+    assert info.hit
+
+
+# -- demo -------------------------------------------------------------------------------------------------
+
+
+def test_demo_ends_saying_the_table_is_complete_and_why_each_type_stopped(run: Run) -> None:
+    result = ok(run("demo", *group_args(ALICE_BREAKFAST), "--seed", "2"))
+    lines = result.out.rstrip("\n").splitlines()
+    assert re.fullmatch(r"The table is complete: \d+ objects placed\.", lines[-1])
+    start = lines.index("why each object type stopped:")
+    reasons = lines[start + 1 : -1]
+    assert reasons
+    placed_types = {m.group(1) for m in re.finditer(r"^\s*\d+\. (\S+)", result.out, flags=re.MULTILINE)}
+    assert {r.split()[0] for r in reasons} == placed_types
+    for line in reasons:
+        assert re.fullmatch(
+            r"  \S+\s+\d+ placed: (every place learned for it is taken|shared items are placed once)", line
+        ), line
+    assert "no free placement" not in result.out
+    assert "stopped " not in result.out.replace("why each object type stopped:", "")

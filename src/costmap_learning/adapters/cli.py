@@ -1,65 +1,79 @@
 """The ``costmap-learning`` command line: a thin adapter over the core.
 
-Every command function takes parsed arguments and returns an exit code. Domain errors become exit code 2 and
-a one-line message in one place, :func:`main`; nothing a user can type produces a traceback.
+Every command function takes parsed arguments and an output stream and returns an exit code. Errors become
+exit codes in one place, :func:`main`: domain errors 2 with a one-line message, "no free placement" 3 (an
+answer, not an error), Ctrl-C 130; nothing a user can type produces a traceback. The parser conventions
+(defaults in help, ``-v``/``-q`` anywhere, "did you mean") live in :mod:`costmap_learning.adapters.cli_common`.
 """
 
 from __future__ import annotations
 
 import argparse
-import logging
 import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from costmap_learning._version import __version__
 from costmap_learning.adapters.cli_common import (
+    EXIT_BAD_INPUT,
+    EXIT_CODES_HELP,
+    EXIT_INTERRUPTED,
+    EXIT_NO_FREE_PLACEMENT,
+    EXIT_OK,
+    PROG,
+    CLIParser,
     add_group,
     add_source,
+    bounded_float,
+    bounded_int,
     config_from_args,
+    configure_logging,
+    fit_progress,
     group_args,
     is_model_file,
+    load_csv_model,
     parse_placed_arg,
     placements_from_args,
     print_json,
+    warn_ignored,
 )
-from costmap_learning.errors import CostmapLearningError, ModelFileError, QueryError
+from costmap_learning.errors import CostmapLearningError, ModelFileError, NoFreePlacementError, QueryError
+
+if TYPE_CHECKING:
+    from costmap_learning.query.table_setting import TableSetting
 
 __all__ = ["build_parser", "main"]
 
-EXIT_USAGE = 2
+EXIT_USAGE = EXIT_BAD_INPUT  # the former name
+
+MAX_GROUPS = 100_000
+"""Most groups ``generate --groups`` writes (100,000 groups are about 30 million rows)."""
+
+MAX_SEED = 2**63 - 1
+MAX_SAMPLES = 1_000_000
 
 
 # -- commands ---------------------------------------------------------------------------------------------
 
 
 def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
-    """Fit a CSV, print the load and fit report, and save the model."""
-    from tqdm import tqdm
-
+    """Fit a CSV, print the load and fit report, store the model in the cache, and save it on request."""
     from costmap_learning.adapters.text import fit_report_lines
     from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
-    from costmap_learning.model.cache import fit_from_file
+    from costmap_learning.model import cache
     from costmap_learning.model.persistence import save_model
+
+    fit_and_cache = getattr(cache, "fit_and_cache", cache.fit_from_file)  # TODO until fit_and_cache lands
 
     config = config_from_args(args)
     path = args.csv or DEFAULT_DATA
-    bar: Any = None
-
-    def progress(key: tuple[str, str, str, str], done: int, total: int) -> None:
-        nonlocal bar
-        if total > 1 and not args.quiet:
-            if bar is None:
-                bar = tqdm(total=total, desc="fitting groups", unit="group", file=sys.stderr)
-            bar.update(1)
-
-    try:
-        model, report = fit_from_file(path, config, progress=progress)
-    finally:
-        if bar is not None:
-            bar.close()
+    with fit_progress(args) as progress:
+        if args.no_cache:
+            model, report = cache.fit_from_file(path, config, progress=progress)
+        else:
+            model, report = fit_and_cache(path, config, progress=progress)
     for line in report.lines():
         print(line, file=out)
     for line in fit_report_lines(model):
@@ -70,36 +84,48 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
         except OSError as exc:
             raise ModelFileError(f"cannot write model file {args.output}: {exc.strerror or exc}") from exc
         print(f"saved model to {args.output}", file=out)
-    return 0
+    return EXIT_OK
 
 
 def cmd_inspect(args: argparse.Namespace, out: TextIO) -> int:
     """Print one table per group of a model file or a CSV."""
     from costmap_learning.adapters.text import inspect_lines
-    from costmap_learning.model.cache import load_or_fit
     from costmap_learning.model.persistence import load_model
 
     if args.source is not None and is_model_file(args.source):
         model = load_model(args.source)
     else:
-        model, _ = load_or_fit(args.source, config_from_args(args), use_cache=not args.no_cache)
+        model = load_csv_model(args, args.source, config_from_args(args))
     for line in inspect_lines(model):
         print(line, file=out)
-    return 0
+    return EXIT_OK
+
+
+def _group_dict(key: tuple[str, str, str, str]) -> dict[str, str]:
+    return dict(zip(("kitchen", "human", "table", "context"), key, strict=True))
 
 
 def cmd_query_location(args: argparse.Namespace, out: TextIO) -> int:
     """Print the symbolic storage or destination location as JSON."""
     placements = placements_from_args(args)
-    location = placements.symbolic_location(args.object_type, storage=args.storage, **group_args(args))
-    print_json({"object_type": args.object_type, "storage": args.storage, "location": location}, out)
-    return 0
+    key = placements.resolve_group(**group_args(args))
+    item = placements.resolve_item(key, args.object_type)
+    data = {
+        "requested_type": args.object_type,
+        "object_type": item.object_type,
+        "group": _group_dict(key),
+        "storage": args.storage,
+        "location": item.storage_location if args.storage else item.destination_location,
+    }
+    print_json(data, out, compact=args.compact)
+    return EXIT_OK
 
 
 def cmd_query_costmap(args: argparse.Namespace, out: TextIO) -> int:
     """Print a costmap answer as JSON, with a raster and samples on request."""
+    bound = config_from_args(args).loader.max_abs_coordinate
+    placed = [parse_placed_arg(p, max_abs_coordinate=bound) for p in args.placed]
     placements = placements_from_args(args)
-    placed = [parse_placed_arg(p) for p in args.placed]
     location = args.location
     if args.storage and location is None:
         location = placements.symbolic_location(args.object_type, storage=True, **group_args(args))
@@ -110,15 +136,18 @@ def cmd_query_costmap(args: argparse.Namespace, out: TextIO) -> int:
         equal_weights=args.equal_weights,
         **group_args(args),
     )
-    data = answer.to_dict()
+    if answer.ignored:
+        known = list(placements.model.groups[answer.group].items)
+        warn_ignored(answer.ignored, [*placements.vocabulary.planner_types(known), *known])
+    data = {"requested_type": args.object_type, **answer.to_dict()}
     if args.raster:
         data["raster"] = answer.raster(args.resolution).to_dict()
     if args.samples:
         data["samples"] = [
             {"x": x, "y": y, "yaw": yaw} for x, y, yaw in answer.sample(args.samples, args.seed).tolist()
         ]
-    print_json(data, out)
-    return 0
+    print_json(data, out, compact=args.compact)
+    return EXIT_OK
 
 
 def cmd_demo(args: argparse.Namespace, out: TextIO) -> int:
@@ -129,10 +158,10 @@ def cmd_demo(args: argparse.Namespace, out: TextIO) -> int:
     for key in placements.matching_groups(**group_args(args)):
         setting = set_table(placements, kitchen=key[0], human=key[1], table=key[2], context=key[3], seed=args.seed)
         _print_setting(setting, out)
-    return 0
+    return EXIT_OK
 
 
-def _print_setting(setting: Any, out: TextIO) -> None:
+def _print_setting(setting: TableSetting, out: TextIO) -> None:
     print(f"setting the table for {' / '.join(setting.group)}", file=out)
     for n, s in enumerate(setting.steps, 1):
         print(
@@ -140,12 +169,17 @@ def _print_setting(setting: Any, out: TextIO) -> None:
             f"component {s.component}  pose x={s.x:+.3f} y={s.y:+.3f} yaw={s.yaw:+.3f}",
             file=out,
         )
-    for otype, why in setting.stopped:
-        if why.startswith("no free placement"):
-            print(f"     stopped {otype}: {why}", file=out)
     print("finished table:", file=out)
     for s in sorted(setting.steps, key=lambda s: (s.object_type, s.y, s.x)):
         print(f"  {s.object_type:<32} x={s.x:+.3f} y={s.y:+.3f} yaw={math.degrees(s.yaw):+7.1f} deg", file=out)
+    print("why each object type stopped:", file=out)
+    for stop in setting.stopped:
+        print(f"  {stop.object_type:<32} {stop.placed:>2} placed: {stop.reason.value}", file=out)
+    n = len(setting.steps)
+    if setting.complete:
+        print(f"The table is complete: {n} object{'s' * (n != 1)} placed.", file=out)
+    else:
+        print(f"The demo stopped at its limit after {n} object{'s' * (n != 1)}; the table may be incomplete.", file=out)
     print(file=out)
 
 
@@ -159,12 +193,12 @@ def cmd_generate(args: argparse.Namespace, out: TextIO) -> int:
         large_generator_config,
     )
 
-    config = large_generator_config(args.groups, seed=args.seed) if args.groups else GeneratorConfig()
+    config = large_generator_config(args.groups, seed=args.seed) if args.groups is not None else GeneratorConfig()
     config = replace(config, seed=args.seed)
     generated = generate_demonstrations(config)
     generated.write_csv(args.output)
     print(f"wrote {len(generated.rows)} rows in {len(generated.seats)} groups to {args.output}", file=out)
-    return 0
+    return EXIT_OK
 
 
 def cmd_ros(args: argparse.Namespace, out: TextIO) -> int:
@@ -180,50 +214,117 @@ def cmd_ros(args: argparse.Namespace, out: TextIO) -> int:
 
 # -- parser -----------------------------------------------------------------------------------------------
 
+_TYPE_HELP = "object type, planner (SPOON, CUP, BREAKFAST-CEREAL, ...) or VR vocabulary (SpoonSoup, Cup, ...)"
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every command."""
-    parser = argparse.ArgumentParser(
-        prog="costmap-learning",
-        description="Learn where a person puts things from VR demonstrations, and answer placement queries.",
+    parser = CLIParser(
+        prog=PROG,
+        top_level=True,
+        description="Learn where a person puts things from VR demonstrations, and answer placement queries.\n"
+        "Every command works without a data argument: it then uses the bundled generated demonstrations.",
+        epilog=f"{EXIT_CODES_HELP}\n\nRun '{PROG} COMMAND --help' for the options of a command.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, title="commands")
 
-    p = sub.add_parser("fit", help="fit a CSV and print the load and fit report")
-    p.add_argument("csv", nargs="?", type=Path, help="demonstration CSV (default: the bundled data)")
-    p.add_argument("--config", type=Path)
-    p.add_argument("--minimum-sample-size", type=int, default=None)
-    p.add_argument("-o", "--output", type=Path, help="save the fitted model here (JSON)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p = sub.add_parser(
+        "fit",
+        help="fit a CSV, print the load and fit report, and store the model in the cache",
+        description="Fit a demonstration CSV: print the load report (rows kept, dropped and why) and the fit "
+        "report,\nstore the model in the cache (so later commands with --data CSV skip fitting) and, with -o, "
+        "save it.",
+    )
+    p.add_argument("csv", nargs="?", type=Path, metavar="CSV", help="demonstration CSV (default: the bundled data)")
+    p.add_argument("--config", type=Path, metavar="TOML", help="TOML config file (default: the built-in settings)")
+    p.add_argument(
+        "--minimum-sample-size",
+        type=bounded_int(2),
+        default=None,
+        metavar="N",
+        help="object types with fewer rows in a group are left out (default: the config's, 10)",
+    )
+    p.add_argument(
+        "-o", "--output", type=Path, metavar="MODEL", help="also save the fitted model here, as JSON (default: none)"
+    )
+    p.add_argument("--no-cache", action="store_true", help="do not store the fitted model in the model cache")
     p.set_defaults(func=cmd_fit)
 
-    p = sub.add_parser("inspect", help="print what was learned, one table per group")
-    p.add_argument("source", nargs="?", type=Path, help="model file or CSV (default: the bundled data)")
-    p.add_argument("--config", type=Path)
-    p.add_argument("--no-cache", action="store_true")
+    p = sub.add_parser(
+        "inspect",
+        help="print what was learned, one table per group",
+        description="Print what was learned: one table per (kitchen, human, table, context) with each object "
+        "type's\nsamples, components, locations and relations.",
+    )
+    p.add_argument(
+        "source",
+        nargs="?",
+        type=Path,
+        metavar="MODEL_OR_CSV",
+        help="model file or CSV (default: the bundled data)",
+    )
+    p.add_argument("--config", type=Path, metavar="TOML", help="TOML config file (default: the built-in settings)")
+    p.add_argument("--no-cache", action="store_true", help="fit anew instead of using the model cache")
     p.set_defaults(func=cmd_inspect)
 
-    query = sub.add_parser("query", help="answer a placement query, as JSON")
-    qsub = query.add_subparsers(dest="query", required=True)
-    p = qsub.add_parser("location", help="symbolic storage or destination location")
-    p.add_argument("object_type")
+    query = sub.add_parser(
+        "query",
+        help="answer a placement query, as JSON",
+        description="Answer a placement query and print the answer as JSON (shape: docs/query.schema.json).",
+    )
+    qsub = query.add_subparsers(dest="query", required=True, title="queries")
+    p = qsub.add_parser(
+        "location",
+        help="symbolic storage or destination location",
+        description="Print where an object type is kept (--storage) or where it goes, as JSON.",
+    )
+    p.add_argument("object_type", metavar="TYPE", help=_TYPE_HELP)
     p.add_argument("--storage", action="store_true", help="the storage location instead of the destination")
+    p.add_argument("--compact", action="store_true", help="print the JSON on one line")
     add_source(p)
     add_group(p)
     p.set_defaults(func=cmd_query_location)
 
-    p = qsub.add_parser("costmap", help="a costmap given the objects already placed")
-    p.add_argument("object_type")
-    p.add_argument("--placed", action="append", default=[], metavar="TYPE:x,y", help="an object already placed")
-    p.add_argument("--location", default=None, help="the storage location name gives the storage costmap")
+    p = qsub.add_parser(
+        "costmap",
+        help="a costmap given the objects already placed",
+        description="Print the costmap of an object type given the objects already placed, as JSON.\n"
+        "Exit code 3 when every place learned for the type is taken (no free placement).",
+    )
+    p.add_argument("object_type", metavar="TYPE", help=_TYPE_HELP)
+    p.add_argument(
+        "--placed",
+        action="append",
+        default=[],
+        metavar="TYPE:x,y",
+        help="an object already placed, e.g. BOWL:-0.75,1.06; repeat for each",
+    )
+    p.add_argument(
+        "--location",
+        default=None,
+        metavar="NAME",
+        help="a location name; the storage location gives the storage costmap (default: the destination)",
+    )
     p.add_argument("--storage", action="store_true", help="the storage costmap (same as --location STORAGE)")
-    p.add_argument("--raster", action="store_true", help="add the raster of SPEC 4.3")
-    p.add_argument("--resolution", type=float, default=0.01, help="raster cell size, metres")
-    p.add_argument("--samples", type=int, default=0, metavar="N", help="add N sampled poses")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--equal-weights", action="store_true")
+    p.add_argument(
+        "--raster",
+        action="store_true",
+        help="add the density on a grid of --resolution cells (rows along +y, columns along +x)",
+    )
+    p.add_argument(
+        "--resolution",
+        type=bounded_float(0.0, 1.0, low_open=True),
+        default=0.01,
+        metavar="METRES",
+        help="raster cell size, metres",
+    )
+    p.add_argument(
+        "--samples", type=bounded_int(0, MAX_SAMPLES), default=0, metavar="N", help="add N sampled poses (x, y, yaw)"
+    )
+    p.add_argument("--seed", type=bounded_int(0, MAX_SEED), default=0, metavar="N", help="seed of the samples")
+    p.add_argument("--equal-weights", action="store_true", help="give every returned component the same weight")
+    p.add_argument("--compact", action="store_true", help="print the JSON on one line")
     add_source(p)
     add_group(p)
     p.set_defaults(func=cmd_query_costmap)
@@ -231,21 +332,35 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "demo",
         help="set a breakfast table one object at a time (every matching group when names are omitted)",
+        description="Set a breakfast table one object at a time, as a planner would: dishes, cutlery and cups "
+        "until every\nplace learned for them is taken, then shared items once each. Without names, every "
+        "matching group.",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=bounded_int(0, MAX_SEED), default=0, metavar="N", help="seed of the sampled poses")
     add_source(p)
     add_group(p)
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("generate", help="write generated demonstrations to a CSV")
-    p.add_argument("-o", "--output", type=Path, required=True)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--groups", type=int, default=0, help="about this many (kitchen, human, context) groups")
+    p = sub.add_parser(
+        "generate",
+        help="write generated demonstrations to a CSV",
+        description="Write generated demonstrations in the KnowRob CSV format. With the default seed and no "
+        "--groups\nit writes exactly the bundled data.",
+    )
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="CSV", help="the CSV file to write")
+    p.add_argument("--seed", type=bounded_int(0, MAX_SEED), default=0, metavar="N", help="seed of the generator")
+    p.add_argument(
+        "--groups",
+        type=bounded_int(1, MAX_GROUPS),
+        default=None,
+        metavar="N",
+        help="about N (kitchen, human, context) groups (default: the bundled data's 4)",
+    )
     p.set_defaults(func=cmd_generate)
 
-    p = sub.add_parser("ros", help="start the ROS 1 node (arguments go to rospy, e.g. _data:=file.csv)")
-    p.add_argument("ros_args", nargs=argparse.REMAINDER)
-    p.set_defaults(func=cmd_ros)
+    from costmap_learning.adapters.ros.arguments import configure_ros_parser
+
+    configure_ros_parser(sub.add_parser("ros", help="start the ROS 1 node (flags as elsewhere, or _data:=file.csv)"))
 
     from costmap_learning.adapters.plot_cli import add_plot_parser
 
@@ -254,19 +369,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None, out: TextIO | None = None) -> int:
-    """Run the CLI; returns the exit code (2 for bad input, with a message on stderr)."""
+    """Run the CLI and return its exit code (see ``EXIT_CODES_HELP``); messages go to stderr."""
     out = out or sys.stdout
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
+        args = build_parser().parse_args(argv)
+        if args.verbose and args.quiet:
+            print(f"{PROG}: error: give -v or -q, not both", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        configure_logging(args)
         return int(args.func(args, out))
+    except NoFreePlacementError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)  # "no free placement left for ..."
+        return EXIT_NO_FREE_PLACEMENT
     except CostmapLearningError as exc:
-        print(f"costmap-learning: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"\n{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # the reader (e.g. `head`) went away; not an error of ours
         sys.stderr.close()
-        return 0
+        return EXIT_OK
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,33 +1,330 @@
 """Helpers shared by the command-line adapters (``adapters/cli.py`` and ``adapters/plot_cli.py``).
 
-They turn parsed arguments into core objects: the configuration, the model (through the cache), the query
-API, the group names and placed objects. No command logic lives here.
+They hold the parser conventions every command follows (help that shows each default, ``-v``/``-q`` before
+or after the subcommand, "did you mean" for mistyped commands and options, the exit codes) and turn parsed
+arguments into core objects: the configuration, the model (through the cache, with progress and a one-line
+load summary on stderr), the query API, the group names and placed objects. No command logic lives here.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import difflib
 import json
+import logging
+import math
+import sys
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, NoReturn, TextIO
 
 from costmap_learning.config import Config, load_config
-from costmap_learning.errors import DataFileError, QueryError
+from costmap_learning.errors import DataFileError, QueryError, clip
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.query import Placements
+from costmap_learning.query.placements import MAX_ABS_COORDINATE
 
 __all__ = [
+    "EXIT_BAD_INPUT",
+    "EXIT_CODES_HELP",
+    "EXIT_INTERRUPTED",
+    "EXIT_NO_FREE_PLACEMENT",
+    "EXIT_OK",
+    "PROG",
+    "CLIParser",
+    "HelpFormatter",
     "add_group",
     "add_source",
+    "bounded_float",
+    "bounded_int",
     "config_from_args",
+    "configure_logging",
+    "fit_progress",
     "group_args",
     "is_model_file",
     "model_from_args",
     "parse_placed_arg",
     "placements_from_args",
     "print_json",
+    "warn",
+    "warn_ignored",
 ]
+
+PROG = "costmap-learning"
+
+EXIT_OK = 0
+"""An answer was given."""
+EXIT_BAD_INPUT = 2
+"""Bad input: a usage error, an unknown name or type, a file that cannot be read or is malformed."""
+EXIT_NO_FREE_PLACEMENT = 3
+"""Every place learned for the requested type is taken: an answer ("nowhere"), not an error."""
+EXIT_INTERRUPTED = 130
+"""Interrupted with Ctrl-C (128 + SIGINT), as shells report it."""
+
+EXIT_CODES_HELP = """\
+exit codes:
+  0    an answer was given
+  2    bad input: a usage error, an unknown name or object type, a file that cannot be read
+       (one message on stderr)
+  3    no free placement: every place learned for the requested type is already taken
+       (an answer, not an error)
+  130  interrupted (Ctrl-C), without a traceback"""
+
+_progress_log = logging.getLogger("costmap_learning.cli.progress")
+
+Progress = Callable[[tuple[str, str, str, str], int, int], None]
+
+
+# -- parser conventions -----------------------------------------------------------------------------------
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Help that keeps the epilog's line breaks and shows every option's default.
+
+    Flags show ``(default: off)``; an option whose default is None must say its default in its own help
+    (e.g. "default: the bundled data"), because "None" tells a user nothing.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "%(default)" in text or "default" in text or action.default is argparse.SUPPRESS:
+            return text
+        if not (action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE)):
+            return text
+        if action.nargs == 0 and isinstance(action.default, bool):
+            return f"{text} (default: {'on' if action.default else 'off'})"
+        if action.default is None:
+            return text
+        if action.default == [] or action.default == "":
+            return f"{text} (default: none)"
+        return f"{text} (default: %(default)s)"
+
+
+def _suggestion(word: str, choices: Iterable[str]) -> str:
+    """``"; did you mean 'X'?"`` for the nearest of ``choices``, or nothing."""
+    if len(word) > 256:
+        return ""
+    # Compared without the dashes, which every option shares: "--bogus" is not near "--verbose".
+    names = {c.lstrip("-"): c for c in choices}
+    near = difflib.get_close_matches(word.lstrip("-"), list(names), n=1, cutoff=0.7)
+    return f"; did you mean {names[near[0]]!r}?" if near else ""
+
+
+class CLIParser(argparse.ArgumentParser):
+    """An argument parser with the conventions of every ``costmap-learning`` command.
+
+    - help shows what each option does and its default (:class:`HelpFormatter`);
+    - ``-v/--verbose`` and ``-q/--quiet`` exist on every (sub)command, so they work before or after the
+      subcommand; a subcommand's copies default to ``SUPPRESS`` so they never undo the top level's;
+    - a mistyped option or argument is reported by the (sub)command it was given to, with that command's
+      usage and "did you mean" for the nearest option or command.
+
+    Subparsers made with ``add_subparsers().add_parser`` are of this class too, so commands added by other
+    modules (``plot``, ``ros``) follow the same conventions.
+    """
+
+    def __init__(self, *args: Any, top_level: bool = False, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+        default: Any = False if top_level else argparse.SUPPRESS
+        self.add_argument(
+            "-v", "--verbose", action="store_true", default=default, help="log what is done to stderr (default: off)"
+        )
+        self.add_argument(
+            "-q",
+            "--quiet",
+            action="store_true",
+            default=default,
+            help="print only answers, warnings and errors: no progress, no load summary (default: off)",
+        )
+
+    def parse_known_args(  # type: ignore[override]
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> tuple[argparse.Namespace, list[str]]:
+        """Parse like argparse, but leftover arguments are an error of this (sub)command, not the caller's."""
+        parsed, extras = super().parse_known_args(args, namespace)
+        if extras:
+            options = [e.split("=", 1)[0] for e in extras if e.startswith("-") and not _is_number(e)]
+            hint = _suggestion(options[0], self._option_string_actions) if options else ""
+            shown = " ".join(extras)
+            self.error(f"unrecognized arguments: {shown if len(shown) <= 80 else clip(shown)}{hint}")
+        return parsed, extras
+
+    def _check_value(self, action: argparse.Action, value: Any) -> None:
+        # An unknown subcommand or choice names the nearest one.
+        if action.choices is not None and value not in action.choices:
+            choices = [str(c) for c in action.choices]
+            raise argparse.ArgumentError(
+                action,
+                f"invalid choice: {clip(value)}{_suggestion(str(value), choices)} (choose from {', '.join(choices)})",
+            )
+
+    def error(self, message: str) -> NoReturn:
+        """Print this command's usage and the message on stderr, and exit with code 2."""
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def bounded_int(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type`` accepting integers in ``low..high``; the message says the range."""
+    expected = f"an integer >= {low}" if high is None else f"an integer in {low}..{high}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {clip(text)}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {value}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def bounded_float(low: float, high: float, *, low_open: bool = False) -> Callable[[str], float]:
+    """An argparse ``type`` accepting finite numbers in ``[low, high]`` (``(low, high]`` when ``low_open``)."""
+    expected = f"a number in {'(' if low_open else '['}{low:g}, {high:g}]"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {clip(text)}") from None
+        if not (low < value if low_open else low <= value) or not value <= high:  # NaN fails both
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {clip(text)}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+def add_source(p: argparse.ArgumentParser) -> None:
+    """Add ``--data``, ``--model``, ``--config`` and ``--no-cache``."""
+    p.add_argument(
+        "--data", type=Path, metavar="CSV", help="demonstration CSV to fit (default: the bundled generated data)"
+    )
+    p.add_argument(
+        "--model",
+        type=Path,
+        metavar="MODEL",
+        help="a model saved by `costmap-learning fit -o`, instead of --data (default: none, use --data)",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="TOML",
+        help="TOML config file: columns, loader, fit, table, vocabulary (default: the built-in settings)",
+    )
+    p.add_argument("--no-cache", action="store_true", help="fit anew instead of using the model cache")
+
+
+def add_group(p: argparse.ArgumentParser) -> None:
+    """Add ``--kitchen``, ``--human``, ``--table`` and ``--context``."""
+    for name in ("kitchen", "human", "table", "context"):
+        p.add_argument(
+            f"--{name}",
+            default="",
+            metavar="NAME",
+            help=f"the {name} (default: the model's only {name}; required when it has several)",
+        )
+
+
+# -- logging and messages ---------------------------------------------------------------------------------
+
+
+class _Formatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        if record.levelno < logging.WARNING:
+            return f"{PROG}: {record.getMessage()}"
+        return f"{PROG}: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def configure_logging(args: argparse.Namespace) -> None:
+    """Send the package's log to stderr: warnings by default, info with ``-v``, errors only with ``-q``."""
+    verbose, quiet = getattr(args, "verbose", False), getattr(args, "quiet", False)
+    level = logging.INFO if verbose else logging.ERROR if quiet else logging.WARNING
+    logger = logging.getLogger("costmap_learning")
+    for handler in list(logger.handlers):  # a second call (tests call main repeatedly) replaces ours
+        if getattr(handler, "_costmap_learning_cli", False):
+            logger.removeHandler(handler)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Formatter())
+    handler._costmap_learning_cli = True  # type: ignore[attr-defined]
+    logger.addHandler(handler)
+    logger.setLevel(level)
+    # Fit progress lines (INFO) are shown by default; -q turns them off at the source.
+    _progress_log.setLevel(logging.INFO)
+
+
+def warn(message: str) -> None:
+    """Print one warning line on stderr (shown even with ``-q``)."""
+    print(f"{PROG}: warning: {message}", file=sys.stderr)
+
+
+def warn_ignored(ignored: Iterable[Any], known: Iterable[str] = ()) -> None:
+    """One stderr warning per distinct placed object type an answer ignored (``answer.ignored``).
+
+    Parameters
+    ----------
+    ignored : iterable of IgnoredObject
+    known : iterable of str
+        The type names the group knows (planner and VR); the nearest one is suggested.
+    """
+    seen: dict[str, str] = {}
+    for item in ignored:
+        seen.setdefault(str(item.object_type), str(item.reason))
+    names = {n.casefold(): n for n in known}
+    for otype, reason in seen.items():
+        near = difflib.get_close_matches(otype.casefold(), list(names), n=1) if len(otype) <= 256 else []
+        hint = f"; did you mean {names[near[0]]!r}?" if near else ""
+        warn(f"placed object type {clip(otype)} was ignored: {reason}{hint}")
+
+
+def _info(args: argparse.Namespace, message: str) -> None:
+    """A stderr line for the user unless ``-q``."""
+    if not getattr(args, "quiet", False):
+        print(f"{PROG}: {message}", file=sys.stderr)
+
+
+@contextlib.contextmanager
+def fit_progress(args: argparse.Namespace) -> Iterator[Progress | None]:
+    """The progress callback of a fit: a bar on a terminal, periodic log lines otherwise; none with ``-q``."""
+    try:
+        from costmap_learning.adapters.progress import fit_progress as shared
+    except ImportError:  # pragma: no cover - TODO remove once adapters/progress lands
+        from tqdm import tqdm
+
+        bar: Any = None
+
+        def fallback(key: tuple[str, str, str, str], done: int, total: int) -> None:
+            nonlocal bar
+            if total > 1 and not getattr(args, "quiet", False):
+                if bar is None:
+                    bar = tqdm(total=total, desc="fitting groups", unit="group", file=sys.stderr)
+                bar.update(1)
+
+        try:
+            yield fallback
+        finally:
+            if bar is not None:
+                bar.close()
+        return
+    with shared(sys.stderr, quiet=bool(getattr(args, "quiet", False)), logger=_progress_log) as callback:
+        yield callback
+
+
+# -- arguments to core objects ----------------------------------------------------------------------------
 
 
 def config_from_args(args: argparse.Namespace) -> Config:
@@ -48,17 +345,31 @@ def is_model_file(path: Path) -> bool:
         raise DataFileError(f"cannot read {path}: {exc.strerror or exc}") from exc
 
 
+def load_csv_model(args: argparse.Namespace, path: Path | None, config: Config) -> PlacementModel:
+    """The model of a CSV through the cache, with fit progress and the one-line load summary on stderr."""
+    from costmap_learning.model.cache import load_or_fit
+
+    with fit_progress(args) as progress:
+        import inspect  # TODO remove once load_or_fit takes progress
+
+        takes = "progress" in inspect.signature(load_or_fit).parameters
+        kwargs: dict[str, Any] = {"progress": progress} if takes and progress is not None else {}
+        model, info = load_or_fit(path, config, use_cache=not getattr(args, "no_cache", False), **kwargs)
+    summary = getattr(info, "load_summary", None)
+    if summary:
+        _info(args, summary)
+    return model
+
+
 def model_from_args(args: argparse.Namespace) -> PlacementModel:
     """The model named by ``--model`` or ``--data`` (bundled data when neither), through the cache."""
-    from costmap_learning.model.cache import load_or_fit
     from costmap_learning.model.persistence import load_model
 
     if getattr(args, "model", None) is not None and getattr(args, "data", None) is not None:
         raise QueryError("give either --data or --model, not both")
     if getattr(args, "model", None) is not None:
         return load_model(args.model)
-    model, _ = load_or_fit(getattr(args, "data", None), config_from_args(args), use_cache=not args.no_cache)
-    return model
+    return load_csv_model(args, getattr(args, "data", None), config_from_args(args))
 
 
 def placements_from_args(args: argparse.Namespace) -> Placements:
@@ -67,42 +378,46 @@ def placements_from_args(args: argparse.Namespace) -> Placements:
 
     config = config_from_args(args)
     vocabulary = Vocabulary.from_file(config.vocabulary) if config.vocabulary else None
-    return Placements(model_from_args(args), vocabulary)
+    return Placements(model_from_args(args), vocabulary, max_abs_coordinate=config.loader.max_abs_coordinate)
 
 
-def parse_placed_arg(text: str) -> tuple[str, float, float]:
-    """Parse a ``--placed TYPE:x,y`` argument into (type, x, y)."""
+def parse_placed_arg(text: str, *, max_abs_coordinate: float = MAX_ABS_COORDINATE) -> tuple[str, float, float]:
+    """Parse a ``--placed TYPE:x,y`` argument into (type, x, y).
+
+    Raises
+    ------
+    QueryError
+        Naming the argument as typed, when it is not ``TYPE:x,y`` with finite x and y of at most
+        ``max_abs_coordinate`` metres in absolute value.
+    """
     otype, sep, coords = text.partition(":")
     parts = coords.split(",")
-    if not sep or not otype or len(parts) != 2:
-        raise QueryError(f"--placed {text!r}: expected TYPE:x,y, e.g. BOWL:-0.75,1.06")
+    if not sep or not otype.strip() or len(parts) != 2:
+        raise QueryError(f"--placed {clip(text)}: expected TYPE:x,y, e.g. BOWL:-0.75,1.06")
     try:
         x, y = float(parts[0]), float(parts[1])
     except ValueError as exc:
-        raise QueryError(f"--placed {text!r}: x and y must be numbers, e.g. BOWL:-0.75,1.06") from exc
-    return otype, x, y
+        raise QueryError(f"--placed {clip(text)}: x and y must be numbers, e.g. BOWL:-0.75,1.06") from exc
+    for axis, value in (("x", x), ("y", y)):
+        if not math.isfinite(value):
+            raise QueryError(f"--placed {clip(text)}: {axis} must be a finite number of metres, got {value}")
+        if abs(value) > max_abs_coordinate:
+            raise QueryError(
+                f"--placed {clip(text)}: {axis} = {value:g} m is not a physical position; expected metres in the "
+                f"data's frame, at most {max_abs_coordinate:g} in absolute value"
+            )
+    return otype.strip(), x, y
 
 
-def print_json(data: Any, out: TextIO) -> None:
-    """Write ``data`` as indented JSON (no NaN) and a newline."""
-    json.dump(data, out, indent=2, allow_nan=False)
+def print_json(data: Any, out: TextIO, *, compact: bool = False) -> None:
+    """Write ``data`` as JSON (no NaN) and a newline: indented, or on one line when ``compact``."""
+    if compact:
+        json.dump(data, out, separators=(",", ":"), allow_nan=False)
+    else:
+        json.dump(data, out, indent=2, allow_nan=False)
     out.write("\n")
 
 
 def group_args(args: argparse.Namespace) -> dict[str, str]:
     """The ``--kitchen/--human/--table/--context`` options as keyword arguments of a query."""
     return {"kitchen": args.kitchen, "human": args.human, "table": args.table, "context": args.context}
-
-
-def add_source(p: argparse.ArgumentParser) -> None:
-    """Add ``--data``, ``--model``, ``--config`` and ``--no-cache``."""
-    p.add_argument("--data", type=Path, help="demonstration CSV (default: the bundled generated data)")
-    p.add_argument("--model", type=Path, help="a model saved by `costmap-learning fit -o`")
-    p.add_argument("--config", type=Path, help="TOML config file (columns, loader, fit, table, vocabulary)")
-    p.add_argument("--no-cache", action="store_true", help="fit anew instead of using the model cache")
-
-
-def add_group(p: argparse.ArgumentParser) -> None:
-    """Add ``--kitchen``, ``--human``, ``--table`` and ``--context``."""
-    for name in ("kitchen", "human", "table", "context"):
-        p.add_argument(f"--{name}", default="", help=f"the {name} (may be omitted when there is only one)")

@@ -1,13 +1,16 @@
 """Set a breakfast table one object at a time, the way a planner would use the query API.
 
 Each object asks for a costmap given what is already placed, samples a pose from it and "places" the object
-there. Setting items (dishes, then cutlery, then cups) are placed until the model has no free placement left
-for them, which ends their turn cleanly; shared items (cereal, milk, juice) once each.
+there. Setting items (dishes, then cutlery, then cups) are placed until every place learned for them is taken,
+which ends their turn: that is how the demo knows the table is complete, not a failure. Shared items (cereal,
+milk, juice) are placed once each. :attr:`TableSetting.stopped` says, per type, why it stopped.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -16,7 +19,7 @@ from costmap_learning.errors import NoFreePlacementError, QueryError
 from costmap_learning.query.answer import Step
 from costmap_learning.query.placements import Placements
 
-__all__ = ["SETTING_ORDER", "SHARED_ORDER", "PlacementStep", "TableSetting", "set_table"]
+__all__ = ["SETTING_ORDER", "SHARED_ORDER", "PlacementStep", "Stop", "StopReason", "TableSetting", "set_table"]
 
 SETTING_ORDER = ("PLATE", "BOWL", "SPOON", "KNIFE", "CUP")
 """Planner types placed once per free component, in this order: dishes, cutlery, cups."""
@@ -41,13 +44,58 @@ class PlacementStep:
     yaw: float
 
 
+class StopReason(Enum):
+    """Why :func:`set_table` placed no more objects of a type. None of them is an error."""
+
+    ALL_PLACES_TAKEN = "every place learned for it is taken"
+    """A setting item was placed once per free component; the model answered "no free placement"."""
+    PLACED_ONCE = "shared items are placed once"
+    """Cereal, milk, juice and types outside the setting order are placed once per table."""
+    LIMIT = "reached the demo's limit of two placements per learned place"
+    """A guard against a model that keeps answering; a fitted model never reaches it."""
+
+
+class Stop(NamedTuple):
+    """Why one object type stopped, after how many placements.
+
+    Attributes
+    ----------
+    object_type : str
+        The VR type.
+    placed : int
+        How many objects of the type the demo placed.
+    reason : StopReason
+    detail : str
+        The query's own words, e.g. the ``NoFreePlacementError`` message; empty otherwise.
+    """
+
+    object_type: str
+    placed: int
+    reason: StopReason
+    detail: str = ""
+
+
 @dataclass(frozen=True)
 class TableSetting:
-    """The finished table: the group, every placement in order, and why each type stopped."""
+    """The finished table: the group, every placement in order, and why each type stopped.
+
+    Attributes
+    ----------
+    group : GroupKey
+    steps : tuple of PlacementStep
+        In the order the objects were placed.
+    stopped : tuple of Stop
+        One per object type, in the order the types were placed.
+    """
 
     group: GroupKey
     steps: tuple[PlacementStep, ...]
-    stopped: tuple[tuple[str, str], ...]
+    stopped: tuple[Stop, ...]
+
+    @property
+    def complete(self) -> bool:
+        """Whether every type stopped because its places were taken or it is placed once (not at the limit)."""
+        return all(s.reason is not StopReason.LIMIT for s in self.stopped)
 
     def placed(self) -> list[tuple[str, float, float]]:
         """The placed objects as (type, x, y)."""
@@ -100,13 +148,14 @@ def set_table(
     setting, shared = _ordered_types(placements, key)
     rng = np.random.default_rng(seed)
     steps: list[PlacementStep] = []
-    stopped: list[tuple[str, str]] = []
+    stopped: list[Stop] = []
     group = placements.model.groups[key]
     names = {"kitchen": key[0], "human": key[1], "table": key[2], "context": key[3]}
     for otype in setting + shared:
         # Setting items are placed until no free placement is left; each placement occupies one more
         # component, so the bound only guards against a model that keeps answering.
         repeats = 2 * group.items[otype].destination.n_components if otype in setting else 1
+        placed = 0
         for _ in range(repeats):
             try:
                 answer = placements.costmap(
@@ -118,7 +167,7 @@ def set_table(
                     placed=[(s.object_type, s.x, s.y) for s in steps],
                 )
             except NoFreePlacementError as exc:
-                stopped.append((otype, str(exc)))
+                stopped.append(Stop(otype, placed, StopReason.ALL_PLACES_TAKEN, str(exc)))
                 break
             poses, components = answer.sample_with_components(POSES_PER_TRY, int(rng.integers(2**32)))
             # Like a planner checking its pose, keep the first sample that falls into the component it was
@@ -133,6 +182,7 @@ def set_table(
             )
             x, y, yaw = (float(v) for v in poses[pick])
             steps.append(PlacementStep(otype, answer.step, answer.indices, int(components[pick]), x, y, yaw))
+            placed += 1
         else:
-            stopped.append((otype, "placed once" if otype in shared else f"stopped after {repeats} placements"))
+            stopped.append(Stop(otype, placed, StopReason.PLACED_ONCE if otype in shared else StopReason.LIMIT))
     return TableSetting(key, tuple(steps), tuple(stopped))
