@@ -299,6 +299,20 @@ def test_rospack_finds_the_package(workspace: Workspace, tmp_path: Path) -> None
     assert Path(in_workspace.stdout.strip()) == workspace.root / "src" / "costmap_learning"
 
 
+def test_rosrun_and_roslaunch_locate_the_node_and_the_launch_file(workspace: Workspace, tmp_path: Path) -> None:
+    environments = {
+        REPO: dict(clean_environment(), ROS_PACKAGE_PATH=str(REPO)),
+        workspace.root / "src" / "costmap_learning": workspace.environment(),
+    }
+    for package_dir, env in environments.items():
+        located = run(["rosrun", "--prefix", "echo", "costmap_learning", "costmap_learning_node"], env, tmp_path)
+        assert located.returncode == 0, located.stderr
+        assert Path(located.stdout.strip()) == package_dir / "nodes" / "costmap_learning_node"
+        launch = run(["roslaunch", "--files", "costmap_learning", "costmap_learning.launch"], env, tmp_path)
+        assert launch.returncode == 0, launch.stderr
+        assert Path(launch.stdout.strip()) == package_dir / "launch" / "costmap_learning.launch"
+
+
 # -- rosrun the node, rosservice call from elsewhere ---------------------------------------------------------
 
 
