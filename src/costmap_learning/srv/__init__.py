@@ -22,8 +22,8 @@ must stay light because ``rosservice`` imports it to call the node.
 Where ``costmap_learning`` is imported through a sourced catkin workspace, this module is not used:
 ``catkin_make`` generates the same classes into the devel space's ``costmap_learning/srv``, and the relay
 ``__init__.py`` that ``CMakeLists.txt`` writes beside it (``cmake/devel_relay.py.in``) puts the devel
-directory first on ``costmap_learning.__path__``, so ``costmap_learning.srv`` is the catkin-generated module. Import only the generated names listed
-above from ``costmap_learning.srv``; they are the same either way.
+directory first on ``costmap_learning.__path__``, so ``costmap_learning.srv`` is the catkin-generated module.
+Import only the generated names listed above from ``costmap_learning.srv``; they are the same either way.
 """
 
 from __future__ import annotations
