@@ -605,3 +605,17 @@ def _toml(tmp_path: Path, text: str) -> Path:
     path = tmp_path / "config.toml"
     path.write_text(text, encoding="utf-8")
     return path
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(value=st.floats(allow_nan=True, allow_infinity=True), column=st.sampled_from(["from-x", "to-y", "to-orient"]))
+def test_any_number_loads_within_the_bound_or_names_line_and_column(tmp_path: Path, value: float, column: str) -> None:
+    path = write_csv(tmp_path, [make_row(), make_row(**{column: repr(value)})])
+    try:
+        demos, _ = load_demonstrations(path)
+    except DataRowError as exc:
+        assert (exc.line, exc.column) == (3, column)
+        assert not (math.isfinite(value) and abs(value) <= 1e4)
+    else:
+        assert math.isfinite(value) and abs(value) <= 1e4
+        assert demos.n_rows == 2
