@@ -6,7 +6,8 @@ Three nodes run as separate processes, the way a user starts them:
 - ``/multi/...``: ``costmap-learning ros --equal-weights`` on the bundled data, which has two humans and
   two contexts;
 - ``/launched/...``: ``roslaunch costmap_learning costmap_learning.launch`` with the repository on
-  ROS_PACKAGE_PATH, which runs ``nodes/costmap_learning_node`` with its shebang.
+  ROS_PACKAGE_PATH, which runs ``nodes/costmap_learning_node`` with its shebang;
+- ``/lenient/...``: ``costmap-learning ros --data REAL --lenient-names``, the flags every command takes.
 
 Clients are ``rospy.ServiceProxy`` in this process and the ``rosservice call`` command line.
 """
@@ -35,7 +36,9 @@ rospy = pytest.importorskip("rospy", reason="rospy is not importable; install De
 pytest.importorskip("genpy", reason="genpy is not importable; install Debian's python3-genpy (SPEC 5.1)")
 yaml = pytest.importorskip("yaml", reason="PyYAML is needed to read rosservice's output")
 
-from costmap_learning.adapters.ros.node import PlacementServices, guarded  # noqa: E402
+from costmap_learning.adapters.ros.publishing import cost_grid  # noqa: E402
+from costmap_learning.adapters.ros.services import PlacementServices, costmap_response, guarded  # noqa: E402
+from costmap_learning.config import TableRect  # noqa: E402
 from costmap_learning.errors import (  # noqa: E402
     CostmapLearningError,
     NoFreePlacementError,
@@ -141,6 +144,22 @@ def nodes(
             "/launched",
             logs / "launched.log",
         ),
+        "lenient": _start(
+            [
+                sys.executable,
+                "-m",
+                "costmap_learning.adapters.cli",
+                "ros",
+                "--data",
+                str(REAL_DATA),
+                "--lenient-names",
+                "__ns:=/lenient",
+                "__name:=lenient_node",
+            ],
+            roscore,
+            "/lenient",
+            logs / "lenient.log",
+        ),
     }
     try:
         for node in started.values():
@@ -168,17 +187,36 @@ def multi_api() -> Placements:
 # -- expected messages, written independently of the node's translation ---------------------------------
 
 
-def expected_costmap(answer: CostmapAnswer) -> dict[str, list[float]]:
+def _half_side(covariance: Any) -> float:
+    """Half the side of the wire's square: 3 sqrt of the covariance's larger eigenvalue (issue 8.1)."""
+    (a, b), (_, d) = covariance
+    return 3.0 * math.sqrt((a + d) / 2 + math.sqrt(((a - d) / 2) ** 2 + b * b))
+
+
+def expected_costmap(answer: CostmapAnswer) -> dict[str, list[Any]]:
     comps = answer.components
+    half = [_half_side(c.covariance) for c in comps]
     return {
         "means": [v for c in comps for v in c.mean],
         "covs": [v for c in comps for row in c.covariance for v in row],
         "weights": [c.weight for c in comps],
-        "bottem_lefts": [(c.box.x, c.box.y, 0.0) for c in comps],
-        "widths": [c.box.width for c in comps],
-        "heights": [c.box.height for c in comps],
+        "bottem_lefts": [(c.mean[0] - h, c.mean[1] - h, 0.0) for c, h in zip(comps, half, strict=True)],
+        "widths": [2 * h for h in half],
+        "heights": [2 * h for h in half],
         "angles": [v for c in comps for v in (c.orientation.mean, c.orientation.variance)],
     }
+
+
+def assert_costmaps_equal(received: dict[str, list[Any]], expected: dict[str, list[Any]]) -> None:
+    """Equal, the boxes to rounding (they are computed, not copied)."""
+    boxes = ("bottem_lefts", "widths", "heights")
+    assert {k: v for k, v in received.items() if k not in boxes} == {
+        k: v for k, v in expected.items() if k not in boxes
+    }
+    assert len(received["widths"]) == len(expected["widths"])
+    for key in boxes:
+        for got, want in zip(received[key], expected[key], strict=True):
+            assert got == pytest.approx(want, rel=1e-12, abs=1e-12), key
 
 
 def received_costmap(response: Any) -> dict[str, list[Any]]:
@@ -246,7 +284,7 @@ def test_costmap_equals_the_python_api(
         assert answer.step is EXPECTED_STEPS[case]
     proxy = rospy.ServiceProxy(nodes[which].service("get_costmap"), GetCostmap)
     response = proxy(costmap_request(object_type, placed, location=location))
-    assert received_costmap(response) == expected_costmap(answer)
+    assert_costmaps_equal(received_costmap(response), expected_costmap(answer))
     assert math.isclose(sum(response.weights), 1.0)
 
 
@@ -321,7 +359,7 @@ def test_rosservice_command_line_gets_the_python_api_answer(
     printed = yaml.safe_load(result.stdout)
     expected = expected_costmap(api.costmap(object_type, placed=placed, location=location or None))
     printed["bottem_lefts"] = [(p["x"], p["y"], p["z"]) for p in printed["bottem_lefts"]]
-    assert {key: printed[key] for key in expected} == expected
+    assert_costmaps_equal({key: printed[key] for key in expected}, expected)
 
 
 def test_rosservice_command_line_symbolic_location(
@@ -404,7 +442,8 @@ def test_bad_requests_fail_with_the_package_message_and_the_node_keeps_serving(
         with pytest.raises(rospy.ServiceException, match=re.escape(message)):
             proxy(request)
         # The next call works.
-        assert proxy(costmap_request("SPOON", context="BREAKFAST", name="ALICE")).weights, label
+        names = {"context": "BREAKFAST", "name": "ALICE"} if which == "multi" else {}
+        assert proxy(costmap_request("SPOON", **names)).weights, label
         assert nodes[which].process.poll() is None, label
     assert "refused a request: unknown object type 'TEAPOT'" in nodes["real"].log_text()
     assert "Traceback" not in nodes["real"].log_text()
@@ -437,7 +476,7 @@ def test_eight_threads_times_two_hundred_calls(
     nodes: dict[str, Node], api: Placements, queries: dict[str, Any]
 ) -> None:
     object_type, placed, _ = queries["relational"]
-    expected = expected_costmap(api.costmap(object_type, placed=placed))
+    expected = received_costmap(costmap_response(api.costmap(object_type, placed=placed)))
     location = api.symbolic_location("SPOON", storage=True)
     errors: list[str] = []
     counts = [0] * 8
@@ -477,7 +516,7 @@ def test_the_cli_node_answers_with_equal_weights(nodes: dict[str, Node], multi_a
     proxy = rospy.ServiceProxy(nodes["multi"].service("get_costmap"), GetCostmap)
     response = proxy(costmap_request("CUP", context="BRUNCH", name="BOB"))
     answer = multi_api.costmap("CUP", context="BRUNCH", human="BOB", equal_weights=True)
-    assert received_costmap(response) == expected_costmap(answer)
+    assert_costmaps_equal(received_costmap(response), expected_costmap(answer))
     assert len(set(response.weights)) == 1
 
 
@@ -506,7 +545,7 @@ def test_the_last_answer_is_published_for_rviz(
     first, second = queries["cut"], queries["relational"]
     proxy(costmap_request(first[0], first[1]))
     echo = subprocess.Popen(
-        ["rostopic", "echo", "-n", "2", f"{topic}/info"],
+        ["rostopic", "echo", "-n", "2", topic],
         env=roscore,
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
@@ -521,11 +560,18 @@ def test_the_last_answer_is_published_for_rviz(
     finally:
         echo.kill()
         echo.wait()
-    for info, (object_type, placed, _) in ((late, first), (live, second)):
-        raster = api.costmap(object_type, placed=placed).raster(0.01)
-        assert (info["width"], info["height"]) == (raster.columns, raster.rows)
-        assert math.isclose(info["origin"]["position"]["x"], raster.bottom_left[0])
-        assert math.isclose(info["origin"]["position"]["y"], raster.bottom_left[1])
+    table = TableRect()
+    for message, (object_type, placed, _) in ((late, first), (live, second)):
+        grid = cost_grid(api.costmap(object_type, placed=placed), table, 0.01)
+        info = message["info"]
+        assert (info["height"], info["width"]) == grid.costs.shape
+        assert math.isclose(info["origin"]["position"]["x"], grid.bottom_left[0])
+        assert math.isclose(info["origin"]["position"]["y"], grid.bottom_left[1])
+        # ROS cost semantics over the whole table: 0 best, 100 no support, -1 outside the table (issue 8.6).
+        assert info["origin"]["position"]["x"] <= table.x_min and info["origin"]["position"]["y"] <= table.y_min
+        assert info["width"] * 0.01 >= table.x_max - table.x_min
+        assert list(message["data"]) == grid.costs.ravel().tolist()
+        assert min(message["data"]) == 0 and max(message["data"]) == 100
 
 
 def test_parameters_and_ready_are_logged(nodes: dict[str, Node]) -> None:
@@ -597,3 +643,81 @@ def test_guarded_turns_the_package_error_into_a_service_exception(api: Placement
     with pytest.raises(rospy.ServiceException, match=re.escape(str(raised.value))):
         serve(costmap_request("TEAPOT"))
     assert serve(costmap_request("SPOON")).weights
+
+
+# -- names, ignored objects, bounded resources (issue 8: 3, 4, 7) --------------------------------------------
+
+
+def test_a_wrong_name_is_an_error_unless_the_node_is_lenient(nodes: dict[str, Node], api: Placements) -> None:
+    strict = rospy.ServiceProxy(nodes["real"].service("get_costmap"), GetCostmap)
+    with pytest.raises(rospy.ServiceException, match=r"(?i)unknown .*'ALICE'.*THOMAS"):
+        strict(costmap_request("SPOON", name="ALICE"))
+    symbolic = rospy.ServiceProxy(nodes["real"].service("get_symbolic_location"), GetSymbolicLocation)
+    with pytest.raises(rospy.ServiceException, match=r"(?i)unknown .*'LUNCH'"):
+        symbolic(GetSymbolicLocationRequest(object_type="BOWL", context="LUNCH"))
+    # `costmap-learning ros --data REAL --lenient-names`: the only member, and one warning per distinct name.
+    lenient = rospy.ServiceProxy(nodes["lenient"].service("get_costmap"), GetCostmap)
+    expected = expected_costmap(api.costmap("SPOON"))
+    for _ in range(3):
+        assert_costmaps_equal(received_costmap(lenient(costmap_request("SPOON", name="ALICE"))), expected)
+    deadline = time.monotonic() + 10
+    while "'ALICE'" not in nodes["lenient"].log_text() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    warnings = [line for line in nodes["lenient"].log_text().splitlines() if "'ALICE'" in line]
+    assert len(warnings) == 1, warnings
+    assert "THOMAS" in warnings[0]
+
+
+def test_an_unknown_placed_type_is_logged(nodes: dict[str, Node]) -> None:
+    proxy = rospy.ServiceProxy(nodes["real"].service("get_costmap"), GetCostmap)
+    response = proxy(costmap_request("SPOON", [("BOWLL", -0.75, 1.06)]))
+    assert response.weights
+    deadline = time.monotonic() + 10
+    while "'BOWLL'" not in nodes["real"].log_text() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert "ignored the placed object 'BOWLL' at (-0.750, 1.060)" in nodes["real"].log_text()
+
+
+def test_a_huge_grid_is_refused_by_the_node(nodes: dict[str, Node]) -> None:
+    proxy = rospy.ServiceProxy(nodes["real"].service("get_costmap_grid"), GetCostmapGrid)
+    with pytest.raises(rospy.ServiceException, match=r"more than the node's ~max_grid_cells \(1000000\)"):
+        proxy(GetCostmapGridRequest(object_type="SPOON", resolution=0.00062))
+    assert proxy(GetCostmapGridRequest(object_type="SPOON", resolution=0.01)).values
+
+
+def _rss_kib(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    raise AssertionError("no VmRSS")
+
+
+def test_distinct_long_names_do_not_grow_the_node(nodes: dict[str, Node]) -> None:
+    if not Path("/proc/self/status").is_file():
+        pytest.skip("needs /proc to read a process's resident memory")
+    node = nodes["lenient"]  # the lenient node resolves every unknown name: the most to remember
+    proxy = rospy.ServiceProxy(node.service("get_costmap"), GetCostmap, persistent=True)
+    symbolic = rospy.ServiceProxy(node.service("get_symbolic_location"), GetSymbolicLocation, persistent=True)
+
+    def burst(start: int, count: int) -> None:
+        for i in range(start, start + count):
+            long_text = f"{i:06d}" + "x" * 100_000
+            if i % 3 == 0:
+                assert proxy(costmap_request("SPOON", context=long_text, name=long_text)).weights
+            elif i % 3 == 1:
+                with pytest.raises(rospy.ServiceException) as raised:
+                    proxy(costmap_request(long_text))
+                assert len(str(raised.value)) < 2500  # the echoed type is clipped
+            else:
+                assert symbolic(GetSymbolicLocationRequest(object_type="BOWL", kitchen=long_text)).location
+
+    try:
+        burst(0, 100)  # warm-up: buffers, threads and caches reach their working size
+        before = _rss_kib(node.process.pid)
+        burst(100, 1000)
+        after = _rss_kib(node.process.pid)
+    finally:
+        proxy.close()
+        symbolic.close()
+    assert after - before < 10 * 1024, f"RSS grew by {(after - before) / 1024:.1f} MB over 1,000 requests"
+    assert "x" * 200 not in node.log_text()

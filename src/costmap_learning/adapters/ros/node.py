@@ -82,11 +82,15 @@ class _RospyLogHandler(logging.Handler):
 
 
 def _forward_package_logs() -> None:
+    """Send the package's log records to rosout only (rospy also prints them), replacing the CLI's handlers."""
     package_logger = logging.getLogger("costmap_learning")
-    if not any(isinstance(h, _RospyLogHandler) for h in package_logger.handlers):
+    for handler in list(package_logger.handlers):
+        if not isinstance(handler, _RospyLogHandler):
+            package_logger.removeHandler(handler)
+    if not package_logger.handlers:
         package_logger.addHandler(_RospyLogHandler())
-        package_logger.setLevel(logging.INFO)
-        package_logger.propagate = False
+    package_logger.setLevel(logging.INFO)
+    package_logger.propagate = False
 
 
 def serve(params: NodeParams) -> PlacementServices:

@@ -11,7 +11,7 @@ costmap_2d read them:
 For a destination answer the grid covers the table's rectangle (``[table]`` of the config, default the
 IslandArea of the real data) and any part of the answer's boxes beyond it; the cells whose centre lies on
 the table carry costs, the others -1. A storage answer is not on the table: its grid covers the answer's
-boxes, whose cells carry costs. Cost = 100 - round(100 v), where v is the mixture density at the cell's
+boxes, and every cell carries a cost. Cost = 100 - round(100 v), where v is the mixture density at the cell's
 centre divided by the largest such density over the costed cells. Rows run along +y and columns along +x,
 starting at ``info.origin`` (the grid's corner at minimum x and y), as OccupancyGrid prescribes.
 
@@ -104,7 +104,7 @@ def cost_grid(answer: CostmapAnswer, table: TableRect, resolution: float) -> Cos
         log_terms.append(log_norm - 0.5 * q)
         in_box |= ((ys >= by0) & (ys <= by1))[:, None] & ((xs >= bx0) & (xs <= bx1))[None, :]
     if storage:
-        costed = in_box
+        costed = np.ones((rows, columns), dtype=bool)
     else:
         on_x = (xs >= table.x_min) & (xs <= table.x_max)
         on_y = (ys >= table.y_min) & (ys <= table.y_max)
