@@ -31,6 +31,7 @@ from costmap_learning.plots import (
     plot_silhouette,
     plot_table,
 )
+from costmap_learning.plots.costmaps import MASK_BELOW
 from costmap_learning.plots.drawing import ellipse_geometry
 from costmap_learning.query import Placements
 from costmap_learning.query.table_setting import set_table
@@ -127,14 +128,18 @@ def test_costmap_draws_three_ellipses_per_returned_component(
 def test_costmap_heat_map_is_the_answers_raster(bundled_placements: Placements) -> None:
     answer = bundled_placements.costmap("SPOON", placed=[("BOWL", -0.75, 1.06)], **GROUP)
     raster = answer.raster(0.02)
-    fig = plot_costmap(bundled_placements, "SPOON", placed=[("BOWL", -0.75, 1.06)], resolution=0.02, **GROUP)
+    fig = plot_costmap(
+        bundled_placements, "SPOON", placed=[("BOWL", -0.75, 1.06)], resolution=0.02, scale="global", **GROUP
+    )
     (image,) = main_axes(fig).images
     x0, y0 = raster.bottom_left
     assert image.get_extent() == pytest.approx([x0, x0 + raster.columns * 0.02, y0, y0 + raster.rows * 0.02])
     assert image.origin == "lower"
-    np.testing.assert_array_equal(np.ma.filled(image.get_array(), 0.0), raster.values)
-    assert [a.get_gid() for a in fig.axes] == ["overview", "costmap"]
-    (colour_bar,) = main_axes(fig).child_axes
+    shown = image.get_array()
+    np.testing.assert_array_equal(shown.data[~shown.mask], raster.values[~shown.mask])
+    assert (raster.values[shown.mask] < MASK_BELOW).all()
+    assert [a.get_gid() for a in fig.axes] == ["overview", "costmap", "colorbar"]
+    (colour_bar,) = [a for a in fig.axes if a.get_gid() == "colorbar"]
     assert colour_bar.get_ylim() == pytest.approx((0.0, 1.0))
 
 
@@ -232,7 +237,7 @@ def test_relations_draw_one_arrow_per_component_of_a(real_model: PlacementModel)
 
 def test_table_draws_every_type_of_the_group(bundled_placements: Placements) -> None:
     group = bundled_placements.model.groups[bundled_placements.resolve_group(**GROUP)]
-    drawn = ellipses(plot_table(bundled_placements, **GROUP).axes[0])
+    drawn = [e for ax in plot_table(bundled_placements, **GROUP).axes for e in ellipses(ax)]
     assert len(drawn) == sum(it.destination.n_components for it in group.items.values())
     assert {e.get_gid().split(":")[1] for e in drawn} == set(group.items)
 
@@ -252,8 +257,10 @@ def test_orientations_one_panel_per_component(bundled_placements: Placements) ->
     item = bundled_placements.model.groups[bundled_placements.resolve_group(**GROUP)].items["SpoonSoup"]
     fig = plot_orientations(bundled_placements, "SPOON", **GROUP)
     assert len(fig.axes) == item.destination.n_components
-    for ax in fig.axes:
-        assert ax.get_xlim() == pytest.approx((-math.pi, math.pi))
+    for ax, mean in zip(fig.axes, item.destination.orientation_means, strict=True):
+        low, high = ax.get_xlim()
+        assert (low + high) / 2 == pytest.approx(math.degrees(mean))  # centred on the component's mean
+        assert 0 < high - low <= 360
 
 
 def test_orientation_density_is_wrapped_so_pi_is_one_mode(real_model: PlacementModel) -> None:
@@ -261,14 +268,13 @@ def test_orientation_density_is_wrapped_so_pi_is_one_mode(real_model: PlacementM
     near_pi = [j for j, m in enumerate(item.destination.orientation_means) if abs(m) > 2.8]
     assert near_pi, "the real data has far-side spoons near ±pi (SPEC 6)"
     fig = plot_orientations(real_model, "SpoonSoup")
-    for j, ax in enumerate(fig.axes):
+    for ax in fig.axes:
         (density,) = [line for line in ax.lines if line.get_label() == "fitted wrapped normal"]
         y = np.asarray(density.get_ydata())
-        assert y[0] == pytest.approx(y[-1])  # continuous across the wrap
-        if j in near_pi:
-            assert y[0] > 10 * y[len(y) // 2]  # the mode is at the edges, nothing in the middle
+        assert y.argmax() == pytest.approx(len(y) // 2, abs=2)  # one peak, in the middle of the panel
+        widths = [p.get_width() for p in ax.patches]
         heights = [p.get_height() for p in ax.patches]
-        assert sum(heights) * (2 * math.pi / len(heights)) == pytest.approx(1.0)
+        assert sum(h * w for h, w in zip(heights, widths, strict=True)) == pytest.approx(1.0)
 
 
 def test_silhouette_marks_the_chosen_k(bundled_placements: Placements, real_model: PlacementModel) -> None:

@@ -92,9 +92,7 @@ def heat_colormap(name: str) -> Colormap:
     base = colormaps[name].resampled(256)
     colours = base(np.linspace(0.0, 1.0, 256))
     colours[:, 3] = 0.9 * np.clip(np.linspace(0.0, 1.0, 256) / 0.4, 0.0, 1.0)
-    cmap = ListedColormap(colours, name=f"{name}_fading")
-    cmap.set_bad((0.0, 0.0, 0.0, 0.0))
-    return cmap
+    return ListedColormap(colours, name=f"{name}_fading").with_extremes(bad=(0.0, 0.0, 0.0, 0.0))
 
 
 def component_scaled(answer: CostmapAnswer, raster: Raster) -> npt.NDArray[np.float64]:
