@@ -66,7 +66,7 @@ def run(
 
     def in_subprocess(*args: str) -> Result:
         path = os.pathsep.join(p for p in (str(SRC), os.environ.get("PYTHONPATH", "")) if p)
-        env = {**os.environ, "PYTHONPATH": path, "COSTMAP_LEARNING_CACHE": str(cache_dir)}
+        env = {**os.environ, "PYTHONPATH": path}  # the cache dir as monkeypatched (by the test, too)
         done = subprocess.run(
             [sys.executable, "-m", "costmap_learning", *args],
             capture_output=True,

@@ -62,16 +62,14 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
     """Fit a CSV, print the load and fit report, store the model in the cache, and save it on request."""
     from costmap_learning.adapters.text import fit_report_lines
     from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
-    from costmap_learning.model import cache
+    from costmap_learning.model.cache import fit_and_cache, fit_from_file
     from costmap_learning.model.persistence import save_model
-
-    fit_and_cache = getattr(cache, "fit_and_cache", cache.fit_from_file)  # TODO until fit_and_cache lands
 
     config = config_from_args(args)
     path = args.csv or DEFAULT_DATA
     with fit_progress(args) as progress:
         if args.no_cache:
-            model, report = cache.fit_from_file(path, config, progress=progress)
+            model, report = fit_from_file(path, config, progress=progress)
         else:
             model, report = fit_and_cache(path, config, progress=progress)
     for line in report.lines():

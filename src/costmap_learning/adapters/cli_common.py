@@ -22,6 +22,7 @@ from typing import Any, NoReturn, TextIO
 
 from costmap_learning.config import Config, load_config
 from costmap_learning.errors import DataFileError, QueryError, clip
+from costmap_learning.model.cache import Progress
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.query import Placements
 from costmap_learning.query.placements import MAX_ABS_COORDINATE
@@ -73,8 +74,6 @@ exit codes:
   130  interrupted (Ctrl-C), without a traceback"""
 
 _progress_log = logging.getLogger("costmap_learning.cli.progress")
-
-Progress = Callable[[tuple[str, str, str, str], int, int], None]
 
 
 # -- parser conventions -----------------------------------------------------------------------------------
@@ -298,28 +297,10 @@ def _info(args: argparse.Namespace, message: str) -> None:
 
 
 @contextlib.contextmanager
-def fit_progress(args: argparse.Namespace) -> Iterator[Progress | None]:
-    """The progress callback of a fit: a bar on a terminal, periodic log lines otherwise; none with ``-q``."""
-    try:
-        from costmap_learning.adapters.progress import fit_progress as shared
-    except ImportError:  # pragma: no cover - TODO remove once adapters/progress lands
-        from tqdm import tqdm
+def fit_progress(args: argparse.Namespace) -> Iterator[Progress]:
+    """The progress callback of a fit: a bar on a terminal, periodic lines otherwise; nothing with ``-q``."""
+    from costmap_learning.adapters.progress import fit_progress as shared
 
-        bar: Any = None
-
-        def fallback(key: tuple[str, str, str, str], done: int, total: int) -> None:
-            nonlocal bar
-            if total > 1 and not getattr(args, "quiet", False):
-                if bar is None:
-                    bar = tqdm(total=total, desc="fitting groups", unit="group", file=sys.stderr)
-                bar.update(1)
-
-        try:
-            yield fallback
-        finally:
-            if bar is not None:
-                bar.close()
-        return
     with shared(sys.stderr, quiet=bool(getattr(args, "quiet", False)), logger=_progress_log) as callback:
         yield callback
 
@@ -350,14 +331,9 @@ def load_csv_model(args: argparse.Namespace, path: Path | None, config: Config) 
     from costmap_learning.model.cache import load_or_fit
 
     with fit_progress(args) as progress:
-        import inspect  # TODO remove once load_or_fit takes progress
-
-        takes = "progress" in inspect.signature(load_or_fit).parameters
-        kwargs: dict[str, Any] = {"progress": progress} if takes and progress is not None else {}
-        model, info = load_or_fit(path, config, use_cache=not getattr(args, "no_cache", False), **kwargs)
-    summary = getattr(info, "load_summary", None)
-    if summary:
-        _info(args, summary)
+        model, info = load_or_fit(path, config, use_cache=not getattr(args, "no_cache", False), progress=progress)
+    if info.load_summary:
+        _info(args, info.load_summary)
     return model
 
 
