@@ -22,6 +22,7 @@ import time
 import xmlrpc.client
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -191,3 +192,14 @@ def roscore() -> Iterator[dict[str, str]]:
 def stop_process() -> Callable[[subprocess.Popen[bytes]], None]:
     """:func:`stop_process_group`, for tests that start nodes or roslaunch in a session of their own."""
     return stop_process_group
+
+
+@pytest.fixture(scope="session")
+def ros_tools() -> SimpleNamespace:
+    """This module's helpers, for tests that run a master of their own (test modules cannot import conftest)."""
+    return SimpleNamespace(
+        free_port=free_port,
+        master_is_up=master_is_up,
+        ros_environment=ros_environment,
+        stop_process_group=stop_process_group,
+    )
