@@ -469,3 +469,26 @@ def test_main_runs_plot_and_turns_bad_arguments_into_exit_2(
 def test_errors_are_the_packages_own() -> None:
     assert issubclass(UnknownObjectTypeError, CostmapLearningError)
     assert issubclass(QueryError, CostmapLearningError)
+
+
+@pytest.mark.parametrize("command", ["costmap", "overlay"])
+def test_plot_scale_option(model_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, command: str) -> None:
+    import costmap_learning.plots.costmaps as costmaps
+
+    seen: list[str] = []
+    name = "plot_costmap" if command == "costmap" else "plot_overlay"
+    real = getattr(costmaps, name)
+
+    def spy(*args: Any, **kwargs: Any) -> Figure:
+        seen.append(kwargs["scale"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(costmaps, name, spy)
+    types = ["SPOON"] if command == "costmap" else ["BOWL", "SPOON"]
+    common = ["--model", str(model_file), "--human", "ALICE", "--context", "BRUNCH", "--dpi", "40"]
+    for extra in ([], ["--scale", "log"], ["--scale", "global"]):
+        assert run_plot(["plot", command, *types, *extra, *common, "-o", str(tmp_path / "s.png")])[0] == 0
+    assert seen == ["component", "log", "global"]
+    with pytest.raises(SystemExit) as exc:
+        plot_parser().parse_args(["plot", command, *types, "--scale", "linear", "-o", "x.png"])
+    assert exc.value.code == 2

@@ -46,7 +46,12 @@ _FORMATS = ("png", "pdf", "svg")
 MIN_DPI = 10.0
 MAX_DPI = 1000.0
 
-_PLACED_HELP = "an object already placed, e.g. BOWL:-0.75,1.06 (repeatable)"
+_PLACED_HELP = "an object already placed, e.g. BOWL:-0.75,1.06 (repeatable; default: nothing placed)"
+_SCALE_HELP = (
+    "colour scale of the heat map: component = each component's density over its own peak, so a low-weight "
+    "component shows (weights are labelled); log = the raster's values on a log scale down to 1e-3; global = "
+    "the raster's values as a planner gets them (default: component)"
+)
 
 
 # -- helpers ----------------------------------------------------------------------------------------------
@@ -136,6 +141,7 @@ def cmd_plot_costmap(args: argparse.Namespace, out: TextIO) -> int:
         seed=args.seed,
         equal_weights=args.equal_weights,
         resolution=args.resolution,
+        scale=args.scale,
         table_rect=rect,
         **group,
     )
@@ -149,7 +155,7 @@ def cmd_plot_overlay(args: argparse.Namespace, out: TextIO) -> int:
 
     placed = [parse_placed_arg(p) for p in args.placed]
     placements, group, rect = _common(args)
-    fig = plot_overlay(placements, args.type_a, args.type_b, placed=placed, table_rect=rect, **group)
+    fig = plot_overlay(placements, args.type_a, args.type_b, placed=placed, scale=args.scale, table_rect=rect, **group)
     return _finish(fig, args, out)
 
 
@@ -236,14 +242,18 @@ def add_plot_parser(subparsers: Any, add_source: AddArguments, add_group: AddArg
         "object_type",
     )
     p.add_argument("--placed", action="append", default=[], metavar="TYPE:x,y", help=_PLACED_HELP)
-    p.add_argument("--storage", action="store_true", help="the storage costmap instead of the destination")
-    p.add_argument("--samples", type=int, default=0, metavar="N", help="draw N sampled poses as arrows")
-    p.add_argument("--seed", type=int, default=0, help="seed of the samples")
+    p.add_argument(
+        "--storage", action="store_true", help="the storage costmap instead of the destination (default: destination)"
+    )
+    p.add_argument("--samples", type=int, default=0, metavar="N", help="draw N sampled poses as arrows (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the samples (default 0)")
     p.add_argument("--equal-weights", action="store_true", help="give every component the same weight")
-    p.add_argument("--resolution", type=float, default=0.01, help="raster cell size, metres")
+    p.add_argument("--resolution", type=float, default=0.01, help="raster cell size, metres (default 0.01)")
+    p.add_argument("--scale", choices=("component", "log", "global"), default="component", help=_SCALE_HELP)
 
     p = command("overlay", cmd_plot_overlay, "two object types' destination costmaps on one table", "type_a", "type_b")
     p.add_argument("--placed", action="append", default=[], metavar="TYPE:x,y", help=_PLACED_HELP)
+    p.add_argument("--scale", choices=("component", "log", "global"), default="component", help=_SCALE_HELP)
 
     p = command(
         "orientations",
@@ -263,5 +273,5 @@ def add_plot_parser(subparsers: Any, add_source: AddArguments, add_group: AddArg
     )
     command("table", cmd_plot_table, "every object type's destination components of a group")
     p = command("demo", cmd_plot_demo, "the table the demo sets, with every placed object and its yaw")
-    p.add_argument("--seed", type=int, default=0, help="seed of the demo")
+    p.add_argument("--seed", type=int, default=0, help="seed of the demo (default 0)")
     return plot

@@ -236,7 +236,10 @@ def _draw_placed(
     return xs, ys
 
 
-def _arrow_tips(xs: Sequence[float], ys: Sequence[float], yaws: Sequence[float], length: float) -> tuple[Any, Any]:
+def _arrow_tips(
+    xs: npt.ArrayLike, ys: npt.ArrayLike, yaws: npt.ArrayLike, length: float
+) -> tuple[list[float], list[float]]:
+    """The tips of arrows ``length`` metres long from (``xs``, ``ys``) along ``yaws`` (shape (n,) each)."""
     x = np.asarray(xs, dtype=np.float64)
     y = np.asarray(ys, dtype=np.float64)
     yaw = np.asarray(yaws, dtype=np.float64)

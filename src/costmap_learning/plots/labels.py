@@ -40,9 +40,8 @@ def _overlap(a: Bbox, b: Bbox) -> float:
 
 
 def _inside(box: Bbox, frame: Bbox, pad: float) -> bool:
-    return (
-        box.x0 >= frame.x0 + pad and box.x1 <= frame.x1 - pad and box.y0 >= frame.y0 + pad and box.y1 <= frame.y1 - pad
-    )
+    x0, y0, x1, y1 = (float(v) for v in box.extents)
+    return bool(x0 >= frame.x0 + pad and x1 <= frame.x1 - pad and y0 >= frame.y0 + pad and y1 <= frame.y1 - pad)
 
 
 def place_labels(
