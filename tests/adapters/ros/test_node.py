@@ -578,6 +578,8 @@ def test_parameters_and_ready_are_logged(nodes: dict[str, Node]) -> None:
     log = nodes["real"].log_text()
     assert f"data={REAL_DATA}" in log
     assert re.search(r"ready: (fitted|loaded) .* in \d+\.\d\d s", log), log
+    if "ready: fitted" in log:  # a fit shows its progress in the log (no terminal here)
+        assert re.search(r"fitted \d+ of \d+ group\(s\) in", log), log
     launched = nodes["launched"].log_text()
     assert "/launched/get_costmap" in launched
     assert "equal_weights=True" in nodes["multi"].log_text()

@@ -21,6 +21,7 @@ from typing import Any  # noqa: E402
 import rosgraph  # noqa: E402
 import rospy  # noqa: E402
 
+from costmap_learning.adapters.progress import fit_progress  # noqa: E402
 from costmap_learning.adapters.ros.arguments import fatal, node_argument_parser, prepare, split_arguments  # noqa: E402
 from costmap_learning.adapters.ros.master_watch import MasterWatch  # noqa: E402
 from costmap_learning.adapters.ros.parameters import (  # noqa: E402
@@ -43,9 +44,11 @@ __all__ = ["NODE_NAME", "load_placements", "main", "run", "serve"]
 
 NODE_NAME = "costmap_learning_node"
 
+logger = logging.getLogger(__name__)
+
 
 def load_placements(params: NodeParams, config: Config) -> tuple[Placements, str]:
-    """The query API over the model the parameters name, and a line saying how it was obtained."""
+    """The query API over the model the parameters name, and a line saying how it was obtained (and its groups)."""
     start = time.perf_counter()
     if params.model is not None:
         if params.data is not None:
@@ -53,14 +56,17 @@ def load_placements(params: NodeParams, config: Config) -> tuple[Placements, str
         model = load_model(params.model)
         how = f"loaded model {params.model} in {time.perf_counter() - start:.2f} s"
     else:
-        # TODO(progress): pass costmap_learning.adapters.progress.fit_progress(...) once load_or_fit takes it.
-        model, info = load_or_fit(params.data, config, cache_dir=params.cache_dir, use_cache=params.use_cache)
+        # A bar when the node runs in a terminal, else lines every few seconds in the log (rosout).
+        with fit_progress(logger=logger) as progress:
+            model, info = load_or_fit(
+                params.data, config, cache_dir=params.cache_dir, use_cache=params.use_cache, progress=progress
+            )
         source = params.data or "the bundled data"
         verb = "loaded the cached model of" if info.hit else "fitted"
         how = f"{verb} {source} in {info.seconds:.2f} s" + ("" if info.hit else f" ({info.reason})")
-        summary = getattr(info, "load_summary", None)
-        if summary:
-            how += f"; {summary}"
+        if info.load_summary:
+            how += f"; {info.load_summary}"
+    how += "; groups " + ", ".join("/".join(key) for key in model.groups)
     vocabulary_file = params.vocabulary or config.vocabulary
     vocabulary = Vocabulary.from_file(vocabulary_file) if vocabulary_file else None
     return Placements(model, vocabulary, lenient_names=params.lenient_names), how
@@ -113,12 +119,10 @@ def serve(params: NodeParams) -> PlacementServices:
     )
     for name, service_type, handler in SERVICES:
         rospy.Service(name, service_type, guarded(name, getattr(services, handler)))
-    groups = ", ".join("/".join(key) for key in placements.model.groups)
     rospy.loginfo(
-        "ready: %s; start to ready %.2f s; groups %s; serving %s",
+        "ready: %s; start to ready %.2f s; serving %s",
         how,
         time.monotonic() - _STARTED,
-        groups,
         ", ".join(rospy.resolve_name(name) for name, _, _ in SERVICES),
     )
     return services
