@@ -333,6 +333,7 @@ def plot_costmap(
 
     fig = new_figure(9.4, 7.8) if on_table else new_figure(7.4, 5.8)
     overview: Axes | None = None
+    grid = None
     if on_table:
         grid = fig.add_gridspec(1, 2, width_ratios=(1.0, 2.3))
         overview = fig.add_subplot(grid[0])
@@ -408,6 +409,11 @@ def plot_costmap(
     _colour_bar(fig, ax, image, _SCALE_LABEL[scale])
     if overview is not None:
         _draw_overview(overview, placements, key, answer, raster, scale, params, objects, ignored, rect)
+    if grid is not None and overview is not None:
+        # both equal-aspect panels as tall as the figure allows: slots as wide as their data are
+        ratios = [_aspect(overview), 1.15 * _aspect(ax)]
+        grid.set_width_ratios(ratios)
+        fig.set_size_inches(min(max(5.4 * sum(ratios) + 2.6, 7.0), 13.0), 7.8)
     fig.legend(loc="outside lower center", fontsize=7, ncols=2, frameon=False)
     fig.suptitle(_costmap_title(answer, key, location), fontsize=9)
 
@@ -431,6 +437,12 @@ def plot_costmap(
             zorder=10,
         )
     return fig
+
+
+def _aspect(ax: Axes) -> float:
+    """Width over height of the axes' data limits."""
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    return float((x1 - x0) / (y1 - y0))
 
 
 def _costmap_title(answer: CostmapAnswer, key: GroupKey, location: str | None) -> str:
