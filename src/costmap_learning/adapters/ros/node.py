@@ -44,7 +44,8 @@ __all__ = ["NODE_NAME", "load_placements", "main", "run", "serve"]
 
 NODE_NAME = "costmap_learning_node"
 
-logger = logging.getLogger(__name__)
+# Named, not __name__: run with -m this module is __main__, whose records would not reach rosout.
+logger = logging.getLogger("costmap_learning.adapters.ros.node")
 
 
 def load_placements(params: NodeParams, config: Config) -> tuple[Placements, str]:
