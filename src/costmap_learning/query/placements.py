@@ -365,12 +365,12 @@ class Placements:
         bound = max_abs_coordinate
         if not (isinstance(bound, Real) and not isinstance(bound, bool) and 0 < bound < math.inf):
             raise QueryError(f"max_abs_coordinate must be a positive finite number of metres, got {bound!r}")
-        self.model = model
-        self.vocabulary = vocabulary or Vocabulary()
-        self.lenient_names = bool(lenient_names)
-        self.max_abs_coordinate = float(max_abs_coordinate)
+        self.model: PlacementModel = model
+        self.vocabulary: Vocabulary = vocabulary or Vocabulary()
+        self.lenient_names: bool = bool(lenient_names)
+        self.max_abs_coordinate: float = float(max_abs_coordinate)
         self._warned: set[tuple[str, str]] = set()
-        self._groups = {key: _prepare(group) for key, group in model.groups.items()}
+        self._groups: dict[GroupKey, _PreparedGroup] = {key: _prepare(group) for key, group in model.groups.items()}
         self._resolved: dict[tuple[str, str, str, str], GroupKey] = {}
         # Keyed by the id of a prepared component tuple, which lives as long as this object.
         self._reweighted_memo: dict[tuple[int, tuple[int, ...], bool], tuple[Component, ...]] = {}
