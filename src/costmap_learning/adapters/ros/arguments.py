@@ -56,16 +56,21 @@ _FLAG_DESTS = (
 
 def _add_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", help="demonstration CSV (default: the bundled data)")
-    p.add_argument("--model", help="a model saved by `costmap-learning fit -o`, served instead of fitting data")
-    p.add_argument("--config", help="TOML config file (columns, loader, fit, table, vocabulary)")
+    p.add_argument(
+        "--model",
+        help="a model saved by `costmap-learning fit -o`, served instead of fitting data (default: fit the data)",
+    )
+    p.add_argument("--config", help="TOML config file (columns, loader, fit, table, vocabulary; default: built-in)")
     p.add_argument(
         "--minimum-sample-size", type=int, help="rows an object type needs to be fitted (default: the config's, 10)"
     )
-    p.add_argument("--equal-weights", action="store_true", default=None, help="equal component weights")
-    p.add_argument("--vocabulary", help="TOML file replacing the planner-to-VR type mapping")
+    p.add_argument(
+        "--equal-weights", action="store_true", default=None, help="equal component weights (default: the fitted ones)"
+    )
+    p.add_argument("--vocabulary", help="TOML file replacing the planner-to-VR type mapping (default: SPEC 2.2's)")
     p.add_argument("--cache-dir", help="model cache directory (default: the package's)")
     p.add_argument(
-        "--no-cache", dest="use_cache", action="store_false", default=None, help="fit anew, do not use the cache"
+        "--no-cache", dest="use_cache", action="store_false", default=None, help="fit anew (default: use the cache)"
     )
     p.add_argument(
         "--lenient-names",
