@@ -506,14 +506,7 @@ def test_every_command_is_walked() -> None:
     assert {"plot costmap", "plot orientations", "plot demo"} <= names
 
 
-ROS_HELP_GAPS = pytest.mark.xfail(
-    reason="adapters/ros/arguments.py (the ROS engineer's) does not yet show every option's default", strict=False
-)
-
-
-@pytest.mark.parametrize(
-    "prog", [pytest.param(p, marks=ROS_HELP_GAPS) if p.endswith(" ros") else p for p in sorted(COMMANDS)]
-)
+@pytest.mark.parametrize("prog", sorted(COMMANDS))
 def test_help_says_what_every_option_does_and_its_default(prog: str) -> None:
     parser = COMMANDS[prog]
     formatter = parser._get_formatter()
@@ -599,6 +592,12 @@ USAGE_ERRORS = [
         "costmap-learning demo",
         r"unrecognized arguments: --sed 3; did you mean '--seed'\?",
         id="mistyped-demo-option",
+    ),
+    pytest.param(
+        ["query", "location", "SPOON", "--storag"],
+        "costmap-learning query location",
+        r"unrecognized arguments: --storag; did you mean '--storage'\?",
+        id="no-abbreviations",
     ),
     pytest.param(
         ["query", "location", "SPOON", "--strage"],

@@ -117,6 +117,7 @@ class CLIParser(argparse.ArgumentParser):
     - help shows what each option does and its default (:class:`HelpFormatter`);
     - ``-v/--verbose`` and ``-q/--quiet`` exist on every (sub)command, so they work before or after the
       subcommand; a subcommand's copies default to ``SUPPRESS`` so they never undo the top level's;
+    - options are not abbreviated;
     - a mistyped option or argument is reported by the (sub)command it was given to, with that command's
       usage and "did you mean" for the nearest option or command.
 
@@ -126,6 +127,9 @@ class CLIParser(argparse.ArgumentParser):
 
     def __init__(self, *args: Any, top_level: bool = False, **kwargs: Any) -> None:
         kwargs.setdefault("formatter_class", HelpFormatter)
+        # No prefixes of options: `--dat` gets "did you mean '--data'?", and a new option never changes
+        # what an old command line means.
+        kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
         default: Any = False if top_level else argparse.SUPPRESS
         self.add_argument(
