@@ -892,3 +892,21 @@ def test_demo_ends_saying_the_table_is_complete_and_why_each_type_stopped(run: R
         ), line
     assert "no free placement" not in result.out
     assert "stopped " not in result.out.replace("why each object type stopped:", "")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["query", "location", "SPOON", "--data", "{CSV}", "--context", "BREAKFAST", "--no-cache"],
+        ["query", "costmap", "BOWL", "--data", "{CSV}", "--context", "BRUNCH", "--no-cache"],
+        ["demo", "--data", "{CSV}", "--no-cache"],
+        ["fit", "{CSV}"],
+    ],
+    ids=["location", "costmap", "demo", "fit"],
+)
+def test_every_fit_shows_progress(run: Run, two_group_csv: Path, argv: list[str]) -> None:
+    result = ok(run(*[a.replace("{CSV}", str(two_group_csv)) for a in argv]))
+    # not a terminal here: a line every few seconds and one at the end, instead of a bar
+    assert re.search(r"^costmap-learning: fitted 2 of 2 group\(s\) in ", result.err, flags=re.MULTILINE), result.err
+    quiet = ok(run(*[a.replace("{CSV}", str(two_group_csv)) for a in argv], "-q"))
+    assert "fitted" not in quiet.err
