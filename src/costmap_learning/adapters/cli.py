@@ -39,17 +39,15 @@ from costmap_learning.adapters.cli_common import (
     print_json,
     warn_ignored,
 )
-from costmap_learning.errors import CostmapLearningError, ModelFileError, NoFreePlacementError, QueryError
+from costmap_learning.errors import CostmapLearningError, ModelFileError, NoFreePlacementError
 
 if TYPE_CHECKING:
     from costmap_learning.query.table_setting import TableSetting
 
 __all__ = ["build_parser", "main"]
 
-EXIT_USAGE = EXIT_BAD_INPUT  # the former name
-
 MAX_GROUPS = 100_000
-"""Most groups ``generate --groups`` writes (100,000 groups are about 30 million rows)."""
+"""Most groups ``generate --groups`` writes (the bundled data has about 250 rows per group)."""
 
 MAX_SEED = 2**63 - 1
 MAX_SAMPLES = 1_000_000
@@ -197,17 +195,6 @@ def cmd_generate(args: argparse.Namespace, out: TextIO) -> int:
     generated.write_csv(args.output)
     print(f"wrote {len(generated.rows)} rows in {len(generated.seats)} groups to {args.output}", file=out)
     return EXIT_OK
-
-
-def cmd_ros(args: argparse.Namespace, out: TextIO) -> int:
-    """Start the ROS node (needs Debian's ROS 1 packages)."""
-    try:
-        from costmap_learning.adapters.ros.node import main as ros_main
-    except ImportError as exc:
-        raise QueryError(
-            f"the ROS node needs rospy and genpy ({exc}); install Debian's python3-rospy and python3-genpy"
-        ) from exc
-    return int(ros_main(args.ros_args) or 0)
 
 
 # -- parser -----------------------------------------------------------------------------------------------
