@@ -47,7 +47,12 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-__all__ = ["ColumnNames", "Config", "FitConfig", "LoaderConfig", "TableRect", "load_config"]
+__all__ = ["MAX_ABS_COORDINATE", "ColumnNames", "Config", "FitConfig", "LoaderConfig", "TableRect", "load_config"]
+
+MAX_ABS_COORDINATE = 1e4
+"""Default bound, in metres (radians for yaws), on the absolute value of a coordinate: larger is not physical.
+
+It bounds the demonstrations at load and the placed objects of a query, whose arithmetic would overflow."""
 
 
 @dataclass(frozen=True)
@@ -106,7 +111,7 @@ class LoaderConfig:
 
     columns: ColumnNames = field(default_factory=ColumnNames)
     missing_marker: str = "NIL"
-    max_abs_coordinate: float = 1e4
+    max_abs_coordinate: float = MAX_ABS_COORDINATE
 
     def __post_init__(self) -> None:
         bound = self.max_abs_coordinate

@@ -29,6 +29,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from costmap_learning.config import MAX_ABS_COORDINATE
 from costmap_learning.demonstrations.records import GroupKey
 from costmap_learning.errors import (
     NoFreePlacementError,
@@ -52,9 +53,6 @@ from costmap_learning.query.vocabulary import Vocabulary
 __all__ = ["MAX_ABS_COORDINATE", "URDF_LINKS", "PlacedObject", "Placements"]
 
 _log = logging.getLogger(__name__)
-
-MAX_ABS_COORDINATE = 1e4
-"""Default bound, in metres, on the absolute value of a placed object's coordinates: larger is not physical."""
 
 _MEMO_NAME_CHARS = 256
 """Requests whose names are longer than this in total are answered without memoising the names."""

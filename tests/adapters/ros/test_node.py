@@ -405,6 +405,13 @@ def _bad_requests(
             lambda: api.costmap("SPOON", placed=[("BOWL", math.nan, 1.2)]),
         ),
         (
+            "non-physical coordinates",
+            "real",
+            costmap_request("SPOON", [("BOWL", 1e300, 1e300)]),
+            QueryError,
+            lambda: api.costmap("SPOON", placed=[("BOWL", 1e300, 1e300)]),
+        ),
+        (
             "unknown context where several exist",
             "multi",
             costmap_request("SPOON", context="LUNCH", name="ALICE"),

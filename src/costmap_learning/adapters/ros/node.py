@@ -70,7 +70,13 @@ def load_placements(params: NodeParams, config: Config) -> tuple[Placements, str
     how += "; groups " + ", ".join("/".join(key) for key in model.groups)
     vocabulary_file = params.vocabulary or config.vocabulary
     vocabulary = Vocabulary.from_file(vocabulary_file) if vocabulary_file else None
-    return Placements(model, vocabulary, lenient_names=params.lenient_names), how
+    placements = Placements(
+        model,
+        vocabulary,
+        lenient_names=params.lenient_names,
+        max_abs_coordinate=config.loader.max_abs_coordinate,
+    )
+    return placements, how
 
 
 class _RospyLogHandler(logging.Handler):
