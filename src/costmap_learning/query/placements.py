@@ -288,9 +288,18 @@ def parse_placed(
     if isinstance(placed, (str, bytes)) or not isinstance(placed, Iterable):
         raise QueryError(f"placed must be a list of (type, x, y), got {type(placed).__name__}")
     out = []
+    low, high = -max_abs_coordinate, max_abs_coordinate
     for i, entry in enumerate(placed):
         # Plain tuples and lists, the usual case, skip the slower abstract-base-class checks.
         kind = type(entry)
+        if kind is tuple and len(entry) == 3:
+            otype, x, y = entry
+            # The usual request: a clean name and two floats in range (NaN fails the comparisons).
+            if type(otype) is str and type(x) is float and type(y) is float and low <= x <= high and low <= y <= high:
+                stripped = otype.strip()
+                if stripped:
+                    out.append(PlacedObject(stripped, x, y))
+                    continue
         if not (kind is tuple or kind is list or kind is PlacedObject) and (
             isinstance(entry, (str, bytes)) or not isinstance(entry, Sequence)
         ):
