@@ -1,11 +1,19 @@
-"""The README as written: its runnable shell blocks run, and its TOML blocks load.
+"""The README as written: its runnable shell and Python blocks run, and its TOML blocks load.
 
-A shell block is run when the line right before its opening fence is ``<!-- runnable -->``. Each runs with
-``bash -euo pipefail`` in a fresh shell (the venv is *not* on PATH, as for a newcomer), in a temporary copy
-of the repository that has ``../shared`` beside it and the repository's ``.venv``, so that the files the
-commands write land in the copy. Blocks that are not marked (the set-up commands, which CI itself runs, and
-the ROS commands, which need a running master and node) are listed in :data:`NOT_RUN_REASONS` by the
-README's wording, so that a new unmarked block is a decision, not an accident.
+A block is run when the line right before its opening fence is a mark:
+
+- ``<!-- runnable -->``: run here. A shell block runs with ``bash -eo pipefail`` (not ``-u``: ROS's
+  setup scripts read unset variables) in a fresh shell (the venv is *not* on PATH, as for a newcomer), a
+  Python block with the venv's Python; both in a temporary
+  copy of the repository that has ``../shared`` beside it and the repository's ``.venv``, so that the
+  files the commands write land in the copy.
+- ``<!-- runnable with a master -->`` and ``<!-- runnable with a node -->``: run by
+  ``tests/adapters/ros/test_readme_ros.py`` the same way, with a roscore of its own (and a node on the
+  bundled data) started first.
+
+Shell blocks that are not marked (the set-up commands, which CI itself runs, the commands that start a node
+and run until stopped, and the benchmarks) must match one of :data:`NOT_RUN_REASONS`, so that a new
+unmarked block is a decision, not an accident.
 """
 
 from __future__ import annotations
@@ -31,17 +39,26 @@ else:  # pragma: no cover
 REPO = Path(__file__).resolve().parents[1]
 README = REPO / "README.md"
 RUNNABLE = "<!-- runnable -->"
+MARK = re.compile(r"^<!-- (runnable(?: with a (?:master|node))?) -->$")
 FENCE = re.compile(r"^```(\w*)\s*$")
 
 
 @dataclass(frozen=True)
 class Block:
-    """A fenced block of the README: its language, its text, the line its fence opens on, and its mark."""
+    """A fenced block of the README: its language, its text, the line its fence opens on, and its mark.
+
+    ``mark`` is ``"runnable"``, ``"runnable with a master"``, ``"runnable with a node"`` or empty.
+    """
 
     language: str
     text: str
     line: int
-    runnable: bool
+    mark: str
+
+    @property
+    def runnable(self) -> bool:
+        """Run here, without ROS."""
+        return self.mark == "runnable"
 
 
 def readme_blocks(text: str) -> list[Block]:
@@ -62,8 +79,8 @@ def readme_blocks(text: str) -> list[Block]:
             i += 1
         if i == len(lines):
             raise AssertionError(f"README line {start + 1}: a fenced block is never closed")
-        marked = start > 0 and lines[start - 1].strip() == RUNNABLE
-        blocks.append(Block(m.group(1), "\n".join(body) + "\n", start + 1, marked))
+        mark = MARK.match(lines[start - 1].strip()) if start > 0 else None
+        blocks.append(Block(m.group(1), "\n".join(body) + "\n", start + 1, mark.group(1) if mark else ""))
         i += 1
     return blocks
 
@@ -75,7 +92,9 @@ SHELL = [b for b in BLOCKS if b.language in ("bash", "sh", "shell", "console")]
 def test_fences_are_parsed() -> None:
     """The parser itself: a marked and an unmarked block, and an unclosed fence is an error."""
     text = "intro\n<!-- runnable -->\n```bash\necho hi\n```\n\n```toml\na = 1\n```\n"
-    assert readme_blocks(text) == [Block("bash", "echo hi\n", 3, True), Block("toml", "a = 1\n", 7, False)]
+    assert readme_blocks(text) == [Block("bash", "echo hi\n", 3, "runnable"), Block("toml", "a = 1\n", 7, "")]
+    text = "<!-- runnable with a node -->\n```sh\nrosservice list\n```\n<!-- runnable, maybe -->\n```sh\nx\n```\n"
+    assert [b.mark for b in readme_blocks(text)] == ["runnable with a node", ""]
     with pytest.raises(AssertionError, match="never closed"):
         readme_blocks("```bash\necho\n")
 
@@ -84,7 +103,7 @@ def test_every_shell_block_is_run_or_says_why_not() -> None:
     """A shell block is either marked runnable or is one of the kinds that need what a test cannot give."""
     assert any(b.runnable for b in SHELL), "no README block is marked runnable"
     for b in SHELL:
-        if b.runnable:
+        if b.mark:
             continue
         first = b.text.strip().splitlines()[0]
         assert any(reason(b.text) for reason in NOT_RUN_REASONS), (
@@ -97,16 +116,18 @@ def _is_setup(text: str) -> bool:
     return "scripts/install.sh" in text
 
 
-def _is_ros(text: str) -> bool:
-    return any(word in text for word in ("rosservice", "roslaunch", "rosrun", "rossrv", "catkin", " ros ", "roscore"))
+def _starts_a_node(text: str) -> bool:
+    commands = [line for line in text.strip().splitlines() if line and not line.startswith(("#", "export "))]
+    return all(re.match(r"^(\.venv/bin/costmap-learning ros\b|roslaunch |roscore)", line) for line in commands)
 
 
 def _is_benchmark(text: str) -> bool:
     return all(line.startswith(".venv/bin/python benchmarks/") for line in text.strip().splitlines())
 
 
-NOT_RUN_REASONS = (_is_setup, _is_ros, _is_benchmark)
-"""Unmarked shell blocks: set-up (CI runs it), ROS (tests/adapters/ros runs its commands), benchmarks."""
+NOT_RUN_REASONS = (_is_setup, _starts_a_node, _is_benchmark)
+"""Unmarked shell blocks: set-up (CI runs it), commands that start a node and run until stopped (the ROS
+tests start the node these ways), benchmarks."""
 
 
 @pytest.fixture(scope="module")
@@ -130,13 +151,11 @@ def repo_copy(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return copy
 
 
-@pytest.mark.parametrize("block", [b for b in SHELL if b.runnable], ids=lambda b: f"line{b.line}")
-def test_runnable_block_runs_as_written(block: Block, repo_copy: Path, tmp_path: Path) -> None:
-    if "../shared" in block.text and not (repo_copy.parent / "shared").is_dir():
-        pytest.skip("the block reads ../shared, which is not beside the repository")
+def fresh_shell_env(repo_copy: Path, home: Path) -> dict[str, str]:
+    """The environment of a newcomer's new shell: nothing of the venv on PATH, a cache inside the copy."""
     env = {
         "PATH": "/usr/local/bin:/usr/bin:/bin",  # a fresh shell: nothing of the venv on PATH
-        "HOME": str(tmp_path / "home"),
+        "HOME": str(home),
         "LANG": "C.UTF-8",
         "MPLBACKEND": "Agg",
         "COSTMAP_LEARNING_CACHE": str(repo_copy.parent / "cache"),
@@ -144,8 +163,18 @@ def test_runnable_block_runs_as_written(block: Block, repo_copy: Path, tmp_path:
     for key in ("PYENV_ROOT", "TMPDIR"):
         if key in os.environ:
             env[key] = os.environ[key]
-    result = subprocess.run(
-        ["bash", "-euo", "pipefail", "-c", block.text],
+    return env
+
+
+def run_block(block: Block, repo_copy: Path, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    """Run a shell block with ``bash -eo pipefail``, or a Python block with the venv's Python, in the copy."""
+    command = (
+        [str(repo_copy / ".venv" / "bin" / "python"), "-c", block.text]
+        if block.language == "python"
+        else ["bash", "-eo", "pipefail", "-c", block.text]
+    )
+    return subprocess.run(
+        command,
         cwd=repo_copy,
         env=env,
         capture_output=True,
@@ -153,6 +182,16 @@ def test_runnable_block_runs_as_written(block: Block, repo_copy: Path, tmp_path:
         timeout=900,
         check=False,
     )
+
+
+RUNNABLE_BLOCKS = [b for b in BLOCKS if b.runnable and b.language in ("bash", "sh", "shell", "console", "python")]
+
+
+@pytest.mark.parametrize("block", RUNNABLE_BLOCKS, ids=lambda b: f"line{b.line}")
+def test_runnable_block_runs_as_written(block: Block, repo_copy: Path, tmp_path: Path) -> None:
+    if "../shared" in block.text and not (repo_copy.parent / "shared").is_dir():
+        pytest.skip("the block reads ../shared, which is not beside the repository")
+    result = run_block(block, repo_copy, fresh_shell_env(repo_copy, tmp_path / "home"))
     assert result.returncode == 0, (
         f"README line {block.line} failed with exit {result.returncode}:\n{block.text}\n"
         f"--- stdout ---\n{result.stdout[-3000:]}\n--- stderr ---\n{result.stderr[-3000:]}"
