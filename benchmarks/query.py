@@ -1,6 +1,9 @@
 """Query latencies: p50 and p99 over 2000 calls each, on the real data (or the bundled data without it).
 
 Run: ``.venv/bin/python benchmarks/query.py``
+
+A repeated question is answered from the query's memos; "new positions each call" shows the cost of an
+answer computed from scratch.
 """
 
 from __future__ import annotations
@@ -36,6 +39,15 @@ def main() -> None:
         "costmap(SPOON), 4 placed of mixed types",
         time_calls(lambda: placements.costmap("SPOON", placed=placed, **group), N),
     )
+    fresh = iter(range(10**9))
+
+    def new_positions() -> object:
+        # Every call a position never seen before: no memo of this Placements helps.
+        d = next(fresh) * 1e-9
+        moved = [(t, x + d, y) for t, x, y in placed]
+        return placements.costmap("SPOON", placed=moved, **group)
+
+    report("costmap(SPOON), 4 placed, new positions each call", time_calls(new_positions, N))
     report(
         f"raster(0.01) of a full answer ({len(full.components)} components)",
         time_calls(lambda: full.raster(0.01), N),

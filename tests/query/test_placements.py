@@ -465,3 +465,19 @@ def test_deeply_nested_vocabulary_is_a_config_error(tmp_path: Path) -> None:
     path.write_text("types = " + "[" * 5000 + "]" * 5000 + "\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
         Vocabulary.from_file(path)
+
+
+def test_answers_given_placed_objects_are_memoised_and_bounded(real_model: PlacementModel) -> None:
+    from costmap_learning.query import placements as module
+
+    memo = Placements(real_model)
+    placed = [("BOWL", -0.75, 1.06), ("SPOON", -0.68, 1.21), ("CUP", -0.9, 1.0), ("MILK", -0.88, 1.5)]
+    first = memo.costmap("SPOON", placed=placed)
+    assert memo.costmap("SPOON", placed=placed) is first
+    assert first == Placements(real_model).costmap("SPOON", placed=list(reversed(placed[::-1])))
+    # Equal weights and another requested type are other questions.
+    assert memo.costmap("SPOON", placed=placed, equal_weights=True) is not first
+    assert memo.costmap("CUP", placed=placed).object_type == "Cup"
+    for i in range(module._MEMO_ENTRIES + 10):
+        memo.costmap("SPOON", placed=[("BOWL", -0.75 + i * 1e-6, 1.06)])
+    assert len(memo._answer_memo) <= module._MEMO_ENTRIES

@@ -354,11 +354,11 @@ class Placements:
     Notes
     -----
     Everything a query needs is precomputed here, so a query touches no file and fits nothing. The model
-    and the prepared parameters never change after construction; the only mutable state is bounded memo
-    dicts of pure results (group names, reweighted components, the component a placed object falls into)
-    and the set of unknown names already warned about, whose single-key reads and writes are atomic in
-    CPython, so instances are safe to share between threads. Only short names are memoised, so distinct
-    long names sent by a client do not accumulate.
+    and the prepared parameters never change after construction. The only mutable state is bounded memo
+    dicts of pure results (group names, reweighted components, the component a placed object falls into,
+    whole answers given placed objects) and the set of unknown names already warned about; their
+    single-key reads and writes are atomic in CPython, so instances are safe to share between threads.
+    Only short names are memoised, so distinct long names sent by a client do not accumulate.
     """
 
     def __init__(
@@ -382,6 +382,7 @@ class Placements:
         # Keyed by the id of a prepared component tuple, which lives as long as this object.
         self._reweighted_memo: dict[tuple[int, tuple[int, ...], bool], tuple[Component, ...]] = {}
         self._falls_memo: dict[tuple[GroupKey, str, float, float], tuple[str | None, int]] = {}
+        self._answer_memo: dict[tuple[GroupKey, str, tuple[PlacedObject, ...], bool], CostmapAnswer] = {}
 
     # -- resolution -------------------------------------------------------------------------------------
 
@@ -612,6 +613,32 @@ class Placements:
         if loc and loc.casefold() in target.storage_names:
             return self._answer(o, key, Step.STORAGE, target.storage, range(len(target.storage)), equal_weights, (), ())
 
+        if not objects:
+            n = len(target.destination)
+            return self._answer(o, key, Step.ALL, target.destination, range(n), equal_weights, (), ())
+        # A planner setting a table asks the same question again and again (after a failed grasp or
+        # placement, or from several of its components), so whole answers are memoised too.
+        memo_key = (key, o, objects, bool(equal_weights))
+        hit = self._answer_memo.get(memo_key)
+        if hit is not None:
+            return hit
+        answer = self._placed_answer(key, group, target, objects, equal_weights)
+        if sum(len(p.object_type) for p in objects) <= _MEMO_NAME_CHARS:
+            if len(self._answer_memo) >= _MEMO_ENTRIES:
+                self._answer_memo.clear()
+            self._answer_memo[memo_key] = answer
+        return answer
+
+    def _placed_answer(
+        self,
+        key: GroupKey,
+        group: _PreparedGroup,
+        target: _PreparedItem,
+        objects: tuple[PlacedObject, ...],
+        equal_weights: bool,
+    ) -> CostmapAnswer:
+        """Steps 1 to 5 of SPEC 4.2 for ``target`` given the (validated, non-empty) placed ``objects``."""
+        o = target.item.object_type
         ignored: list[IgnoredObject] = []
         own: set[int] = set()
         base: dict[str, list[int]] = {}
