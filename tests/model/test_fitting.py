@@ -187,3 +187,68 @@ def test_minimum_sample_size_one_is_refused_before_fitting() -> None:
 
     with pytest.raises(ConfigError, match="minimum_sample_size must be >= 2"):
         fit_from_file(None, Config(fit=FitConfig(minimum_sample_size=1)))
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.3, 0.8, 1.5, 3.0])
+def test_ctrl_c_during_a_parallel_fit_exits_quietly(tmp_path: Path, delay: float) -> None:
+    """SIGINT to the whole process group (as Ctrl-C in a terminal) while groups are fitted in workers.
+
+    Whenever it lands, while the worker pool starts (the forkserver imports scikit-learn then) or while it
+    fits: exit 130, no traceback from the parent or any worker, no worker left behind.
+    """
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
+
+    data = tmp_path / "many.csv"
+    generate_demonstrations(large_generator_config(40)).write_csv(data)
+    command = [sys.executable, "-m", "costmap_learning", "fit", str(data), "--no-cache", "-q"]
+    env = {**os.environ, "COSTMAP_LEARNING_CACHE": str(tmp_path / "cache")}
+    err_path = tmp_path / "err.txt"
+    with err_path.open("wb") as err:
+        proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=err, env=env, start_new_session=True)
+        try:
+            deadline = time.monotonic() + 60
+            # Wait until the workers exist (the fit proper), then a little longer.
+            while not _children(proc.pid) and time.monotonic() < deadline and proc.poll() is None:
+                time.sleep(0.02)
+            time.sleep(delay)
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=60)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+        time.sleep(1.0)  # a worker left behind would print after the parent has gone
+    text = err_path.read_text(errors="replace")
+    assert proc.returncode == 130, text
+    assert "Traceback" not in text, text
+    assert text.strip().endswith("costmap-learning: interrupted"), text
+    assert not _group_alive(proc.pid), _group_members(proc.pid)
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _group_members(pgid: int) -> list[str]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[2]) == pgid:
+                out.append((stat.parent / "cmdline").read_text().replace("\0", " ")[:120] + " state " + fields[0])
+        except (OSError, IndexError, ValueError):
+            continue
+    return out
+
+
+def _group_alive(pgid: int) -> bool:
+    """Whether a live (not zombie) process is left in the group."""
+    return any(not member.endswith(" state Z") for member in _group_members(pgid))

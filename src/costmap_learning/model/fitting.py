@@ -2,16 +2,26 @@
 
 Groups are independent, so several are fitted in parallel worker processes. Every estimator gets the same
 integer ``random_state``, so the result does not depend on the order or the number of workers.
+
+The workers come from a ``forkserver`` (so a parent with threads, such as a ROS node, is never forked) and
+never see SIGINT: Ctrl-C reaches the whole process group, but it is the parent's to handle. On
+KeyboardInterrupt, or any error, the parent terminates the pool and re-raises, so an interrupted fit ends
+at once (a Ctrl-C while the pool starts is held back until it is whole, see :func:`_worker_pool`).
 """
 
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import multiprocessing.forkserver
+import multiprocessing.pool
+import signal
+import threading
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 
 import numpy as np
-from joblib import Parallel, delayed
 from threadpoolctl import threadpool_limits
 
 from costmap_learning.config import FitConfig
@@ -24,6 +34,8 @@ from costmap_learning.model.relations import nearest_components
 __all__ = ["fit_model", "most_frequent", "storage_locations"]
 
 logger = logging.getLogger(__name__)
+
+_START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
 
 Progress = Callable[[GroupKey, int, int], None]
 """Called once per fitted group, in group order, with (key, groups done, groups in all)."""
@@ -89,6 +101,51 @@ def _fit_group(
     return Group(key=key, items=items, relations=relations, left_out=left_out)
 
 
+def _ignore_interrupts() -> None:
+    """Worker initializer: SIGINT (Ctrl-C reaches the whole process group) is the parent's to handle."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextmanager
+def _worker_pool(n_jobs: int) -> Iterator[multiprocessing.pool.Pool]:
+    """A pool of ``n_jobs`` workers that ignore SIGINT, terminated when the block is left.
+
+    The forkserver is spawned with SIGINT ignored, a disposition it keeps through its exec and hands to
+    every worker it forks (it would otherwise print a traceback if interrupted while it imports
+    scikit-learn). While the pool starts (about a second), a Ctrl-C is only noted, and raised once the pool
+    is whole: raised earlier, it would leave a half-started worker behind to print a traceback after the
+    parent has gone.
+    """
+    context = multiprocessing.get_context(_START_METHOD)
+    main_thread = threading.current_thread() is threading.main_thread()
+    if _START_METHOD == "forkserver":
+        context.set_forkserver_preload([__name__])
+        if main_thread:
+            handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+            try:
+                multiprocessing.forkserver.ensure_running()  # spawns the server; does not wait for it
+            finally:
+                signal.signal(signal.SIGINT, handler)
+    interrupted: list[int] = []
+    handler = signal.signal(signal.SIGINT, lambda signum, _: interrupted.append(signum)) if main_thread else None
+    try:
+        pool = context.Pool(n_jobs, initializer=_ignore_interrupts)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, handler)
+    try:
+        if interrupted:
+            raise KeyboardInterrupt
+        yield pool
+    finally:
+        pool.terminate()
+
+
+def _fit_job(job: tuple[GroupKey, Demonstrations, dict[tuple[str, str], str], FitConfig]) -> Group | None:
+    """:func:`_fit_group` of one (key, rows, storage locations, config) job, as a pool worker runs it."""
+    return _fit_group(*job)
+
+
 def fit_model(
     demos: Demonstrations,
     config: FitConfig | None = None,
@@ -130,18 +187,22 @@ def fit_model(
         mask = (demos.kitchen == key[0]) & (demos.human == key[1]) & (demos.table == key[2]) & (demos.context == key[3])
         subsets.append(demos.select(np.asarray(mask)))
     n_jobs = min(config.n_jobs, len(keys))
-    if n_jobs > 1 and len(keys) >= 4:
-        results = Parallel(n_jobs=n_jobs, return_as="generator")(
-            delayed(_fit_group)(key, sub, storage, config) for key, sub in zip(keys, subsets, strict=True)
-        )
-    else:
-        results = (_fit_group(key, sub, storage, config) for key, sub in zip(keys, subsets, strict=True))
     groups: dict[GroupKey, Group] = {}
-    for done, (key, group) in enumerate(zip(keys, results, strict=True), 1):
-        if group is not None:
-            groups[key] = group
-        if progress is not None:
-            progress(key, done, len(keys))
+
+    def collect(results: Iterable[Group | None]) -> None:
+        for done, (key, group) in enumerate(zip(keys, results, strict=True), 1):
+            if group is not None:
+                groups[key] = group
+            if progress is not None:
+                progress(key, done, len(keys))
+
+    if n_jobs > 1 and len(keys) >= 4:
+        jobs = [(key, sub, storage, config) for key, sub in zip(keys, subsets, strict=True)]
+        # Leaving the block terminates the workers, also on KeyboardInterrupt; imap keeps the group order.
+        with _worker_pool(n_jobs) as pool:
+            collect(pool.imap(_fit_job, jobs))
+    else:
+        collect(_fit_group(key, sub, storage, config) for key, sub in zip(keys, subsets, strict=True))
     if not groups:
         raise DataFileError(
             f"{source or 'the data'}: no object type has at least minimum_sample_size="
