@@ -189,12 +189,13 @@ def test_minimum_sample_size_one_is_refused_before_fitting() -> None:
         fit_from_file(None, Config(fit=FitConfig(minimum_sample_size=1)))
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.3, 0.8, 1.5, 3.0])
+@pytest.mark.parametrize("delay", [0.05, 0.3, 0.8, 1.5, 3.0])
 def test_ctrl_c_during_a_parallel_fit_exits_quietly(tmp_path: Path, delay: float) -> None:
     """SIGINT to the whole process group (as Ctrl-C in a terminal) while groups are fitted in workers.
 
     Whenever it lands, while the worker pool starts (the forkserver imports scikit-learn then) or while it
-    fits: exit 130, no traceback from the parent or any worker, no worker left behind.
+    fits: exit 130, no traceback from the parent or any worker, no worker left behind. (The delays count
+    from the first child, the forkserver: in the milliseconds its spawn takes, SIGINT is ignored.)
     """
     import os
     import signal
