@@ -112,9 +112,9 @@ def _worker_pool(n_jobs: int) -> Iterator[multiprocessing.pool.Pool]:
 
     The forkserver is spawned with SIGINT ignored, a disposition it keeps through its exec and hands to
     every worker it forks (it would otherwise print a traceback if interrupted while it imports
-    scikit-learn); a Ctrl-C in the few milliseconds of that spawn is lost. While the pool starts (about a second), a Ctrl-C is only noted, and raised once the pool
-    is whole: raised earlier, it would leave a half-started worker behind to print a traceback after the
-    parent has gone.
+    scikit-learn); a Ctrl-C in the few milliseconds of that spawn is lost. While the pool starts (about a
+    second), a Ctrl-C is only noted, and raised once the pool is whole: raised earlier, it would leave a
+    half-started worker behind to print a traceback after the parent has gone.
     """
     context = multiprocessing.get_context(_START_METHOD)
     main_thread = threading.current_thread() is threading.main_thread()

@@ -14,7 +14,9 @@ import time
 _STARTED = time.monotonic()
 
 import logging  # noqa: E402 - the start time is taken before the slow imports
+import signal  # noqa: E402
 import sys  # noqa: E402
+import threading  # noqa: E402
 from collections.abc import Mapping, Sequence  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -141,7 +143,8 @@ def run(flags: Mapping[str, Any], ros_args: Sequence[str], program: str | None =
     Returns
     -------
     int
-        0 after a clean shutdown, 2 (with one FATAL line) when the settings or the model are unusable.
+        0 after a clean shutdown (Ctrl-C while serving included), 2 (with one FATAL line) when the settings
+        or the model are unusable, 130 when interrupted (Ctrl-C) while the model is loaded or fitted.
     """
     program = program or (sys.argv[0] if sys.argv and sys.argv[0] else NODE_NAME)
     flags = dict(flags)
@@ -151,6 +154,10 @@ def run(flags: Mapping[str, Any], ros_args: Sequence[str], program: str | None =
     except (CostmapLearningError, rospy.ROSInitException) as err:
         return fatal(str(err))
     _forward_package_logs()
+    # rospy's SIGINT handler only asks for a shutdown, which a fit would not notice until it is done; while
+    # loading, Ctrl-C interrupts at once instead. rospy's handler comes back once the services are up.
+    main_thread = threading.current_thread() is threading.main_thread()
+    rospy_handler = signal.signal(signal.SIGINT, signal.default_int_handler) if main_thread else None
     try:
         raw = dict(rospy.get_param("~", {}) or {})
         check_agreement(flags, raw, "on the parameter server")
@@ -162,6 +169,15 @@ def run(flags: Mapping[str, Any], ros_args: Sequence[str], program: str | None =
         rospy.logfatal("cannot start: %s", err)
         rospy.signal_shutdown("cannot start")
         return 2
+    except KeyboardInterrupt:
+        if main_thread:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node is ending: a second Ctrl-C changes nothing
+        rospy.logwarn("interrupted while loading the model; not serving")
+        rospy.signal_shutdown("interrupted")
+        return 130
+    finally:
+        if main_thread and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, rospy_handler)
     if params.master_check_period > 0:
         master_uri = rosgraph.get_master_uri(argv=[program, *ros_args])
         MasterWatch(master_uri, params.master_check_period, raw).start()
