@@ -241,7 +241,7 @@ def test_loader_max_abs_coordinate_default_and_file(tmp_path: Path) -> None:
     assert isinstance(config.loader.max_abs_coordinate, float)
 
 
-@pytest.mark.parametrize("bound", [0.0, -1.0, math.inf, math.nan, "big", True])
+@pytest.mark.parametrize("bound", [0.0, -1.0, math.inf, math.nan, "big", True, 1e200, 1.000001e9])
 def test_loader_max_abs_coordinate_validation(bound: object) -> None:
     with pytest.raises(ConfigError, match="max_abs_coordinate must be a positive finite number"):
         LoaderConfig(max_abs_coordinate=bound)  # type: ignore[arg-type]

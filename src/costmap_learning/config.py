@@ -34,7 +34,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,6 +52,10 @@ MAX_ABS_COORDINATE = 1e4
 """Default bound, in metres (radians for yaws), on the absolute value of a coordinate: larger is not physical.
 
 It bounds the demonstrations at load and the placed objects of a query, whose arithmetic would overflow."""
+
+MAX_BOUND = 1e9
+"""The largest ``max_abs_coordinate`` a configuration may set: squared distances of such values stay exact
+enough for the fit."""
 
 
 @dataclass(frozen=True)
@@ -115,8 +118,11 @@ class LoaderConfig:
 
     def __post_init__(self) -> None:
         bound = self.max_abs_coordinate
-        if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not 0.0 < bound < math.inf:
-            raise ConfigError(f"max_abs_coordinate must be a positive finite number of metres, got {clip(bound)}")
+        if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not 0.0 < bound <= MAX_BOUND:
+            raise ConfigError(
+                f"max_abs_coordinate must be a positive finite number of metres, at most {MAX_BOUND:g} (beyond "
+                f"that the fit's arithmetic overflows), got {clip(bound)}"
+            )
 
 
 @dataclass(frozen=True)

@@ -210,6 +210,17 @@ def test_multiline_record_with_wrong_field_count_names_its_first_line(tmp_path: 
         load_demonstrations(write_csv(tmp_path, rows))
 
 
+def test_quote_closed_lines_later_in_the_last_column_is_refused_not_merged(tmp_path: Path) -> None:
+    # A quote opened in the last field of line 90 and closed in the last field of line 100 gives a record of
+    # the right width whose last field holds ten lines: those rows must not silently become one.
+    rows = [make_row() for _ in range(120)]
+    rows[88] = make_row(table_name='"rectangular_table')  # line 90
+    rows[98] = make_row(table_name='rectangular_table"')  # line 100
+    with pytest.raises(DataRowError, match=r"line 90, column 'table_name': a quoted field runs on to line 100") as e:
+        load_demonstrations(write_csv(tmp_path, rows))
+    assert (e.value.line, e.value.column) == (90, "table_name")
+
+
 @pytest.mark.parametrize("sep", ["\n", "\r\n", "\r"])
 def test_unterminated_quote_line_with_any_line_ending(tmp_path: Path, sep: str) -> None:
     rows = [make_row() for _ in range(5)]

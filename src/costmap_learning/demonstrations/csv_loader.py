@@ -222,6 +222,17 @@ def parse_demonstrations(
                 line=line,
                 column="",
             )
+        if ends[line] != line:
+            # A quoted field that holds line breaks: in this export always a quote closed lines too late,
+            # which would silently merge the rows in between into one field.
+            spanning = next(name for name, i in index.items() if "\n" in row[i] or "\r" in row[i])
+            raise DataRowError(
+                f"{source}, line {line}, column {spanning!r}: a quoted field runs on to line {ends[line]}, "
+                "merging those lines into one value; expected one record per line. Close the quote on its "
+                "own line.",
+                line=line,
+                column=spanning,
+            )
         cells = {name: row[i].strip() for name, i in index.items()}
         missing_col = next((c for c in names.required if cells[c] in ("", marker)), None)
         if missing_col is not None:
