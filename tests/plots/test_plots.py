@@ -466,6 +466,20 @@ def test_main_runs_plot_and_turns_bad_arguments_into_exit_2(
         assert "Traceback" not in err
 
 
+@pytest.mark.parametrize("command", [["costmap", "SPOON"], ["overlay", "SPOON", "CUP"]])
+def test_plot_warns_about_an_unknown_placed_type_like_query(
+    model_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], command: list[str]
+) -> None:
+    from costmap_learning.adapters.cli import main
+
+    common = ["--model", str(model_file), "--human", "ALICE", "--context", "BREAKFAST"]
+    argv = ["plot", *command, "--placed", "BOWLL:-0.65,2.22", *common, "-o", str(tmp_path / "p.png")]
+    assert main(argv, io.StringIO()) == 0
+    err = capsys.readouterr().err
+    assert "warning: placed object type 'BOWLL' was ignored" in err
+    assert "did you mean 'BOWL'?" in err
+
+
 def test_errors_are_the_packages_own() -> None:
     assert issubclass(UnknownObjectTypeError, CostmapLearningError)
     assert issubclass(QueryError, CostmapLearningError)

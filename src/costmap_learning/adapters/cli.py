@@ -195,7 +195,8 @@ def cmd_generate(args: argparse.Namespace, out: TextIO) -> int:
     config = replace(config, seed=args.seed)
     generated = generate_demonstrations(config)
     generated.write_csv(args.output)
-    print(f"wrote {len(generated.rows)} rows in {len(generated.seats)} groups to {args.output}", file=out)
+    groups = len(generated.seats)
+    print(f"wrote {len(generated.rows)} rows in {groups} group{'' if groups == 1 else 's'} to {args.output}", file=out)
     return EXIT_OK
 
 

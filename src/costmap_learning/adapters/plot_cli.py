@@ -145,7 +145,19 @@ def cmd_plot_costmap(args: argparse.Namespace, out: TextIO) -> int:
         table_rect=rect,
         **group,
     )
+    if placed and not args.storage:
+        _warn_ignored(placements, args.object_type, placed, group)
     return _finish(fig, args, out)
+
+
+def _warn_ignored(placements: Any, object_type: str, placed: list[tuple[str, float, float]], group: Any) -> None:
+    """The stderr warning ``query costmap`` gives for placed objects of a type the group does not know."""
+    from costmap_learning.adapters.cli_common import warn_ignored
+
+    answer = placements.costmap(object_type, placed=placed, **group)  # memoised: the plot just asked it
+    if answer.ignored:
+        known = list(placements.model.groups[answer.group].items)
+        warn_ignored(answer.ignored, [*placements.vocabulary.planner_types(known), *known])
 
 
 def cmd_plot_overlay(args: argparse.Namespace, out: TextIO) -> int:
@@ -156,6 +168,8 @@ def cmd_plot_overlay(args: argparse.Namespace, out: TextIO) -> int:
     placed = [parse_placed_arg(p) for p in args.placed]
     placements, group, rect = _common(args)
     fig = plot_overlay(placements, args.type_a, args.type_b, placed=placed, scale=args.scale, table_rect=rect, **group)
+    if placed:
+        _warn_ignored(placements, args.type_a, placed, group)
     return _finish(fig, args, out)
 
 
