@@ -51,4 +51,14 @@ exec \"\$(dirname \"\$(readlink -f \"\$0\")\")/python\" /usr/bin/$tool \"\$@\"
     chmod +x "$wrapper"
   fi
 done
+# Debian's /usr/bin/python3 runs rossrv and rosservice: a .pth file in its site directory lets it import
+# costmap_learning.srv from this checkout (the package imports its numpy-using parts only on use), so that
+# `rossrv md5 costmap_learning/GetCostmap` works with the system Python once the repository is on
+# ROS_PACKAGE_PATH. The last checkout installed wins.
+site_dir="$(/usr/bin/python3 -c 'import site; print(site.getsitepackages()[0])')"
+pth="$site_dir/costmap_learning_ros.pth"
+if [ "$(cat "$pth" 2>/dev/null)" != "$(pwd)/src" ]; then
+  $SUDO mkdir -p "$site_dir"
+  echo "$(pwd)/src" | $SUDO tee "$pth" > /dev/null
+fi
 echo "installed into $(pwd)/.venv"
