@@ -708,7 +708,7 @@ def test_usage_errors_show_that_commands_usage(run: Run, argv: list[str], prog: 
 def test_generate_groups(run: Run, tmp_path: Path) -> None:
     output = tmp_path / "one.csv"
     result = ok(run("generate", "-o", str(output), "--groups", "1"))
-    assert re.fullmatch(rf"wrote \d+ rows in 1 groups to {re.escape(str(output))}\n", result.out)
+    assert re.fullmatch(rf"wrote \d+ rows in 1 group to {re.escape(str(output))}\n", result.out)
 
 
 def full_spoon_placed(model: PlacementModel) -> list[str]:
