@@ -7,6 +7,9 @@ and what to do.
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
+
 __all__ = [
     "ECHO_LIMIT",
     "ConfigError",
@@ -21,10 +24,26 @@ __all__ = [
     "UnknownNameError",
     "UnknownObjectTypeError",
     "clip",
+    "did_you_mean",
 ]
 
 ECHO_LIMIT = 80
 """At most this many characters of a caller's input are echoed in a message or a log line."""
+
+
+def did_you_mean(name: str, candidates: Iterable[str]) -> str:
+    """``"; did you mean 'X'?"`` with the candidate nearest to ``name`` (case-insensitively), or ``""``.
+
+    Names longer than 256 characters get no suggestion: matching them would cost more than it helps.
+
+    Examples
+    --------
+    >>> did_you_mean("SPOOON", ["SPOON", "BOWL"])
+    "; did you mean 'SPOON'?"
+    """
+    folded = {c.casefold(): c for c in candidates}
+    near = difflib.get_close_matches(name.casefold(), list(folded), n=1) if len(name) <= 256 else []
+    return f"; did you mean {folded[near[0]]!r}?" if near else ""
 
 
 def clip(value: object, limit: int = ECHO_LIMIT) -> str:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, NoReturn, TextIO
 
 from costmap_learning.config import Config, load_config
-from costmap_learning.errors import DataFileError, QueryError, clip
+from costmap_learning.errors import DataFileError, QueryError, clip, did_you_mean
 from costmap_learning.model.cache import Progress
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.query import Placements
@@ -287,11 +287,9 @@ def warn_ignored(ignored: Iterable[Any], known: Iterable[str] = ()) -> None:
     seen: dict[str, str] = {}
     for item in ignored:
         seen.setdefault(str(item.object_type), str(item.reason))
-    names = {n.casefold(): n for n in known}
+    candidates = list(known)
     for otype, reason in seen.items():
-        near = difflib.get_close_matches(otype.casefold(), list(names), n=1) if len(otype) <= 256 else []
-        hint = f"; did you mean {names[near[0]]!r}?" if near else ""
-        warn(f"placed object type {clip(otype)} was ignored: {reason}{hint}")
+        warn(f"placed object type {clip(otype)} was ignored: {reason}{did_you_mean(otype, candidates)}")
 
 
 def _info(args: argparse.Namespace, message: str) -> None:

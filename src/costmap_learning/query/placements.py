@@ -19,7 +19,6 @@ position. Placed objects of a type the group does not know are ignored and liste
 
 from __future__ import annotations
 
-import difflib
 import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
@@ -37,6 +36,7 @@ from costmap_learning.errors import (
     UnknownNameError,
     UnknownObjectTypeError,
     clip,
+    did_you_mean,
 )
 from costmap_learning.model.records import CostmapParams, Group, Item, PlacementModel
 from costmap_learning.query.answer import (
@@ -213,10 +213,7 @@ _LEVELS = ("kitchen", "human", "table", "context")
 
 def _unknown_name(name: str, members: Sequence[str], level: str) -> str:
     """The message for a name that matches no member: the known ones, and the nearest as "did you mean"."""
-    folded = {m.casefold(): m for m in members}
-    near = difflib.get_close_matches(name.casefold(), list(folded), n=1, cutoff=0.6) if len(name) <= 256 else []
-    hint = f"; did you mean {folded[near[0]]!r}?" if near else ""
-    return f"unknown {level} {clip(name)}: the model's {level}s are {list(members)}{hint}"
+    return f"unknown {level} {clip(name)}: the model's {level}s are {list(members)}{did_you_mean(name, members)}"
 
 
 def _level(name: str, members: Iterable[str], level: str, lenient: bool) -> tuple[str, bool]:
@@ -545,12 +542,9 @@ class Placements:
         if resolved is None:
             known = sorted(group.items)
             planner = self.vocabulary.planner_types(known)
-            names = {n.casefold(): n for n in [*planner, *known]}
-            near = difflib.get_close_matches(name.casefold(), list(names), n=1) if len(name) <= 256 else []
-            hint = f"; did you mean {names[near[0]]!r}?" if near else ""
             raise UnknownObjectTypeError(
                 f"unknown object type {clip(name)} in {'/'.join(group.group.key)}; known are {planner} "
-                f"(planner vocabulary) and {known} (VR vocabulary){hint}"
+                f"(planner vocabulary) and {known} (VR vocabulary){did_you_mean(name, [*planner, *known])}"
             )
         return group.items[resolved]
 
