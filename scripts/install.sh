@@ -22,6 +22,8 @@ APT_PACKAGES=(
   python3-geometry-msgs python3-std-msgs python3-nav-msgs python3-visualization-msgs
   catkin ros-message-generation python3-genlisp python3-gencpp ros-geometry-msgs ros-std-msgs
   rospack-tools rosbash make g++
+  python3-tf2-ros tf2-tools
+  postgresql chromium
 )
 missing=()
 for pkg in "${APT_PACKAGES[@]}"; do
