@@ -434,6 +434,17 @@ class GeneratedDemonstrations:
         logger.info("wrote %d demonstration rows to %s", len(self.rows), path)
         return path
 
+    def true_components(self) -> dict[tuple[SeatKey, str], int]:
+        """The true number of destination modes per (group, object type) of the generated rows.
+
+        A setting type has one mode per seat of its group, a shared type one (its spot near the centre).
+        Only (group, type) pairs that occur in :attr:`rows` are listed.
+        """
+        present = {((r.kitchen, r.human, r.table_name, r.context), r.object_type) for r in self.rows}
+        return {
+            (key, otype): (1 if otype in SHARED_TYPES else len(self.seats[key])) for key, otype in sorted(present)
+        }
+
 
 def expected_setting(seat: Seat, object_type: str) -> tuple[float, float, float]:
     """Noise-free map-frame pose of a place-setting item at a seat.
