@@ -211,6 +211,7 @@ def model_to_dict(model: PlacementModel) -> dict[str, Any]:
         },
         "data_sha256": model.data_sha256,
         "source": model.source,
+        "version": model.version,
         "groups": [
             {
                 "key": list(group.key),
@@ -230,6 +231,13 @@ def model_to_dict(model: PlacementModel) -> dict[str, Any]:
             for group in model.groups.values()
         ],
     }
+
+
+def _version(value: Any) -> int:
+    """The payload's model version: a non-negative integer; absent (files written before it existed) is 0."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ModelFileError(f"version: expected a non-negative integer, got {value!r}")
+    return value
 
 
 def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
@@ -294,6 +302,7 @@ def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
             fit_config=fit_config,
             data_sha256=str(payload["data_sha256"]),
             source=str(payload["source"]),
+            version=_version(payload.get("version", 0)),
         )
     except ModelFileError:
         raise

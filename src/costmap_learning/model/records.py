@@ -176,12 +176,17 @@ class PlacementModel:
         Hash of the demonstration file's bytes.
     source : str
         Where the demonstrations came from.
+    version : int
+        The served model's version, increasing with every refit that a live node swaps in
+        (:mod:`costmap_learning.model.live`); 0 for a model that was fitted once. Not compared by
+        :meth:`same_as`, which compares what was learned.
     """
 
     groups: Mapping[GroupKey, Group]
     fit_config: FitConfig
     data_sha256: str
     source: str
+    version: int = 0
 
     def __post_init__(self) -> None:
         if not self.groups:

@@ -233,6 +233,8 @@ class CostmapAnswer:
     relations : tuple of Relation
         The relations followed (relational step only).
     ignored : tuple of IgnoredObject
+    model_version : int
+        The version of the model that answered (:attr:`PlacementModel.version`; 0 for a model fitted once).
     """
 
     object_type: str
@@ -241,6 +243,7 @@ class CostmapAnswer:
     components: tuple[Component, ...]
     relations: tuple[Relation, ...] = ()
     ignored: tuple[IgnoredObject, ...] = ()
+    model_version: int = 0
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, CostmapAnswer):
@@ -336,4 +339,5 @@ class CostmapAnswer:
             ],
             "relations": [r._asdict() for r in self.relations],
             "ignored": [i._asdict() for i in self.ignored],
+            "model_version": self.model_version,
         }

@@ -695,4 +695,5 @@ class Placements:
             components=self._reweighted(components, tuple(chosen), equal_weights),
             relations=relations,
             ignored=tuple(ignored),
+            model_version=self.model.version,
         )
