@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from costmap_learning.errors import ConfigError, clip
+from costmap_learning.objects import ObjectCatalogue
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -203,6 +204,16 @@ class Config:
     fit: FitConfig = field(default_factory=FitConfig)
     table: TableRect = field(default_factory=TableRect)
     vocabulary: Path | None = None
+
+    def catalogue(self) -> ObjectCatalogue:
+        """The object catalogue: the defaults, with the ``[objects.*]`` tables of the vocabulary file over them.
+
+        Raises
+        ------
+        ConfigError
+            If the vocabulary file cannot be read or has a bad ``[objects.*]`` entry.
+        """
+        return ObjectCatalogue() if self.vocabulary is None else ObjectCatalogue.from_file(self.vocabulary)
 
 
 def _build(cls: type[Any], table: Any, where: str) -> Any:
