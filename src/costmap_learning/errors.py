@@ -17,6 +17,7 @@ __all__ = [
     "DataFileError",
     "DataRowError",
     "EmptyModelError",
+    "EvaluationError",
     "ModelFileError",
     "NoFreePlacementError",
     "NotFittedError",
@@ -100,6 +101,10 @@ class ModelFileError(CostmapLearningError, ValueError):
 
 class EmptyModelError(CostmapLearningError, ValueError):
     """A model with no group, or a group with no object type, was built: it could answer no query."""
+
+
+class EvaluationError(CostmapLearningError, ValueError):
+    """An evaluation cannot be run as asked: too few or too many folds for the data, an unknown method."""
 
 
 class NotFittedError(CostmapLearningError, AttributeError):
