@@ -14,6 +14,8 @@ import io
 import logging
 import math
 from collections import Counter
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +25,15 @@ from costmap_learning.config import ColumnNames, LoaderConfig
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
 from costmap_learning.errors import DataFileError, DataRowError, clip
 
-__all__ = ["DEFAULT_DATA", "load_demonstrations", "parse_demonstrations", "read_data_file"]
+__all__ = [
+    "DEFAULT_DATA",
+    "check_row",
+    "demonstrations_from_cells",
+    "load_demonstrations",
+    "parse_demonstrations",
+    "read_csv_cells",
+    "read_data_file",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -158,10 +168,36 @@ def parse_demonstrations(
 ) -> tuple[Demonstrations, LoadReport]:
     """Parse the bytes of a demonstration CSV; see :func:`load_demonstrations`. ``source`` names it in errors."""
     config = config or LoaderConfig()
-    names = columns or config.columns
-    marker = config.missing_marker if missing_marker is None else missing_marker
-    bound = config.max_abs_coordinate
+    if columns is not None or missing_marker is not None:
+        config = replace(
+            config,
+            columns=columns or config.columns,
+            missing_marker=config.missing_marker if missing_marker is None else missing_marker,
+        )
+    header, rows = read_csv_cells(raw, source, config)
+    demos, report = demonstrations_from_cells(
+        rows, source, config, episode=config.columns.episode in header, minimum_sample_size=minimum_sample_size
+    )
+    logger.info("loaded %s: %d of %d rows kept", source, report.rows_kept, report.rows_read)
+    return demos, report
 
+
+def read_csv_cells(
+    raw: bytes, source: str, config: LoaderConfig
+) -> tuple[list[str], Iterator[tuple[int, dict[str, str]]]]:
+    """The header of a demonstration CSV and its non-blank rows as (line, fields by column name), unstripped.
+
+    The file's checks (text, CSV syntax, repeated or missing columns) run at once; each row's (number of
+    fields, no record over several lines) as the rows are iterated, so errors come in line order.
+
+    Raises
+    ------
+    DataFileError
+        Empty, binary or non-UTF-8 bytes, invalid CSV, repeated or missing columns.
+    DataRowError
+        A row with the wrong number of fields, or one that runs over several lines.
+    """
+    names = config.columns
     if not raw.strip():
         raise DataFileError(f"demonstration file {source} is empty; expected a CSV header and rows")
     if b"\x00" in raw:
@@ -190,10 +226,136 @@ def parse_demonstrations(
             "Rename them in the file or set the column names in the config's [columns] table."
         )
     index = {name: header.index(name) for name in header}
-    episode_col = index.get(names.episode)
-
     ends = {start: end for start, end, _ in records}
-    rows = [(start, row) for start, _, row in records if row and any(cell.strip() for cell in row)]
+
+    def cells_of_records() -> Iterator[tuple[int, dict[str, str]]]:
+        for line, row in ((start, row) for start, _, row in records if row and any(cell.strip() for cell in row)):
+            if len(row) != len(header):
+                raise DataRowError(
+                    f"{source}, line {line}: expected {len(header)} fields as in the header, got {len(row)}"
+                    + (
+                        f" (the record runs on to line {ends[line]}: is a quote unclosed?)"
+                        if ends[line] != line
+                        else ""
+                    ),
+                    line=line,
+                    column="",
+                )
+            if ends[line] != line:
+                # A quoted field that holds line breaks: in this export always a quote closed lines too late,
+                # which would silently merge the rows in between into one field.
+                spanning = next(name for name, i in index.items() if "\n" in row[i] or "\r" in row[i])
+                raise DataRowError(
+                    f"{source}, line {line}, column {spanning!r}: a quoted field runs on to line {ends[line]}, "
+                    "merging those lines into one value; expected one record per line. Close the quote on its "
+                    "own line.",
+                    line=line,
+                    column=spanning,
+                )
+            yield line, {name: row[i] for name, i in index.items()}
+
+    return header, cells_of_records()
+
+
+def check_row(
+    cells: Mapping[str, str], config: LoaderConfig, *, where: str, line: int
+) -> tuple[str | None, dict[str, float], int]:
+    """The loader's checks of one row: whether a required value is missing, else its numbers.
+
+    Parameters
+    ----------
+    cells : mapping of str to str
+        The row's fields by column name (as in the header), already stripped of surrounding whitespace.
+    config : LoaderConfig
+        Column names, missing-value marker and the bound on coordinates.
+    where : str
+        Names the row in error messages, e.g. ``"d.csv, line 5"``.
+    line : int
+        The :attr:`DataRowError.line` of an error.
+
+    Returns
+    -------
+    missing : str or None
+        The first required column that holds the missing-value marker or nothing; the row is dropped then,
+        and its numbers are not checked.
+    values : dict of str to float
+        The numeric columns' values, yaws wrapped into (-pi, pi] (empty when ``missing``).
+    wrapped : int
+        How many yaws were wrapped.
+
+    Raises
+    ------
+    DataRowError
+        A coordinate or yaw that is not a finite number, or beyond ``config.max_abs_coordinate``.
+    """
+    names = config.columns
+    missing_col = next((c for c in names.required if cells[c] in ("", config.missing_marker)), None)
+    if missing_col is not None:
+        return missing_col, {}, 0
+    bound = config.max_abs_coordinate
+    yaw_cols = (names.from_yaw, names.to_yaw)
+    values: dict[str, float] = {}
+    wrapped = 0
+    for column in names.numeric:
+        cell = cells[column]
+        try:
+            value = float(cell)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise DataRowError(
+                f"{where}, column {column!r}: expected a finite number, got {clip(cell)}",
+                line=line,
+                column=column,
+            )
+        if abs(value) > bound:
+            unit = "radians" if column in yaw_cols else "metres"
+            raise DataRowError(
+                f"{where}, column {column!r}: {clip(cell)} is not a physical value; expected "
+                f"at most {bound:g} {unit} in absolute value (the [loader] max_abs_coordinate setting)",
+                line=line,
+                column=column,
+            )
+        if column in yaw_cols and not -math.pi < value <= math.pi:
+            value = wrap_angle(value)
+            wrapped += 1
+        values[column] = value
+    return None, values, wrapped
+
+
+def demonstrations_from_cells(
+    rows: Iterable[tuple[int, Mapping[str, str]]],
+    source: str,
+    config: LoaderConfig,
+    *,
+    episode: bool,
+    minimum_sample_size: int = 10,
+    allow_empty: bool = False,
+) -> tuple[Demonstrations, LoadReport]:
+    """Demonstrations and load report from rows of fields, as :func:`parse_demonstrations` builds them.
+
+    Parameters
+    ----------
+    rows : iterable of (line, fields)
+        Each row's line number (header = 1) and its fields by column name, unstripped; blank rows left out.
+    source : str
+        Names the data in messages and in the report.
+    config : LoaderConfig
+    episode : bool
+        Whether the rows have an episode column (``config.columns.episode``).
+    minimum_sample_size : int
+        Only used to list, in the report, the object types that the fit will leave out.
+    allow_empty : bool
+        Return empty demonstrations for no rows instead of raising.
+
+    Raises
+    ------
+    DataFileError
+        No rows (unless ``allow_empty``).
+    DataRowError
+        A bad value (:func:`check_row`).
+    """
+    names = config.columns
     str_cols = {
         "kitchen": names.kitchen,
         "human": names.human,
@@ -212,69 +374,28 @@ def parse_demonstrations(
     dropped_types: Counter[str] = Counter()
     dropped_lines: list[int] = []
     wrapped = 0
-    yaw_cols = (names.from_yaw, names.to_yaw)
+    rows_read = 0
 
-    for line, row in rows:
-        if len(row) != len(header):
-            raise DataRowError(
-                f"{source}, line {line}: expected {len(header)} fields as in the header, got {len(row)}"
-                + (f" (the record runs on to line {ends[line]}: is a quote unclosed?)" if ends[line] != line else ""),
-                line=line,
-                column="",
-            )
-        if ends[line] != line:
-            # A quoted field that holds line breaks: in this export always a quote closed lines too late,
-            # which would silently merge the rows in between into one field.
-            spanning = next(name for name, i in index.items() if "\n" in row[i] or "\r" in row[i])
-            raise DataRowError(
-                f"{source}, line {line}, column {spanning!r}: a quoted field runs on to line {ends[line]}, "
-                "merging those lines into one value; expected one record per line. Close the quote on its "
-                "own line.",
-                line=line,
-                column=spanning,
-            )
-        cells = {name: row[i].strip() for name, i in index.items()}
-        missing_col = next((c for c in names.required if cells[c] in ("", marker)), None)
+    for line, raw_cells in rows:
+        rows_read += 1
+        cells = {name: value.strip() for name, value in raw_cells.items()}
+        missing_col, values, row_wrapped = check_row(cells, config, where=f"{source}, line {line}", line=line)
         if missing_col is not None:
             dropped_missing[missing_col] += 1
             otype = cells[names.object_type]
-            dropped_types[otype if otype not in ("", marker) else "(missing type)"] += 1
+            dropped_types[otype if otype not in ("", config.missing_marker) else "(missing type)"] += 1
             dropped_lines.append(line)
             continue
-        values: dict[str, float] = {}
-        for column in num_cols:
-            cell = cells[column]
-            try:
-                value = float(cell)
-            except ValueError:
-                value = math.nan
-            if not math.isfinite(value):
-                raise DataRowError(
-                    f"{source}, line {line}, column {column!r}: expected a finite number, got {clip(cell)}",
-                    line=line,
-                    column=column,
-                )
-            if abs(value) > bound:
-                unit = "radians" if column in yaw_cols else "metres"
-                raise DataRowError(
-                    f"{source}, line {line}, column {column!r}: {clip(cell)} is not a physical value; expected "
-                    f"at most {bound:g} {unit} in absolute value (the [loader] max_abs_coordinate setting)",
-                    line=line,
-                    column=column,
-                )
-            if column in yaw_cols and not -math.pi < value <= math.pi:
-                value = wrap_angle(value)
-                wrapped += 1
-            values[column] = value
+        wrapped += row_wrapped
         for key, column in str_cols.items():
             kept_str[key].append(cells[column])
         for column in num_cols:
             kept_num[column].append(values[column])
         kept_lines.append(line)
-        if episode_col is not None:
+        if episode:
             kept_episode.append(cells[names.episode])
 
-    if not rows:
+    if not rows_read and not allow_empty:
         raise DataFileError(f"demonstration file {source} has a header but no rows")
 
     def strings(key: str) -> np.ndarray:
@@ -296,7 +417,7 @@ def parse_demonstrations(
         to_xy=numbers(names.to_x, names.to_y),
         to_yaw=numbers(names.to_yaw)[:, 0],
         line=np.array(kept_lines, dtype=np.int64),
-        episode=np.array(kept_episode, dtype=str) if episode_col is not None else None,
+        episode=np.array(kept_episode, dtype=str) if episode else None,
     )
     per_group: Counter[tuple[GroupKey, str]] = Counter(
         ((str(k), str(h), str(t), str(c)), str(o))
@@ -307,7 +428,7 @@ def parse_demonstrations(
     )
     report = LoadReport(
         source=source,
-        rows_read=len(rows),
+        rows_read=rows_read,
         rows_kept=demos.n_rows,
         dropped_missing=dict(dropped_missing),
         dropped_lines=tuple(dropped_lines),
@@ -317,5 +438,4 @@ def parse_demonstrations(
         below_minimum=below,
         minimum_sample_size=minimum_sample_size,
     )
-    logger.info("loaded %s: %d of %d rows kept", source, report.rows_kept, report.rows_read)
     return demos, report
