@@ -22,6 +22,7 @@ __all__ = [
     "NoFreePlacementError",
     "NotFittedError",
     "QueryError",
+    "StoreError",
     "UnknownNameError",
     "UnknownObjectTypeError",
     "clip",
@@ -93,6 +94,11 @@ class DataRowError(DataFileError):
         super().__init__(message)
         self.line = line
         self.column = column
+
+
+class StoreError(DataFileError):
+    """A demonstration store cannot be opened, read or written: a bad URL, an unreachable database, a store
+    of another schema version, or a database error."""
 
 
 class ModelFileError(CostmapLearningError, ValueError):
