@@ -12,6 +12,7 @@ A config file may hold any of these tables; every key is optional and defaults t
     max_abs_coordinate = 10000.0   # metres (and radians for yaws); larger values are refused at load
 
     [fit]
+    method = "regularised"         # or "thesis", the seed procedure (see FIT_METHODS)
     minimum_sample_size = 10
     k_min = 2
     k_max = 9
@@ -47,7 +48,26 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-__all__ = ["MAX_ABS_COORDINATE", "ColumnNames", "Config", "FitConfig", "LoaderConfig", "TableRect", "load_config"]
+__all__ = [
+    "FIT_METHODS",
+    "MAX_ABS_COORDINATE",
+    "ColumnNames",
+    "Config",
+    "FitConfig",
+    "LoaderConfig",
+    "TableRect",
+    "load_config",
+]
+
+FIT_METHODS: tuple[str, ...] = ("thesis", "regularised")
+"""The fitting methods (``FitConfig.method``); the default is ``regularised``.
+
+- ``thesis``: the seed procedure of SPEC 3, faithful: a Gaussian mixture whose k (2..9) has the best
+  silhouette score of k-means (n_init=10), one wrapped normal per component, no background.
+- ``regularised``: k from 1 chosen by BIC, covariance and yaw spread floors, a uniform background over the
+  table and a yaw background, both weights chosen by cross-validation inside the training rows; symmetric
+  types (the object catalogue) get a uniform yaw density. See :mod:`costmap_learning.model.methods`.
+"""
 
 MAX_ABS_COORDINATE = 1e4
 """Default bound, in metres (radians for yaws), on the absolute value of a coordinate: larger is not physical.
@@ -132,10 +152,13 @@ class FitConfig:
 
     Parameters
     ----------
+    method : str
+        One of :data:`FIT_METHODS`: how destination costmaps are fitted.
     minimum_sample_size : int
         Object types with fewer rows in a group are left out of it.
     k_min, k_max : int
-        The range of destination component counts tried by the silhouette score.
+        The range of destination component counts tried by the silhouette score (``thesis``); ``regularised``
+        tries ``1..k_max`` by BIC.
     storage_components : int
         Component count of every storage costmap.
     random_state : int
@@ -150,8 +173,11 @@ class FitConfig:
     storage_components: int = 1
     random_state: int = 0
     n_jobs: int = 2
+    method: str = "regularised"
 
     def __post_init__(self) -> None:
+        if self.method not in FIT_METHODS:
+            raise ConfigError(f"method must be one of {list(FIT_METHODS)}, got {clip(self.method)}")
         for name in ("minimum_sample_size", "k_min", "k_max", "storage_components", "random_state", "n_jobs"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):

@@ -103,6 +103,10 @@ def _costmap_to_dict(c: CostmapParams) -> dict[str, Any]:
         "labels": encode_array(c.labels),
         "silhouette": [[k, s] for k, s in sorted(c.silhouette.items())],
         "converged": c.converged,
+        "background_weight": c.background_weight,
+        "background_area": c.background_area,
+        "yaw_background_weight": c.yaw_background_weight,
+        "yaw_symmetric": c.yaw_symmetric,
     }
 
 
@@ -184,6 +188,16 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
     labels = _array(decode_array(d["labels"], f"{what}.labels"), (n,), f"{what}.labels", np.int64)
     if n and (labels.min() < 0 or labels.max() >= k):
         raise ModelFileError(f"{what}.labels: expected component indices in 0..{k - 1}")
+    # Files written before the regularised method have no background fields: they load as 0 / False.
+    background = {name: d.get(name, 0.0) for name in ("background_weight", "background_area", "yaw_background_weight")}
+    for name, value in background.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise ModelFileError(f"{what}.{name}: expected a finite non-negative number, got {value!r}")
+    if background["background_weight"] >= 1.0 or background["yaw_background_weight"] >= 1.0:
+        raise ModelFileError(f"{what}: background weights must be below 1")
+    yaw_symmetric = d.get("yaw_symmetric", False)
+    if not isinstance(yaw_symmetric, bool):
+        raise ModelFileError(f"{what}.yaw_symmetric: expected true or false, got {yaw_symmetric!r}")
     return CostmapParams(
         means=means,
         covariances=covariances,
@@ -195,6 +209,10 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
         labels=labels,
         silhouette={int(kk): float(s) for kk, s in d["silhouette"]},
         converged=bool(d["converged"]),
+        background_weight=float(background["background_weight"]),
+        background_area=float(background["background_area"]),
+        yaw_background_weight=float(background["yaw_background_weight"]),
+        yaw_symmetric=yaw_symmetric,
     )
 
 
@@ -208,6 +226,7 @@ def model_to_dict(model: PlacementModel) -> dict[str, Any]:
             "storage_components": model.fit_config.storage_components,
             "random_state": model.fit_config.random_state,
             "n_jobs": model.fit_config.n_jobs,
+            "method": model.fit_config.method,
         },
         "data_sha256": model.data_sha256,
         "source": model.source,
@@ -296,7 +315,8 @@ def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
                 relations=relations,
                 left_out={str(t): int(n) for t, n in g["left_out"].items()},
             )
-        fit_config = FitConfig(**payload["fit_config"])
+        # Files written before FitConfig.method existed were fitted by the seed procedure.
+        fit_config = FitConfig(**{"method": "thesis", **payload["fit_config"]})
         return PlacementModel(
             groups=groups,
             fit_config=fit_config,

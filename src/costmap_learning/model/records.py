@@ -43,6 +43,16 @@ class CostmapParams:
         The silhouette score per tried k; empty when k was fixed.
     converged : bool
         Whether the mixture's EM converged.
+    background_weight : float
+        Share ``b`` of a uniform background in the position density, in [0, 1); 0 for ``thesis`` fits. The
+        background is part of the scored density (:func:`costmap_learning.model.density.position_log_density`),
+        never a component sent to planners.
+    background_area : float
+        Area ``A`` (m^2) the background is spread over, the table's rectangle; 0 without background.
+    yaw_background_weight : float
+        Share of a uniform yaw density in every component's orientation model, in [0, 1).
+    yaw_symmetric : bool
+        The type is rotationally symmetric (the object catalogue): its yaw density is uniform.
     """
 
     means: npt.NDArray[np.float64]
@@ -55,6 +65,10 @@ class CostmapParams:
     labels: npt.NDArray[np.int64]
     silhouette: dict[int, float]
     converged: bool = True
+    background_weight: float = 0.0
+    background_area: float = 0.0
+    yaw_background_weight: float = 0.0
+    yaw_symmetric: bool = False
 
     def __post_init__(self) -> None:
         for value in vars(self).values():
@@ -71,6 +85,10 @@ class CostmapParams:
         return (
             self.silhouette == other.silhouette
             and self.converged == other.converged
+            and self.background_weight == other.background_weight
+            and self.background_area == other.background_area
+            and self.yaw_background_weight == other.yaw_background_weight
+            and self.yaw_symmetric == other.yaw_symmetric
             and all(
                 np.array_equal(getattr(self, name), getattr(other, name))
                 for name in (
