@@ -27,6 +27,9 @@ A config file may hold any of these tables; every key is optional and defaults t
     y_min = 0.565
     y_max = 3.02
 
+    [store]              # the demonstration store: a SQLite file path, sqlite:///path or postgresql://...
+    url = "demonstrations.db"
+
     vocabulary = "vocabulary.toml"   # optional: replaces the planner-to-VR type mapping (SPEC 2.2)
 """
 
@@ -55,6 +58,7 @@ __all__ = [
     "Config",
     "FitConfig",
     "LoaderConfig",
+    "StoreConfig",
     "TableRect",
     "load_config",
 ]
@@ -223,6 +227,15 @@ class TableRect:
 
 
 @dataclass(frozen=True)
+class StoreConfig:
+    """The demonstration store (:mod:`costmap_learning.store`): ``url`` is a file path or ``sqlite:///path``
+    (SQLite) or ``postgresql://user@host/db``; ``""`` means none. A relative path in a config file is taken
+    relative to that file."""
+
+    url: str = ""
+
+
+@dataclass(frozen=True)
 class Config:
     """Everything a config file can set."""
 
@@ -230,6 +243,7 @@ class Config:
     fit: FitConfig = field(default_factory=FitConfig)
     table: TableRect = field(default_factory=TableRect)
     vocabulary: Path | None = None
+    store: StoreConfig = field(default_factory=StoreConfig)
 
     def catalogue(self) -> ObjectCatalogue:
         """The object catalogue: the defaults, with the ``[objects.*]`` tables of the vocabulary file over them.
@@ -277,10 +291,11 @@ def load_config(path: str | Path | None) -> Config:
         raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from exc
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
-    unknown = sorted(set(data) - {"columns", "loader", "fit", "table", "vocabulary"})
+    unknown = sorted(set(data) - {"columns", "loader", "fit", "table", "vocabulary", "store"})
     if unknown:
         raise ConfigError(
-            f"config file {path}: unknown section(s) {unknown}; known are columns, loader, fit, table, vocabulary"
+            f"config file {path}: unknown section(s) {unknown}; known are columns, loader, fit, table, store, "
+            "vocabulary"
         )
     loader_table = data.get("loader", {})
     if not isinstance(loader_table, dict):
@@ -294,7 +309,10 @@ def load_config(path: str | Path | None) -> Config:
         if not isinstance(vocabulary, str):
             raise ConfigError(f"{path}: vocabulary must be a file path string, got {vocabulary!r}")
         vocabulary = (path.parent / vocabulary).resolve()
-    return Config(loader=loader, fit=fit, table=table, vocabulary=vocabulary)
+    store = _build(StoreConfig, data.get("store", {}), f"{path} [store]")
+    if store.url and "://" not in store.url:  # a bare path: SQLite, relative to the config file
+        store = StoreConfig(url=str((path.parent / store.url).resolve()))
+    return Config(loader=loader, fit=fit, table=table, vocabulary=vocabulary, store=store)
 
 
 def _loader(columns: ColumnNames, table: dict[str, Any], path: Path) -> LoaderConfig:
