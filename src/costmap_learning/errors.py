@@ -22,6 +22,7 @@ __all__ = [
     "NoFreePlacementError",
     "NotFittedError",
     "QueryError",
+    "SchedulerError",
     "StoreError",
     "UnknownNameError",
     "UnknownObjectTypeError",
@@ -111,6 +112,10 @@ class EmptyModelError(CostmapLearningError, ValueError):
 
 class EvaluationError(CostmapLearningError, ValueError):
     """An evaluation cannot be run as asked: too few or too many folds for the data, an unknown method."""
+
+
+class SchedulerError(CostmapLearningError, RuntimeError):
+    """A Dask scheduler given to fit on cannot be reached, or a group's fit failed on its cluster."""
 
 
 class NotFittedError(CostmapLearningError, AttributeError):
