@@ -11,6 +11,7 @@ at once (a Ctrl-C while the pool starts is held back until it is whole, see :fun
 
 from __future__ import annotations
 
+import itertools
 import logging
 import multiprocessing
 import multiprocessing.forkserver
@@ -22,6 +23,8 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 
 import numpy as np
+import numpy.typing as npt
+from sklearn import config_context as sklearn_config_context
 from threadpoolctl import threadpool_limits
 
 from costmap_learning.config import FitConfig
@@ -31,7 +34,7 @@ from costmap_learning.model.costmap import CostmapEstimator
 from costmap_learning.model.records import Group, Item, PlacementModel
 from costmap_learning.model.relations import nearest_components
 
-__all__ = ["fit_model", "most_frequent", "storage_locations"]
+__all__ = ["fit_model", "group_rows", "most_frequent", "storage_locations", "take_rows"]
 
 logger = logging.getLogger(__name__)
 
@@ -142,8 +145,60 @@ def _worker_pool(n_jobs: int) -> Iterator[multiprocessing.pool.Pool]:
 
 
 def _fit_job(job: tuple[GroupKey, Demonstrations, dict[tuple[str, str], str], FitConfig]) -> Group | None:
-    """:func:`_fit_group` of one (key, rows, storage locations, config) job, as a pool worker runs it."""
-    return _fit_group(*job)
+    """:func:`_fit_group` of one (key, rows, storage locations, config) job, as a worker runs it.
+
+    scikit-learn's parameter validation and finiteness checks are skipped: the rows were validated by the
+    loader and the parameters by :class:`FitConfig`, and on a few dozen rows these checks cost as much as
+    the fit. They change no result.
+    """
+    with sklearn_config_context(assume_finite=True, skip_parameter_validation=True):
+        return _fit_group(*job)
+
+
+def group_rows(demos: Demonstrations) -> tuple[list[GroupKey], list[npt.NDArray[np.intp]]]:
+    """The sorted group keys and, for each, the indices of its rows in file order.
+
+    One stable sort of integer group codes, so the cost grows as rows x log(rows), not groups x rows as a
+    boolean mask per group would. The keys are sorted as :meth:`Demonstrations.group_keys` sorts them
+    (numpy orders strings by code point, as Python does).
+
+    Parameters
+    ----------
+    demos : Demonstrations
+
+    Returns
+    -------
+    keys : list of GroupKey
+    rows : list of ndarray of int, one per key
+        Row indices, increasing.
+    """
+    if demos.n_rows == 0:
+        return [], []
+    levels = (demos.kitchen, demos.human, demos.table, demos.context)
+    names: list[npt.NDArray[np.str_]] = []
+    code = np.zeros(demos.n_rows, dtype=np.int64)
+    for column in levels:
+        members, inverse = np.unique(column, return_inverse=True)
+        names.append(members)
+        code = code * len(members) + inverse.reshape(-1)
+    order = np.argsort(code, kind="stable")
+    codes, starts = np.unique(code[order], return_index=True)
+    bounds = [*starts.tolist(), demos.n_rows]
+    keys: list[GroupKey] = []
+    for c in codes.tolist():
+        parts = []
+        for members in reversed(names):
+            c, i = divmod(c, len(members))
+            parts.append(str(members[i]))
+        keys.append((parts[3], parts[2], parts[1], parts[0]))
+    return keys, [order[a:b] for a, b in itertools.pairwise(bounds)]
+
+
+def take_rows(demos: Demonstrations, rows: npt.NDArray[np.intp]) -> Demonstrations:
+    """The demonstrations at the given row indices, as a new record (as :meth:`Demonstrations.select`)."""
+    return Demonstrations(
+        **{name: (value[rows] if isinstance(value, np.ndarray) else value) for name, value in vars(demos).items()}
+    )
 
 
 def fit_model(
@@ -153,6 +208,7 @@ def fit_model(
     data_sha256: str = "",
     source: str = "",
     progress: Progress | None = None,
+    scheduler: str | None = None,
 ) -> PlacementModel:
     """Fit every group of the demonstrations.
 
@@ -164,7 +220,12 @@ def fit_model(
     data_sha256, source : str
         Recorded in the model, to tie it to its data file.
     progress : callable, optional
-        Called with (key, groups done, groups in all) as each group finishes.
+        Called with (key, groups done, groups in all): once with 0 done before any group is fitted (before
+        the worker processes start), then as each group finishes, in group order.
+    scheduler : str, optional
+        The address of a Dask distributed scheduler (``tcp://host:8786``) to send the group fits to; by
+        default ``config.scheduler`` when it is set, else local worker processes. The model is the same
+        either way, bit for bit.
 
     Returns
     -------
@@ -176,16 +237,18 @@ def fit_model(
     ------
     DataFileError
         If there are no rows, or no group has any object type with enough rows.
+    SchedulerError
+        If the Dask scheduler cannot be reached, or a group's fit fails on the cluster.
     """
     config = config or FitConfig()
     if demos.n_rows == 0:
         raise DataFileError(f"{source or 'the data'} has no usable rows (all were dropped); nothing to fit")
+    address = scheduler if scheduler is not None else str(getattr(config, "scheduler", "") or "")
     storage = storage_locations(demos)
-    keys = demos.group_keys()
-    subsets = []
-    for key in keys:
-        mask = (demos.kitchen == key[0]) & (demos.human == key[1]) & (demos.table == key[2]) & (demos.context == key[3])
-        subsets.append(demos.select(np.asarray(mask)))
+    keys, rows = group_rows(demos)
+    if progress is not None:
+        progress(keys[0], 0, len(keys))
+    jobs = ((key, take_rows(demos, r), storage, config) for key, r in zip(keys, rows, strict=True))
     n_jobs = min(config.n_jobs, len(keys))
     groups: dict[GroupKey, Group] = {}
 
@@ -196,13 +259,17 @@ def fit_model(
             if progress is not None:
                 progress(key, done, len(keys))
 
-    if n_jobs > 1 and len(keys) >= 4:
-        jobs = [(key, sub, storage, config) for key, sub in zip(keys, subsets, strict=True)]
-        # Leaving the block terminates the workers, also on KeyboardInterrupt; imap keeps the group order.
+    if address:
+        from costmap_learning.model.distributed import fit_on_cluster  # dask is imported only when used
+
+        collect(fit_on_cluster(address, _fit_job, jobs))
+    elif n_jobs > 1 and len(keys) >= 4:
+        # Leaving the block terminates the workers, also on KeyboardInterrupt; imap keeps the group order and
+        # draws the jobs lazily, so only a few groups' rows are copied at a time.
         with _worker_pool(n_jobs) as pool:
             collect(pool.imap(_fit_job, jobs))
     else:
-        collect(_fit_group(key, sub, storage, config) for key, sub in zip(keys, subsets, strict=True))
+        collect(_fit_job(job) for job in jobs)
     if not groups:
         raise DataFileError(
             f"{source or 'the data'}: no object type has at least minimum_sample_size="
