@@ -1,0 +1,705 @@
+"""Seats: the place settings of a group, learned jointly from all its setting items (issue 11 §1, §4).
+
+A *setting item* is an object of class ``dishes``, ``cutlery`` or ``drinkware`` (the object catalogue,
+:mod:`costmap_learning.objects`); ``shared food`` and ``other`` are not part of a setting.
+
+The model
+---------
+A group has seats ``s = 0..k-1``. Each seat has a frame: its origin ``o_s`` on an edge of the table rectangle,
+where the person sits, and its *forward* axis pointing into the table, along the seat's ``facing`` yaw; *left*
+is the seated person's left (``facing + pi/2``). An offset ``(forward, left)`` in a seat frame is, in the map
+frame::
+
+    x = o_s.x + forward * cos(facing) - left * sin(facing)
+    y = o_s.y + forward * sin(facing) + left * cos(facing)
+
+and a relative yaw ``r`` is the map yaw ``facing + r``. Every setting type ``t`` has one offset ``mu_t`` and one
+2x2 spread ``Sigma_t`` in the seat frame, pooled over all seats, and one relative yaw model. An item of type
+``t`` set at seat ``s`` lies at ``o_s + R_s mu_ts`` with covariance ``R_s Sigma_t R_s^T``, where ``mu_ts`` is the
+pooled offset moved towards what was seen at that seat: ``mu_ts = (n_ts m_ts + kappa mu_t) / (n_ts + kappa)``
+(``m_ts`` the mean of the ``n_ts`` items of ``t`` seen at ``s``, ``kappa`` = ``pseudo_count``), so a sparse seat
+borrows from the pool and a well-demonstrated seat keeps its own deviation. A type with few rows borrows from its
+class in the same way: its pooled offset and spread are shrunk towards its class's with ``class_pseudo_count``
+pseudo-rows.
+
+The origin's position along its edge is fixed by the *anchor*: the person sits in front of the largest dish
+(the setting type with the largest footprint, a plate when there is one), so the anchor's pooled ``left``
+offset is 0.
+
+Fitting
+-------
+For each seat count ``k`` in ``1..k_max`` the seats are fitted by hard EM (a classification likelihood):
+k-means centres of the setting items' positions start the seats (the nearest edge of each centre, the centre
+projected onto it); then, in turn, every seat's origin is re-estimated from its items, the offsets and spreads
+are re-estimated, and every item is re-assigned to the seat where its type's predicted position is most probable
+(Mahalanobis distance, log-determinant and the seat's share). When the data has episodes, the items of one type
+in one episode go to distinct seats (an optimal assignment, :func:`scipy.optimize.linear_sum_assignment`) and
+``k`` is at least the largest number of such items. ``k`` is chosen by BIC. The seat's share is the number of
+settings made at it (episodes that used it; without episodes, the count of its most frequent type) over all.
+
+All positions are in the frame of the rows (the map frame unless the rows were moved into a table's frame),
+metres; yaws radians in (-pi, pi].
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import linear_sum_assignment
+from sklearn.cluster import KMeans
+from sklearn.exceptions import ConvergenceWarning
+from threadpoolctl import threadpool_limits
+
+from costmap_learning.circular import circular_mean_variance, wrap_angle, wrap_angles
+from costmap_learning.config import TableRect
+from costmap_learning.errors import NotFittedError, QueryError
+from costmap_learning.objects import ObjectCatalogue
+
+__all__ = [
+    "SETTING_CLASSES",
+    "SIDES",
+    "SeatEstimator",
+    "SeatFrame",
+    "SeatModel",
+    "SeatOffset",
+    "is_setting_class",
+    "nearest_side",
+]
+
+SETTING_CLASSES: tuple[str, ...] = ("dishes", "cutlery", "drinkware")
+"""Object classes whose objects make up a place setting; any of them placed starts a setting."""
+
+SIDES: Mapping[str, float] = MappingProxyType(
+    {"x_max": math.pi, "x_min": 0.0, "y_min": math.pi / 2.0, "y_max": -math.pi / 2.0}
+)
+"""The table's edges and the yaw that faces into the table from each (``x_max``: the edge at ``x = x_max``)."""
+
+MIN_SPREAD = 0.01
+"""Smallest standard deviation, metres, of a type's placement about its offset (the placement noise floor)."""
+
+MIN_YAW_VARIANCE = 0.01**2
+"""Smallest relative-yaw variance, rad^2."""
+
+MIN_SEAT_SPACING = 0.4
+"""Smallest distance, metres, between two seats on the same edge: a seated person needs that much of it."""
+
+
+def is_setting_class(object_class: str) -> bool:
+    """Whether objects of ``object_class`` belong to a place setting (dishes, cutlery, drinkware)."""
+    return object_class in SETTING_CLASSES
+
+
+def nearest_side(table: TableRect, x: float, y: float) -> str:
+    """The edge of ``table`` nearest to (x, y); ties go to the first of :data:`SIDES`."""
+    gaps = {
+        "x_max": abs(table.x_max - x),
+        "x_min": abs(x - table.x_min),
+        "y_min": abs(y - table.y_min),
+        "y_max": abs(table.y_max - y),
+    }
+    return min(SIDES, key=lambda side: gaps[side])
+
+
+def _project(table: TableRect, side: str, x: float, y: float) -> tuple[float, float]:
+    """(x, y) moved perpendicularly onto the edge ``side`` of ``table``, kept within the edge."""
+    if side in ("x_max", "x_min"):
+        edge_x = table.x_max if side == "x_max" else table.x_min
+        return edge_x, min(max(y, table.y_min), table.y_max)
+    edge_y = table.y_min if side == "y_min" else table.y_max
+    return min(max(x, table.x_min), table.x_max), edge_y
+
+
+def _rotation(facing: float) -> npt.NDArray[np.float64]:
+    """The 2x2 matrix whose columns are a seat's forward and left axes in the map frame."""
+    c, s = math.cos(facing), math.sin(facing)
+    return np.array([[c, -s], [s, c]])
+
+
+@dataclass(frozen=True)
+class SeatFrame:
+    """One seat: where a person sat, facing into the table.
+
+    Attributes
+    ----------
+    x, y : float
+        The origin, on the table edge, in the rows' frame, metres.
+    facing : float
+        Yaw of the forward axis (into the table), radians.
+    side : str
+        The table edge, one of :data:`SIDES`.
+    n_settings : int
+        Settings made at this seat in the training data.
+    weight : float
+        The seat's share of all settings; the weights of a group's seats sum to 1.
+    """
+
+    x: float
+    y: float
+    facing: float
+    side: str
+    n_settings: int
+    weight: float
+
+    def to_map(self, forward: float, left: float) -> tuple[float, float]:
+        """A seat-frame offset (forward, left) in the rows' frame."""
+        c, s = math.cos(self.facing), math.sin(self.facing)
+        return self.x + forward * c - left * s, self.y + forward * s + left * c
+
+    def to_seat(self, x: float, y: float) -> tuple[float, float]:
+        """A point of the rows' frame as a (forward, left) offset in this seat's frame."""
+        c, s = math.cos(self.facing), math.sin(self.facing)
+        dx, dy = x - self.x, y - self.y
+        return dx * c + dy * s, -dx * s + dy * c
+
+
+@dataclass(frozen=True, eq=False)
+class SeatOffset:
+    """Where one setting type goes, in the seat frame.
+
+    Attributes
+    ----------
+    object_type, object_class : str
+    forward, left : float
+        The offset pooled over the seats, metres.
+    covariance : ndarray, shape (2, 2)
+        Spread about the offset, seat frame (forward, left), m^2.
+    yaw, yaw_variance : float
+        Relative yaw (circular mean, radians) and its wrapped-normal variance, rad^2.
+    per_seat : ndarray, shape (k, 2)
+        The offset at each seat: the pool moved towards the seat's own items (see the module docstring).
+    seat_counts : ndarray of int, shape (k,)
+        Training items of this type per seat.
+    """
+
+    object_type: str
+    object_class: str
+    forward: float
+    left: float
+    covariance: npt.NDArray[np.float64]
+    yaw: float
+    yaw_variance: float
+    per_seat: npt.NDArray[np.float64]
+    seat_counts: npt.NDArray[np.int64]
+
+    def __post_init__(self) -> None:
+        for value in (self.covariance, self.per_seat, self.seat_counts):
+            value.setflags(write=False)
+
+    @property
+    def n_samples(self) -> int:
+        """Training items of this type."""
+        return int(self.seat_counts.sum())
+
+    def same_as(self, other: SeatOffset) -> bool:
+        """Exact equality of every field."""
+        return (
+            (self.object_type, self.object_class, self.forward, self.left, self.yaw, self.yaw_variance)
+            == (other.object_type, other.object_class, other.forward, other.left, other.yaw, other.yaw_variance)
+            and np.array_equal(self.covariance, other.covariance)
+            and np.array_equal(self.per_seat, other.per_seat)
+            and np.array_equal(self.seat_counts, other.seat_counts)
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class SeatModel:
+    """The seats of one group and where each setting type goes at them.
+
+    Attributes
+    ----------
+    seats : tuple of SeatFrame
+        Sorted by side (in :data:`SIDES` order), then along the edge.
+    offsets : Mapping of str to SeatOffset
+        Per setting type (VR name), sorted by name.
+    anchor : str
+        The type whose pooled ``left`` offset is 0 (the person sits in front of it).
+    table : TableRect
+        The rectangle whose edges hold the seats.
+    scores : Mapping of int to float
+        BIC per tried seat count (lower is better); empty when the count was fixed.
+    """
+
+    seats: tuple[SeatFrame, ...]
+    offsets: Mapping[str, SeatOffset]
+    anchor: str
+    table: TableRect
+    scores: Mapping[int, float] = field(default_factory=dict)
+
+    @property
+    def n_seats(self) -> int:
+        """Number of seats."""
+        return len(self.seats)
+
+    def mean(self, object_type: str, seat: int) -> tuple[float, float]:
+        """Where ``object_type`` goes at ``seat``, in the rows' frame."""
+        forward, left = (float(v) for v in self.offsets[object_type].per_seat[seat])
+        return self.seats[seat].to_map(forward, left)
+
+    def covariance(self, object_type: str, seat: int) -> npt.NDArray[np.float64]:
+        """The spread of ``object_type`` at ``seat``, shape (2, 2), rows' frame."""
+        r = _rotation(self.seats[seat].facing)
+        return np.asarray(r @ self.offsets[object_type].covariance @ r.T)
+
+    def yaw(self, object_type: str, seat: int) -> tuple[float, float]:
+        """Mean yaw (rows' frame) and variance of ``object_type`` at ``seat``."""
+        offset = self.offsets[object_type]
+        return wrap_angle(self.seats[seat].facing + offset.yaw), offset.yaw_variance
+
+    def same_as(self, other: SeatModel) -> bool:
+        """Exact equality of every field."""
+        return (
+            self.seats == other.seats
+            and self.anchor == other.anchor
+            and self.table == other.table
+            and dict(self.scores) == dict(other.scores)
+            and list(self.offsets) == list(other.offsets)
+            and all(self.offsets[t].same_as(other.offsets[t]) for t in self.offsets)
+        )
+
+
+@dataclass
+class _State:
+    """One hard-EM solution for a fixed seat count (internal, mutable while fitting)."""
+
+    sides: list[str]
+    origins: npt.NDArray[np.float64]  # (k, 2)
+    labels: npt.NDArray[np.int64]  # (n,) seat of each setting item
+    means: npt.NDArray[np.float64]  # (T, 2) pooled offsets
+    per_seat: npt.NDArray[np.float64]  # (T, k, 2)
+    covariances: npt.NDArray[np.float64]  # (T, 2, 2) seat frame
+    counts: npt.NDArray[np.int64]  # (T, k)
+    log_likelihood: float = -math.inf
+
+
+class SeatEstimator:
+    """Learn the seats of one group from all its setting items (see the module docstring).
+
+    Parameters
+    ----------
+    n_seats : int or None
+        Fixed seat count; ``None`` chooses it by BIC over ``1..k_max``.
+    k_max : int
+        Largest seat count tried.
+    pseudo_count : float
+        Items a seat's own deviation must outweigh: the per-seat offset is shrunk towards the pool with this
+        many pseudo-items.
+    class_pseudo_count : float
+        Pseudo-rows with which a type's offset and spread are shrunk towards its class's.
+    min_spread : float
+        Floor of every placement standard deviation, metres.
+    min_seat_spacing : float
+        Seat counts whose solution puts two seats of one edge closer than this, metres, are not taken.
+    n_iter : int
+        Most hard-EM rounds per seat count.
+    random_state : int
+        Seed of the k-means that starts the seats.
+    """
+
+    def __init__(
+        self,
+        *,
+        n_seats: int | None = None,
+        k_max: int = 9,
+        pseudo_count: float = 3.0,
+        class_pseudo_count: float = 3.0,
+        min_spread: float = MIN_SPREAD,
+        min_seat_spacing: float = MIN_SEAT_SPACING,
+        n_iter: int = 25,
+        random_state: int = 0,
+    ) -> None:
+        self.n_seats = n_seats
+        self.k_max = k_max
+        self.pseudo_count = pseudo_count
+        self.class_pseudo_count = class_pseudo_count
+        self.min_spread = min_spread
+        self.min_seat_spacing = min_seat_spacing
+        self.n_iter = n_iter
+        self.random_state = random_state
+
+    # -- fitting ----------------------------------------------------------------------------------------
+
+    def fit(
+        self,
+        xy: npt.ArrayLike,
+        yaw: npt.ArrayLike,
+        object_types: Sequence[str] | npt.ArrayLike,
+        *,
+        table: TableRect | None = None,
+        catalogue: ObjectCatalogue | None = None,
+        episodes: Sequence[str] | npt.ArrayLike | None = None,
+    ) -> SeatEstimator:
+        """Fit the seats to the destinations of one group's rows.
+
+        Parameters
+        ----------
+        xy : array-like, shape (n, 2)
+            Destination positions of every row of the group (shared items are passed over).
+        yaw : array-like, shape (n,)
+            Destination yaws.
+        object_types : sequence of str, length n
+            VR type of each row.
+        table : TableRect, optional
+            The table whose edges the seats are on; default the rectangle of the rows' positions.
+        catalogue : ObjectCatalogue, optional
+            Classes and footprints; the default catalogue when omitted.
+        episodes : sequence of str, length n, optional
+            The episode of each row, when the data has them.
+
+        Returns
+        -------
+        SeatEstimator
+            ``self``, with ``seats_``, ``offsets_``, ``anchor_``, ``labels_`` (the seat of every row, -1 for
+            rows that are not setting items), ``scores_`` and ``table_``. With no setting item, ``seats_`` is
+            empty.
+
+        Raises
+        ------
+        QueryError
+            If the arrays' shapes do not match or a value is not finite.
+        """
+        points = np.asarray(xy, dtype=np.float64)
+        yaws = np.asarray(yaw, dtype=np.float64)
+        types = np.asarray(object_types, dtype=str)
+        n = points.shape[0] if points.ndim == 2 else -1
+        if points.ndim != 2 or points.shape[1] != 2:
+            raise QueryError(f"expected positions of shape (n, 2), got {points.shape}")
+        if yaws.shape != (n,) or types.shape != (n,):
+            raise QueryError(
+                f"expected {n} yaws and {n} object types to match the positions, got shapes {yaws.shape} and "
+                f"{types.shape}"
+            )
+        if not (np.isfinite(points).all() and np.isfinite(yaws).all()):
+            raise QueryError("expected only finite positions and yaws")
+        episode_of = None if episodes is None else np.asarray(episodes, dtype=str)
+        if episode_of is not None and episode_of.shape != (n,):
+            raise QueryError(f"expected {n} episodes to match the positions, got shape {episode_of.shape}")
+        catalogue = catalogue or ObjectCatalogue()
+        if table is None:
+            if n == 0:
+                raise QueryError("expected at least one row to take the table's rectangle from")
+            lo, hi = points.min(axis=0), points.max(axis=0)
+            table = TableRect(
+                "placements",
+                float(lo[0]),
+                float(max(hi[0], lo[0] + 1e-3)),
+                float(lo[1]),
+                float(max(hi[1], lo[1] + 1e-3)),
+            )
+        self.table_ = table
+        classes = {str(t): catalogue.get(str(t)).object_class for t in np.unique(types)} if n else {}
+        setting = np.array([is_setting_class(classes[str(t)]) for t in types], dtype=bool)
+        self.labels_ = np.full(n, -1, dtype=np.int64)
+        self.scores_: dict[int, float] = {}
+        if not setting.any():
+            self.seats_: tuple[SeatFrame, ...] = ()
+            self.offsets_: dict[str, SeatOffset] = {}
+            self.anchor_ = ""
+            return self
+
+        names = sorted({str(t) for t in types[setting]})
+        code = {t: i for i, t in enumerate(names)}
+        pts = points[setting]
+        t_idx = np.array([code[str(t)] for t in types[setting]], dtype=np.int64)
+        class_of = [classes[t] for t in names]
+        self.anchor_ = _anchor(names, catalogue, np.bincount(t_idx, minlength=len(names)))
+        anchor = code[self.anchor_]
+        groups = _episode_groups(episode_of[setting], t_idx) if episode_of is not None else []
+        k_low = max((len(g) for g in groups), default=1)
+        n_distinct = len(np.unique(pts, axis=0))
+        if self.n_seats is not None:
+            candidates = [max(1, min(int(self.n_seats), n_distinct))]
+        else:
+            candidates = list(range(min(k_low, n_distinct), max(min(self.k_max, n_distinct), k_low) + 1))
+        best: _State | None = None
+        best_score = math.inf
+        for k in candidates:
+            state = self._fit_k(pts, t_idx, class_of, anchor, k, groups, table)
+            if state is None or (self.n_seats is None and k > candidates[0] and _crowded(state, self.min_seat_spacing)):
+                continue
+            k_used = state.origins.shape[0]
+            n_params = 3 * k_used - 1 + 5 * len(names)
+            score = -2.0 * state.log_likelihood + n_params * math.log(max(len(pts), 2))
+            if self.n_seats is None:
+                self.scores_[k] = float(score)
+            if score < best_score:
+                best, best_score = state, score
+        if best is None:  # pragma: no cover - one seat always fits
+            raise QueryError("could not fit any seat to the setting items")
+        self._finish(best, pts, yaws[setting], t_idx, names, class_of, episode_of, setting, table)
+        return self
+
+    def _fit_k(
+        self,
+        pts: npt.NDArray[np.float64],
+        t_idx: npt.NDArray[np.int64],
+        class_of: list[str],
+        anchor: int,
+        k: int,
+        groups: list[npt.NDArray[np.int64]],
+        table: TableRect,
+    ) -> _State | None:
+        """Hard EM for ``k`` seats, started from k-means centres; None if it degenerates below the episode bound."""
+        with warnings.catch_warnings(), threadpool_limits(limits=1):
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            centres = KMeans(n_clusters=k, n_init=4, random_state=self.random_state).fit(pts).cluster_centers_
+        n_types = len(class_of)
+        labels = np.argmin(((pts[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2), axis=1).astype(np.int64)
+        means = np.zeros((n_types, 2))
+        state: _State | None = None
+        for _ in range(self.n_iter):
+            used = np.unique(labels)
+            if len(used) < k:  # a seat lost all its items: renumber the others
+                labels = np.searchsorted(used, labels).astype(np.int64)
+                k = len(used)
+            sides, origins = self._seat_origins(pts, t_idx, labels, k, means, table)
+            rotations = np.stack([_rotation(SIDES[s]) for s in sides])
+            local = np.einsum("nji,nj->ni", rotations[labels], pts - origins[labels])
+            means, per_seat, covariances, counts = self._offsets(local, t_idx, labels, k, class_of)
+            # The gauge: the person sits in front of the anchor, whose pooled left offset is 0.
+            shift = means[anchor, 1]
+            origins = origins + shift * rotations[:, :, 1]
+            means[:, 1] -= shift
+            per_seat[:, :, 1] -= shift
+            weights = _seat_settings(labels, t_idx, k, n_types) / 1.0
+            weights = weights / weights.sum()
+            cost = _costs(pts, t_idx, origins, rotations, per_seat, covariances, weights)
+            new = _assign(cost, groups)
+            state = _State(sides, origins, labels, means, per_seat, covariances, counts)
+            state.log_likelihood = -float(cost[np.arange(len(labels)), labels].sum()) - len(labels) * math.log(
+                2.0 * math.pi
+            )
+            if np.array_equal(new, labels):
+                break
+            labels = new
+        if state is None or (groups and state.origins.shape[0] < max(len(g) for g in groups)):
+            return None
+        return state
+
+    def _seat_origins(
+        self,
+        pts: npt.NDArray[np.float64],
+        t_idx: npt.NDArray[np.int64],
+        labels: npt.NDArray[np.int64],
+        k: int,
+        means: npt.NDArray[np.float64],
+        table: TableRect,
+    ) -> tuple[list[str], npt.NDArray[np.float64]]:
+        """Each seat's edge (nearest to its items' centre) and origin (its items less their offsets, projected)."""
+        sides: list[str] = []
+        origins = np.empty((k, 2))
+        for s in range(k):
+            mine = labels == s
+            centre = pts[mine].mean(axis=0)
+            side = nearest_side(table, float(centre[0]), float(centre[1]))
+            rotation = _rotation(SIDES[side])
+            start = (pts[mine] - means[t_idx[mine]] @ rotation.T).mean(axis=0)
+            sides.append(side)
+            origins[s] = _project(table, side, float(start[0]), float(start[1]))
+        return sides, origins
+
+    def _offsets(
+        self,
+        local: npt.NDArray[np.float64],
+        t_idx: npt.NDArray[np.int64],
+        labels: npt.NDArray[np.int64],
+        k: int,
+        class_of: list[str],
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+        """Pooled offsets (T, 2), per-seat offsets (T, k, 2), spreads (T, 2, 2) and counts (T, k)."""
+        n_types = len(class_of)
+        counts = np.zeros((n_types, k), dtype=np.int64)
+        np.add.at(counts, (t_idx, labels), 1)
+        sums = np.zeros((n_types, k, 2))
+        np.add.at(sums, (t_idx, labels), local)
+        n_t = counts.sum(axis=1)
+        raw = sums.sum(axis=1) / np.maximum(n_t, 1)[:, None]
+        # Class means, and each type shrunk towards its class.
+        means = raw.copy()
+        m = self.class_pseudo_count
+        for t in range(n_types):
+            same = [u for u in range(n_types) if class_of[u] == class_of[t]]
+            if len(same) > 1 and m > 0:
+                class_mean = (raw[same] * n_t[same, None]).sum(axis=0) / max(n_t[same].sum(), 1)
+                means[t] = (n_t[t] * raw[t] + m * class_mean) / (n_t[t] + m)
+        kappa = self.pseudo_count
+        per_seat = (sums + kappa * means[:, None, :]) / (counts[:, :, None] + kappa)
+        residual = local - per_seat[t_idx, labels]
+        scatter = np.einsum("ni,nj->nij", residual, residual)
+        cov_sum = np.zeros((n_types, 2, 2))
+        np.add.at(cov_sum, t_idx, scatter)
+        floor = self.min_spread**2 * np.eye(2)
+        covariances = np.empty((n_types, 2, 2))
+        for t in range(n_types):
+            own = cov_sum[t] / max(n_t[t], 1)
+            same = [u for u in range(n_types) if class_of[u] == class_of[t]]
+            pooled = cov_sum[same].sum(axis=0) / max(n_t[same].sum(), 1)
+            covariances[t] = (n_t[t] * own + m * pooled) / (n_t[t] + m) if m > 0 else own
+            covariances[t] = _floored(covariances[t], floor)
+        return means, per_seat, covariances, counts
+
+    def _finish(
+        self,
+        state: _State,
+        pts: npt.NDArray[np.float64],
+        yaws: npt.NDArray[np.float64],
+        t_idx: npt.NDArray[np.int64],
+        names: list[str],
+        class_of: list[str],
+        episode_of: npt.NDArray[np.str_] | None,
+        setting: npt.NDArray[np.bool_],
+        table: TableRect,
+    ) -> None:
+        """Turn the best state into the fitted records, seats sorted by edge then along it."""
+        k = state.origins.shape[0]
+        along = [
+            float(state.origins[s, 1] if state.sides[s] in ("x_max", "x_min") else state.origins[s, 0])
+            for s in range(k)
+        ]
+        order = sorted(range(k), key=lambda s: (list(SIDES).index(state.sides[s]), along[s]))
+        rank = np.empty(k, dtype=np.int64)
+        rank[order] = np.arange(k)
+        labels = rank[state.labels]
+        if episode_of is not None:
+            eps = episode_of[setting]
+            n_settings = np.array([len(set(eps[labels == s])) for s in range(k)], dtype=np.int64)
+        else:
+            n_settings = _seat_settings(labels, t_idx, k, len(names)).astype(np.int64)
+        total = float(n_settings.sum())
+        seats = tuple(
+            SeatFrame(
+                x=float(state.origins[s, 0]),
+                y=float(state.origins[s, 1]),
+                facing=SIDES[state.sides[s]],
+                side=state.sides[s],
+                n_settings=int(n_settings[rank[s]]),
+                weight=float(n_settings[rank[s]] / total),
+            )
+            for s in order
+        )
+        facing = np.array([seats[s].facing for s in labels])
+        relative = wrap_angles(yaws - facing)
+        offsets: dict[str, SeatOffset] = {}
+        for t, name in enumerate(names):
+            mine = t_idx == t
+            yaw_mean, yaw_var = circular_mean_variance(relative[mine])
+            offsets[name] = SeatOffset(
+                object_type=name,
+                object_class=class_of[t],
+                forward=float(state.means[t, 0]),
+                left=float(state.means[t, 1]),
+                covariance=np.array(state.covariances[t]),
+                yaw=float(yaw_mean),
+                yaw_variance=float(max(yaw_var, MIN_YAW_VARIANCE)),
+                per_seat=np.array(state.per_seat[t][order]),
+                seat_counts=np.array(state.counts[t][order], dtype=np.int64),
+            )
+        self.seats_ = seats
+        self.offsets_ = offsets
+        full = np.full(setting.shape[0], -1, dtype=np.int64)
+        full[setting] = labels
+        self.labels_ = full
+
+    # -- fitted state -----------------------------------------------------------------------------------
+
+    def model(self) -> SeatModel | None:
+        """The fitted seats as an immutable record; None when there was no setting item."""
+        if not hasattr(self, "seats_"):
+            raise NotFittedError("this SeatEstimator is not fitted yet; call fit(xy, yaw, object_types) first")
+        if not self.seats_:
+            return None
+        return SeatModel(
+            seats=self.seats_,
+            offsets=dict(sorted(self.offsets_.items())),
+            anchor=self.anchor_,
+            table=self.table_,
+            scores=dict(self.scores_),
+        )
+
+
+def _anchor(names: list[str], catalogue: ObjectCatalogue, counts: npt.NDArray[np.int64]) -> str:
+    """The setting type with the largest footprint area (a dish first); ties and no footprint: most rows."""
+
+    def area(t: str) -> float:
+        footprint = catalogue.get(t).footprint
+        if footprint is None:
+            return 0.0
+        if footprint.shape == "disc":
+            return math.pi * footprint.length * footprint.width / 4.0
+        return footprint.length * footprint.width
+
+    def key(i: int) -> tuple[bool, float, int, str]:
+        t = names[i]
+        return (catalogue.get(t).object_class == "dishes", area(t), int(counts[i]), t)
+
+    return names[max(range(len(names)), key=key)]
+
+
+def _crowded(state: _State, spacing: float) -> bool:
+    """Whether two seats on the same edge are closer than ``spacing``."""
+    k = state.origins.shape[0]
+    return any(
+        state.sides[a] == state.sides[b] and float(np.hypot(*(state.origins[a] - state.origins[b]))) < spacing
+        for a in range(k)
+        for b in range(a + 1, k)
+    )
+
+
+def _episode_groups(episodes: npt.NDArray[np.str_], t_idx: npt.NDArray[np.int64]) -> list[npt.NDArray[np.int64]]:
+    """Indices of the items of one type in one episode, for every such group of two or more."""
+    groups: dict[tuple[str, int], list[int]] = {}
+    for i, (e, t) in enumerate(zip(episodes, t_idx, strict=True)):
+        groups.setdefault((str(e), int(t)), []).append(i)
+    return [np.array(g, dtype=np.int64) for g in groups.values() if len(g) > 1]
+
+
+def _seat_settings(
+    labels: npt.NDArray[np.int64], t_idx: npt.NDArray[np.int64], k: int, n_types: int
+) -> npt.NDArray[np.float64]:
+    """Settings per seat without episodes: the count of the seat's most frequent type."""
+    counts = np.zeros((n_types, k))
+    np.add.at(counts, (t_idx, labels), 1.0)
+    return np.asarray(counts.max(axis=0))
+
+
+def _floored(covariance: npt.NDArray[np.float64], floor: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """``covariance`` with every eigenvalue raised to at least the floor's."""
+    values, vectors = np.linalg.eigh(0.5 * (covariance + covariance.T))
+    values = np.maximum(values, float(floor[0, 0]))
+    return np.asarray((vectors * values) @ vectors.T)
+
+
+def _costs(
+    pts: npt.NDArray[np.float64],
+    t_idx: npt.NDArray[np.int64],
+    origins: npt.NDArray[np.float64],
+    rotations: npt.NDArray[np.float64],
+    per_seat: npt.NDArray[np.float64],
+    covariances: npt.NDArray[np.float64],
+    weights: npt.NDArray[np.float64],
+) -> npt.NDArray[np.float64]:
+    """Negative log of ``weight_s * N(x_i; predicted_ts, Sigma_t)`` (without 2 pi) per item and seat, (n, k)."""
+    # In each seat's frame the covariance is the type's own, so work there.
+    local = np.einsum("kji,nkj->nki", rotations, pts[:, None, :] - origins[None, :, :])  # (n, k, 2)
+    residual = local - per_seat[t_idx]  # (n, k, 2)
+    inverse = np.linalg.inv(covariances)[t_idx]  # (n, 2, 2)
+    maha = np.einsum("nki,nij,nkj->nk", residual, inverse, residual)
+    log_det = np.log(np.linalg.det(covariances))[t_idx]
+    return np.asarray(0.5 * maha + 0.5 * log_det[:, None] - np.log(np.maximum(weights, 1e-12))[None, :])
+
+
+def _assign(cost: npt.NDArray[np.float64], groups: list[npt.NDArray[np.int64]]) -> npt.NDArray[np.int64]:
+    """Each item's cheapest seat; the items of one type in one episode go to distinct seats where they can."""
+    labels: npt.NDArray[np.int64] = np.argmin(cost, axis=1).astype(np.int64)
+    k = cost.shape[1]
+    for g in groups:
+        if len(g) > k:
+            continue
+        rows, cols = linear_sum_assignment(cost[g])
+        labels[g[rows]] = np.asarray(cols, dtype=np.int64)
+    return labels

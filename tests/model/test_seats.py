@@ -1,0 +1,186 @@
+"""Tests of the seat model: seat recovery, seat frames, offsets pooled over seats, borrowing."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from costmap_learning.config import TableRect
+from costmap_learning.demonstrations.generator import GeneratorConfig, generate_demonstrations
+from costmap_learning.errors import NotFittedError, QueryError
+from costmap_learning.model.seats import SIDES, SeatEstimator, SeatFrame, nearest_side
+
+TABLE = TableRect()
+
+
+def _arrays(rows):  # type: ignore[no-untyped-def]
+    xy = np.array([(r.to_x, r.to_y) for r in rows])
+    yaw = np.array([r.to_yaw for r in rows])
+    types = [r.object_type for r in rows]
+    episodes = [r.episode for r in rows]
+    return xy, yaw, types, episodes
+
+
+@pytest.mark.parametrize("with_episodes", [True, False])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_seats_of_generated_groups_are_recovered_within_5_cm(seed: int, with_episodes: bool) -> None:
+    demos = generate_demonstrations(
+        GeneratorConfig(humans=("ALICE",), contexts=("BREAKFAST",), seats_per_group=4, seed=seed)
+    )
+    ((_key, truth),) = demos.seats.items()
+    xy, yaw, types, episodes = _arrays(demos.rows)
+    est = SeatEstimator().fit(xy, yaw, types, table=TABLE, episodes=episodes if with_episodes else None)
+    assert len(est.seats_) == len(truth)
+    for seat in truth:
+        nearest = min(est.seats_, key=lambda s: math.hypot(s.x - seat.x, s.y - seat.y))
+        assert math.hypot(nearest.x - seat.x, nearest.y - seat.y) <= 0.05
+        assert nearest.facing == pytest.approx(seat.facing)
+    # Every setting was recovered: each seat holds one setting per episode.
+    assert [s.n_settings for s in est.seats_] == [12] * len(truth)
+    assert sum(s.weight for s in est.seats_) == pytest.approx(1.0)
+
+
+def test_offsets_in_the_seat_frame_are_pooled_over_seats() -> None:
+    demos = generate_demonstrations(
+        GeneratorConfig(
+            humans=("ALICE",), contexts=("BREAKFAST",), human_shift=0.0, position_sigma=0.005, yaw_sigma=0.01
+        )
+    )
+    xy, yaw, types, episodes = _arrays(demos.rows)
+    model = SeatEstimator().fit(xy, yaw, types, table=TABLE, episodes=episodes).model()
+    assert model is not None
+    assert model.anchor == "PlateClassic28"
+    # The generator's place setting (SETTING_OFFSETS): plate (0.14, 0), knife (0.12, -0.14), cup yaw -pi/2.
+    plate, knife, cup = model.offsets["PlateClassic28"], model.offsets["KnifeTable"], model.offsets["Cup"]
+    # (within a centimetre: each type's offset is shrunk a little towards its class's)
+    assert (plate.forward, plate.left) == pytest.approx((0.14, 0.0), abs=0.01)
+    assert (knife.forward, knife.left) == pytest.approx((0.12, -0.14), abs=0.01)
+    assert cup.yaw == pytest.approx(-math.pi / 2.0, abs=0.02)
+    assert abs(math.remainder(knife.yaw - math.pi, 2 * math.pi)) < 0.02
+    # Shared items are not setting items: no offset, no seat.
+    assert "JaNougatBits" not in model.offsets
+    # The map-frame component of a type at a seat is the seat frame's offset, rotated.
+    for s, seat in enumerate(model.seats):
+        x, y = model.mean("KnifeTable", s)
+        assert seat.to_seat(x, y) == pytest.approx(tuple(knife.per_seat[s]))
+        mean_yaw, _ = model.yaw("KnifeTable", s)
+        assert abs(math.remainder(mean_yaw - (seat.facing + math.pi), 2 * math.pi)) < 0.02
+
+
+def test_seat_frame_axes() -> None:
+    near = SeatFrame(x=-0.515, y=1.0, facing=SIDES["x_max"], side="x_max", n_settings=1, weight=1.0)
+    # Forward points into the table (-x); the person's left is -y on the near side.
+    assert near.to_map(0.1, 0.0) == pytest.approx((-0.615, 1.0))
+    assert near.to_map(0.0, 0.1) == pytest.approx((-0.515, 0.9))
+    assert near.to_seat(*near.to_map(0.13, -0.2)) == pytest.approx((0.13, -0.2))
+    bottom = SeatFrame(x=-0.9, y=0.565, facing=SIDES["y_min"], side="y_min", n_settings=1, weight=1.0)
+    assert bottom.to_map(0.1, 0.1) == pytest.approx((-1.0, 0.665))
+    assert nearest_side(TABLE, -0.6, 2.0) == "x_max"
+    assert nearest_side(TABLE, -1.25, 2.0) == "x_min"
+    assert nearest_side(TABLE, -0.9, 0.6) == "y_min"
+
+
+def _hand_made() -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Two seats, on the near edge at y=1.0 and on the far edge at y=2.0; plate and knife, exact offsets."""
+    near = SeatFrame(-0.515, 1.0, SIDES["x_max"], "x_max", 0, 0.0)
+    far = SeatFrame(-1.32, 2.0, SIDES["x_min"], "x_min", 0, 0.0)
+    xy, types = [], []
+    jitter = [(-0.01, 0.0), (0.01, 0.0), (0.0, -0.01), (0.0, 0.01)]
+    for seat, n in ((near, 4), (far, 4)):
+        for forward, left in jitter[:n]:
+            xy.append(seat.to_map(0.14 + forward, 0.0 + left))
+            types.append("PlateClassic28")
+            xy.append(seat.to_map(0.12 + forward, -0.14 + left))
+            types.append("KnifeTable")
+    return np.array(xy), np.zeros(len(xy)), types
+
+
+def test_hand_made_seats_and_offsets_exactly() -> None:
+    xy, yaw, types = _hand_made()
+    model = SeatEstimator(class_pseudo_count=0.0, min_spread=0.001).fit(xy, yaw, types, table=TABLE).model()
+    assert model is not None
+    assert [(s.side, round(s.x, 9), round(s.y, 9)) for s in model.seats] == [
+        ("x_max", -0.515, 1.0),
+        ("x_min", -1.32, 2.0),
+    ]
+    knife = model.offsets["KnifeTable"]
+    assert (knife.forward, knife.left) == pytest.approx((0.12, -0.14))
+    assert knife.seat_counts.tolist() == [4, 4]
+    # Spread: the jitter is +-1 cm on one axis at a time, so variance 0.5e-4 on each axis.
+    assert np.diag(knife.covariance) == pytest.approx([0.5e-4, 0.5e-4])
+
+
+def test_a_sparse_seat_borrows_its_offset_from_the_pool() -> None:
+    xy, _yaw, types = _hand_made()
+    far = SeatFrame(-1.32, 2.0, SIDES["x_min"], "x_min", 0, 0.0)
+    # One more knife at the far seat, 4 cm further left than the pool: the far seat's own deviation.
+    extra = np.array([far.to_map(0.12, -0.10)])
+    est = SeatEstimator(class_pseudo_count=0.0, pseudo_count=3.0).fit(
+        np.vstack([xy, extra]), np.zeros(len(xy) + 1), [*types, "KnifeTable"], table=TABLE
+    )
+    model = est.model()
+    assert model is not None
+    knife = model.offsets["KnifeTable"]
+    far_index = [s.side for s in model.seats].index("x_min")
+    seat = model.seats[far_index]
+    knives = [
+        seat.to_seat(x, y)
+        for (x, y), t in zip(est_points(xy, extra), [*types, "KnifeTable"], strict=True)
+        if t == "KnifeTable"
+    ]
+    own = [left for forward, left in knives if abs(forward) < 0.3]
+    assert len(own) == 5
+    # The far seat's offset: its 5 knives and 3 pseudo-knives at the pooled offset.
+    assert knife.per_seat[far_index, 1] == pytest.approx((sum(own) + 3 * knife.left) / 8, abs=1e-9)
+    assert knife.left < knife.per_seat[far_index, 1] < sum(own) / 5
+
+
+def est_points(xy: np.ndarray, extra: np.ndarray) -> np.ndarray:
+    return np.vstack([xy, extra])
+
+
+def test_a_type_with_few_rows_borrows_its_spread_from_its_class() -> None:
+    xy, _yaw, types = _hand_made()
+    near = SeatFrame(-0.515, 1.0, SIDES["x_max"], "x_max", 0, 0.0)
+    # Two dessert spoons exactly at their offset: alone, their spread would be the 1 cm floor.
+    spoons = np.array([near.to_map(0.12, -0.19), near.to_map(0.12, -0.19)])
+    args = (np.vstack([xy, spoons]), np.zeros(len(xy) + 2), [*types, "SpoonDessert", "SpoonDessert"])
+    alone = SeatEstimator(class_pseudo_count=0.0).fit(*args, table=TABLE).model()
+    borrowed = SeatEstimator(class_pseudo_count=3.0).fit(*args, table=TABLE).model()
+    assert alone is not None and borrowed is not None
+    assert np.diag(alone.offsets["SpoonDessert"].covariance) == pytest.approx([1e-4, 1e-4])
+    # Knives (cutlery too) spread 0.5e-4 (above the floor only after pooling with the spoons' zero): the
+    # spoons' spread is (2 * 0 + 3 * class) / 5 with the class pooled over 10 cutlery rows, floored.
+    class_var = (8 * 0.5e-4 + 2 * 0.0) / 10
+    expected = max((3 * class_var) / 5, 1e-4)
+    assert np.diag(borrowed.offsets["SpoonDessert"].covariance) == pytest.approx([expected, expected])
+
+
+def test_no_setting_item_gives_no_seat_model() -> None:
+    est = SeatEstimator().fit([[-0.9, 1.5], [-0.9, 1.6]], [0.0, 0.0], ["JaNougatBits", "HohesCOrange"], table=TABLE)
+    assert est.seats_ == ()
+    assert est.model() is None
+    assert est.labels_.tolist() == [-1, -1]
+
+
+def test_bad_input_and_unfitted_use_raise_the_packages_errors() -> None:
+    with pytest.raises(NotFittedError, match="not fitted"):
+        SeatEstimator().model()
+    with pytest.raises(QueryError, match=r"shape \(n, 2\)"):
+        SeatEstimator().fit([1.0, 2.0], [0.0], ["Cup"])
+    with pytest.raises(QueryError, match="2 yaws and 2 object types"):
+        SeatEstimator().fit([[0.0, 0.0], [1.0, 1.0]], [0.0], ["Cup", "Cup"])
+    with pytest.raises(QueryError, match="finite"):
+        SeatEstimator().fit([[0.0, math.nan]], [0.0], ["Cup"])
+
+
+def test_real_data_has_five_seats(real_data) -> None:  # type: ignore[no-untyped-def]
+    from costmap_learning.demonstrations.csv_loader import load_demonstrations
+
+    demos, _ = load_demonstrations(real_data)
+    model = SeatEstimator().fit(demos.to_xy, demos.to_yaw, demos.object_type, table=TABLE).model()
+    assert model is not None
+    # SPEC 6: near long side (two seats), far long side (two) and the bottom short side.
+    assert sorted(s.side for s in model.seats) == ["x_max", "x_max", "x_min", "x_min", "y_min"]
