@@ -126,18 +126,10 @@ def start_postgres() -> Iterator[PostgresServer]:
         subprocess.run(["mkdir", "-m", "700", sockets], check=True, **run)
         port = free_port()
         with log.open("wb") as log_file:
+            settings = ["fsync=off", "full_page_writes=off", "shared_buffers=16MB", "max_connections=60"]
             proc = subprocess.Popen(
-                [
-                    bindir / "postgres",
-                    "-D", data,
-                    "-k", sockets,
-                    "-h", "127.0.0.1",
-                    "-p", str(port),
-                    "-c", "fsync=off",
-                    "-c", "full_page_writes=off",
-                    "-c", "shared_buffers=16MB",
-                    "-c", "max_connections=60",
-                ],  # fmt: skip
+                [bindir / "postgres", "-D", data, "-k", sockets, "-h", "127.0.0.1", "-p", str(port)]
+                + [arg for setting in settings for arg in ("-c", setting)],
                 stdout=log_file,
                 stderr=subprocess.STDOUT,
                 **run,
