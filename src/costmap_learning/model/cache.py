@@ -18,11 +18,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 from costmap_learning._version import __version__
-from costmap_learning.config import Config
+from costmap_learning.config import Config, LoaderConfig
 from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA, parse_demonstrations, read_data_file
-from costmap_learning.demonstrations.records import LoadReport
+from costmap_learning.demonstrations.records import Demonstrations, LoadReport
 from costmap_learning.errors import ModelFileError
 from costmap_learning.model.persistence import read_model, save_model
 from costmap_learning.model.records import SCHEMA_VERSION, PlacementModel
@@ -37,6 +38,7 @@ __all__ = [
     "fit_and_cache",
     "fit_from_file",
     "load_or_fit",
+    "load_or_fit_store",
 ]
 
 logger = logging.getLogger(__name__)
@@ -218,6 +220,110 @@ def load_or_fit(
             reason = f"cache entry refused: {exc}"
         logger.warning("%s; refitting", reason)
     model, report = _fit_bytes(raw, digest, str(path), config, progress)
+    failure = _store(model, report, entry, secret)
+    seconds = time.perf_counter() - start
+    if failure:
+        return model, CacheInfo(None, False, seconds, failure, report.summary())
+    return model, CacheInfo(entry, False, seconds, reason, report.summary())
+
+
+class _Snapshot(Protocol):
+    @property
+    def demonstrations(self) -> Demonstrations: ...
+    @property
+    def report(self) -> LoadReport: ...
+    @property
+    def content_version(self) -> str: ...
+
+
+class VersionedSource(Protocol):
+    """What :func:`load_or_fit_store` needs of a demonstration store (:mod:`costmap_learning.store`).
+
+    The model stage does not import the store; any object with these members will do.
+    """
+
+    @property
+    def url(self) -> str: ...
+    @property
+    def loader(self) -> LoaderConfig: ...
+    def content_version(self) -> str: ...
+    def snapshot(self, groups: None = None, *, minimum_sample_size: int = 10) -> _Snapshot: ...
+
+
+def load_or_fit_store(
+    store: VersionedSource,
+    config: Config | None = None,
+    *,
+    cache_dir: str | Path | None = None,
+    use_cache: bool = True,
+    refit: bool = False,
+    progress: Progress | None = None,
+    key: ModelKey = FROM_ENVIRONMENT,
+) -> tuple[PlacementModel, CacheInfo]:
+    """The model of a demonstration store, cached under the store's content version instead of a file hash.
+
+    The rows and their content version are read in one transaction (``store.snapshot``), so a model is
+    never cached under the version of other rows, also while writers add rows. The loader settings are the
+    store's (``store.loader``), in the key as for a file.
+
+    Parameters
+    ----------
+    store : DemonstrationStore
+    config : Config, optional
+    cache_dir : path, optional
+        Defaults to :func:`default_cache_dir`.
+    use_cache : bool
+        False fits without reading or writing the cache.
+    refit : bool
+        Fit anew even when a valid entry exists, and store the result (as :func:`fit_and_cache`).
+    progress : callable, optional
+    key : bytes, None or FROM_ENVIRONMENT
+        The model key, as for :func:`load_or_fit`.
+
+    Returns
+    -------
+    model : PlacementModel
+        Its ``data_sha256`` is the content version it was fitted from.
+    info : CacheInfo
+    """
+    start = time.perf_counter()
+    config = dataclasses.replace(config or Config(), loader=store.loader)
+    secret = resolve_key(key)
+    source = f"store {store.url}"
+
+    def fit() -> tuple[PlacementModel, LoadReport, str]:
+        from costmap_learning.model.fitting import fit_model  # sklearn is imported only when fitting
+
+        snap = store.snapshot(minimum_sample_size=config.fit.minimum_sample_size)
+        model = fit_model(
+            snap.demonstrations, config.fit, data_sha256=snap.content_version, source=source, progress=progress
+        )
+        return model, snap.report, snap.content_version
+
+    if not use_cache:
+        model, report, _ = fit()
+        return model, CacheInfo(None, False, time.perf_counter() - start, "cache disabled", report.summary())
+    reason = "refit requested"
+    if not refit:
+        version = store.content_version()
+        entry = cache_entry(version, config, cache_dir)
+        reason = "no cache entry"
+        if entry.exists():
+            try:
+                model, header = read_model(entry, key=secret)
+                if header.load_summary is None:
+                    reason = "cache entry has no load summary"
+                elif model.data_sha256 == version and model.fit_config.fingerprint() == config.fit.fingerprint():
+                    logger.info("loaded cached model %s of %s", entry, source)
+                    summary = f"{source}: {header.load_summary}"
+                    return model, CacheInfo(entry, True, time.perf_counter() - start, load_summary=summary)
+                else:
+                    reason = "cache entry belongs to other data or parameters"
+            except ModelFileError as exc:
+                reason = f"cache entry refused: {exc}"
+            logger.warning("%s; refitting", reason)
+    model, report, version = fit()
+    entry = cache_entry(version, config, cache_dir)
     failure = _store(model, report, entry, secret)
     seconds = time.perf_counter() - start
     if failure:
