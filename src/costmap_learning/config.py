@@ -63,7 +63,7 @@ __all__ = [
     "load_config",
 ]
 
-FIT_METHODS: tuple[str, ...] = ("thesis", "regularised")
+FIT_METHODS: tuple[str, ...] = ("thesis", "regularised", "place_settings")
 """The fitting methods (``FitConfig.method``); the default is ``regularised``.
 
 - ``thesis``: the seed procedure of SPEC 3, faithful: a Gaussian mixture whose k (2..9) has the best
@@ -71,6 +71,9 @@ FIT_METHODS: tuple[str, ...] = ("thesis", "regularised")
 - ``regularised``: k from 1 chosen by BIC, covariance and yaw spread floors, a uniform background over the
   table and a yaw background, both weights chosen by cross-validation inside the training rows; symmetric
   types (the object catalogue) get a uniform yaw density. See :mod:`costmap_learning.model.methods`.
+- ``place_settings``: ``regularised`` per type, then the seats of each group are learned jointly from all
+  setting items and every setting type gets one component per seat (:mod:`costmap_learning.model.seats`);
+  queries answer for the setting the placed objects belong to (:mod:`costmap_learning.query.settings`).
 """
 
 MAX_ABS_COORDINATE = 1e4

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -11,6 +12,9 @@ import numpy.typing as npt
 from costmap_learning.config import FitConfig
 from costmap_learning.demonstrations.records import GroupKey
 from costmap_learning.errors import EmptyModelError
+
+if TYPE_CHECKING:
+    from costmap_learning.model.seats import SeatModel
 
 __all__ = ["SCHEMA_VERSION", "CostmapParams", "Group", "Item", "PlacementModel"]
 
@@ -158,12 +162,16 @@ class Group:
         Every ordered pair of different types of the group is present; none is reflexive.
     left_out : Mapping of str to int
         Object types with fewer than ``minimum_sample_size`` rows, and their row counts.
+    seats : SeatModel or None
+        The group's seats, learned by the ``place_settings`` method (:mod:`costmap_learning.model.seats`);
+        None for the other methods.
     """
 
     key: GroupKey
     items: Mapping[str, Item]
     relations: Mapping[tuple[str, str], tuple[int, ...]]
     left_out: Mapping[str, int]
+    seats: SeatModel | None = None
 
     def __post_init__(self) -> None:
         if not self.items:
@@ -177,6 +185,8 @@ class Group:
             and all(self.items[t].same_as(other.items[t]) for t in self.items)
             and dict(self.relations) == dict(other.relations)
             and dict(self.left_out) == dict(other.left_out)
+            and (self.seats is None) == (other.seats is None)
+            and (self.seats is None or other.seats is None or self.seats.same_as(other.seats))
         )
 
 

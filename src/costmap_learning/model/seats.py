@@ -43,11 +43,13 @@ metres; yaws radians in (-pi, pi].
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -57,19 +59,26 @@ from sklearn.exceptions import ConvergenceWarning
 from threadpoolctl import threadpool_limits
 
 from costmap_learning.circular import circular_mean_variance, wrap_angle, wrap_angles
-from costmap_learning.config import TableRect
-from costmap_learning.errors import NotFittedError, QueryError
+from costmap_learning.config import FitConfig, TableRect
+from costmap_learning.demonstrations.records import Demonstrations
+from costmap_learning.errors import ConfigError, ModelFileError, NotFittedError, QueryError
+from costmap_learning.model.records import CostmapParams, Item
 from costmap_learning.objects import ObjectCatalogue
 
 __all__ = [
+    "PLACE_SETTINGS",
     "SETTING_CLASSES",
     "SIDES",
     "SeatEstimator",
     "SeatFrame",
     "SeatModel",
     "SeatOffset",
+    "fit_place_settings",
     "is_setting_class",
     "nearest_side",
+    "seat_costmap",
+    "seat_model_from_dict",
+    "seat_model_to_dict",
 ]
 
 SETTING_CLASSES: tuple[str, ...] = ("dishes", "cutlery", "drinkware")
@@ -703,3 +712,197 @@ def _assign(cost: npt.NDArray[np.float64], groups: list[npt.NDArray[np.int64]]) 
         rows, cols = linear_sum_assignment(cost[g])
         labels[g[rows]] = np.asarray(cols, dtype=np.int64)
     return labels
+
+
+# -- the place_settings method ------------------------------------------------------------------------------
+
+PLACE_SETTINGS = "place_settings"
+"""The name of the fitting method (``FitConfig.method``) that learns seats."""
+
+MIN_YAW_SPREAD = 0.05
+"""Floor of a setting type's relative-yaw standard deviation in its costmap, radians."""
+
+
+def seat_costmap(
+    seats: SeatModel, object_type: str, base: CostmapParams, labels: npt.NDArray[np.int64]
+) -> CostmapParams:
+    """The destination costmap of a setting type: one component at every seat, weighted by the seat's use.
+
+    Parameters
+    ----------
+    seats : SeatModel
+    object_type : str
+        A type of ``seats.offsets``.
+    base : CostmapParams
+        The type's own fit (by the ``regularised`` procedure); its training rows, background and yaw symmetry
+        are kept.
+    labels : ndarray of int, shape (n,)
+        The seat of each of ``base``'s training rows.
+
+    Returns
+    -------
+    CostmapParams
+        Component ``s`` is seat ``s``: mean and covariance of the type there, in the rows' frame, its yaw.
+    """
+    k = seats.n_seats
+    yaw_means = np.empty(k)
+    yaw_variances = np.empty(k)
+    for s in range(k):
+        yaw_means[s], yaw_variances[s] = seats.yaw(object_type, s)
+    return dataclasses.replace(
+        base,
+        means=np.array([seats.mean(object_type, s) for s in range(k)]),
+        covariances=np.array([seats.covariance(object_type, s) for s in range(k)]),
+        weights=np.array([seat.weight for seat in seats.seats]),
+        orientation_means=yaw_means,
+        orientation_variances=np.maximum(yaw_variances, MIN_YAW_SPREAD**2),
+        labels=np.asarray(labels, dtype=np.int64),
+        silhouette={},
+        converged=True,
+    )
+
+
+def fit_place_settings(
+    demos: Demonstrations,
+    items: Mapping[str, Item],
+    config: FitConfig,
+    *,
+    catalogue: ObjectCatalogue | None = None,
+    table: TableRect | None = None,
+) -> tuple[dict[str, Item], SeatModel | None]:
+    """Learn one group's seats and give its setting types their seat costmaps (the ``place_settings`` method).
+
+    Parameters
+    ----------
+    demos : Demonstrations
+        Every row of the group, also of types left out for too few rows (they help to find the seats).
+    items : Mapping of str to Item
+        The group's items as fitted type by type; shared types keep theirs (placed relative to the table).
+    config : FitConfig
+        ``k_max`` and ``random_state`` are used.
+    catalogue : ObjectCatalogue, optional
+        Classes and footprints; the default catalogue when omitted.
+    table : TableRect, optional
+        The table whose edges hold the seats; default the rectangle of the group's placements.
+
+    Returns
+    -------
+    items : dict of str to Item
+        ``items`` with the destination of every setting type replaced by :func:`seat_costmap`.
+    seats : SeatModel or None
+        None when the group has no setting item.
+    """
+    estimator = SeatEstimator(k_max=config.k_max, random_state=config.random_state).fit(
+        demos.to_xy,
+        demos.to_yaw,
+        demos.object_type,
+        table=table,
+        catalogue=catalogue,
+        episodes=demos.episode,
+    )
+    seats = estimator.model()
+    out = dict(items)
+    if seats is None:
+        return out, None
+    for otype, item in items.items():
+        if otype not in seats.offsets:
+            continue
+        labels = estimator.labels_[demos.object_type == otype]
+        out[otype] = dataclasses.replace(item, destination=seat_costmap(seats, otype, item.destination, labels))
+    return out, seats
+
+
+# -- saving ---------------------------------------------------------------------------------------------------
+
+
+def seat_model_to_dict(seats: SeatModel) -> dict[str, Any]:
+    """The seat model as JSON-ready data (floats kept exactly); :func:`seat_model_from_dict` reads it back."""
+    table = seats.table
+    return {
+        "anchor": seats.anchor,
+        "table": {
+            "name": table.name,
+            "x_min": table.x_min,
+            "x_max": table.x_max,
+            "y_min": table.y_min,
+            "y_max": table.y_max,
+        },
+        "scores": [[int(k), float(v)] for k, v in seats.scores.items()],
+        "seats": [
+            {"x": s.x, "y": s.y, "facing": s.facing, "side": s.side, "n_settings": s.n_settings, "weight": s.weight}
+            for s in seats.seats
+        ],
+        "offsets": {
+            t: {
+                "object_class": o.object_class,
+                "forward": o.forward,
+                "left": o.left,
+                "covariance": o.covariance.tolist(),
+                "yaw": o.yaw,
+                "yaw_variance": o.yaw_variance,
+                "per_seat": o.per_seat.tolist(),
+                "seat_counts": o.seat_counts.tolist(),
+            }
+            for t, o in seats.offsets.items()
+        },
+    }
+
+
+def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
+    """Read :func:`seat_model_to_dict`'s data.
+
+    Raises
+    ------
+    ModelFileError
+        Naming ``what`` and the field, if a field is missing or malformed.
+    """
+    try:
+        rect = data["table"]
+        table = TableRect(
+            str(rect["name"]), float(rect["x_min"]), float(rect["x_max"]), float(rect["y_min"]), float(rect["y_max"])
+        )
+        frames = tuple(
+            SeatFrame(
+                x=float(s["x"]),
+                y=float(s["y"]),
+                facing=float(s["facing"]),
+                side=str(s["side"]),
+                n_settings=int(s["n_settings"]),
+                weight=float(s["weight"]),
+            )
+            for s in data["seats"]
+        )
+        if not frames or any(s.side not in SIDES for s in frames):
+            raise ValueError(f"expected at least one seat on one of the edges {list(SIDES)}")
+        offsets = {}
+        for t, o in data["offsets"].items():
+            per_seat = np.array(o["per_seat"], dtype=np.float64)
+            covariance = np.array(o["covariance"], dtype=np.float64)
+            counts = np.array(o["seat_counts"], dtype=np.int64)
+            if per_seat.shape != (len(frames), 2) or covariance.shape != (2, 2) or counts.shape != (len(frames),):
+                raise ValueError(f"offset {t!r} does not have one entry per seat and a 2x2 covariance")
+            if not (np.isfinite(per_seat).all() and np.isfinite(covariance).all()):
+                raise ValueError(f"offset {t!r} holds a value that is not finite")
+            if np.linalg.eigvalsh(covariance).min() <= 0.0:
+                raise ValueError(f"offset {t!r} has a covariance that is not positive definite")
+            offsets[str(t)] = SeatOffset(
+                object_type=str(t),
+                object_class=str(o["object_class"]),
+                forward=float(o["forward"]),
+                left=float(o["left"]),
+                covariance=covariance,
+                yaw=float(o["yaw"]),
+                yaw_variance=float(o["yaw_variance"]),
+                per_seat=per_seat,
+                seat_counts=counts,
+            )
+        return SeatModel(
+            seats=frames,
+            offsets=offsets,
+            anchor=str(data["anchor"]),
+            table=table,
+            scores={int(k): float(v) for k, v in data["scores"]},
+        )
+    except (KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:
+        detail = f"missing field {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise ModelFileError(f"{what}: malformed seat model ({detail}); refit the model") from exc
