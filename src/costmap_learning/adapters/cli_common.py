@@ -18,13 +18,17 @@ import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, NoReturn, TextIO
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 from costmap_learning.config import Config, load_config
+from costmap_learning.demonstrations.records import Demonstrations, LoadReport
 from costmap_learning.errors import DataFileError, QueryError, clip, did_you_mean
 from costmap_learning.model.cache import Progress
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.query import Placements
+
+if TYPE_CHECKING:
+    from costmap_learning.store import DemonstrationStore
 from costmap_learning.query.placements import MAX_ABS_COORDINATE
 
 __all__ = [
@@ -42,13 +46,16 @@ __all__ = [
     "bounded_int",
     "config_from_args",
     "configure_logging",
+    "demonstrations_from_args",
     "fit_progress",
     "group_args",
     "is_model_file",
     "model_from_args",
+    "open_store_from_args",
     "parse_placed_arg",
     "placements_from_args",
     "print_json",
+    "store_url_from_args",
     "warn",
     "warn_ignored",
 ]
@@ -213,10 +220,11 @@ def bounded_float(low: float, high: float, *, low_open: bool = False) -> Callabl
 
 
 def add_source(p: argparse.ArgumentParser) -> None:
-    """Add ``--data``, ``--model``, ``--config`` and ``--no-cache``."""
+    """Add ``--data``, ``--store``, ``--model``, ``--config`` and ``--no-cache``."""
     p.add_argument(
         "--data", type=Path, metavar="CSV", help="demonstration CSV to fit (default: the bundled generated data)"
     )
+    add_store_option(p, "instead of --data")
     p.add_argument(
         "--model",
         type=Path,
@@ -230,6 +238,17 @@ def add_source(p: argparse.ArgumentParser) -> None:
         help="TOML config file: columns, loader, fit, table, vocabulary (default: the built-in settings)",
     )
     p.add_argument("--no-cache", action="store_true", help="fit anew instead of using the model cache")
+
+
+def add_store_option(p: argparse.ArgumentParser, what: str = "instead of --data", *, required: bool = False) -> None:
+    """Add ``--store URL``: a demonstration store (see :mod:`costmap_learning.store`)."""
+    p.add_argument(
+        "--store",
+        metavar="URL",
+        required=required,
+        help=f"demonstration store {what}: a SQLite file path, sqlite:///path or postgresql://user@host/db"
+        + ("" if required else " (default: the config's [store] url, else none)"),
+    )
 
 
 def add_group(p: argparse.ArgumentParser) -> None:
@@ -340,14 +359,80 @@ def load_csv_model(args: argparse.Namespace, path: Path | None, config: Config) 
 
 
 def model_from_args(args: argparse.Namespace) -> PlacementModel:
-    """The model named by ``--model`` or ``--data`` (bundled data when neither), through the cache."""
+    """The model named by ``--model``, ``--data`` or ``--store`` (else the config's store, else the bundled
+    data), through the cache."""
     from costmap_learning.model.persistence import load_model
 
-    if getattr(args, "model", None) is not None and getattr(args, "data", None) is not None:
-        raise QueryError("give either --data or --model, not both")
+    given = [f"--{name}" for name in ("data", "model", "store") if getattr(args, name, None) is not None]
+    if len(given) > 1:
+        raise QueryError(f"give one of --data, --model and --store, not {' and '.join(given)}")
     if getattr(args, "model", None) is not None:
         return load_model(args.model)
-    return load_csv_model(args, getattr(args, "data", None), config_from_args(args))
+    config = config_from_args(args)
+    if getattr(args, "data", None) is None:
+        url = store_url_from_args(args, config)
+        if url:
+            return load_store_model(args, url, config)
+    return load_csv_model(args, getattr(args, "data", None), config)
+
+
+def store_url_from_args(args: argparse.Namespace, config: Config | None = None) -> str:
+    """``--store``, else the config's ``[store] url`` when no ``--data``/``--model`` is given, else ``""``."""
+    url = getattr(args, "store", None)
+    if url is not None:
+        if not str(url).strip():
+            raise QueryError("--store needs a URL: a SQLite file path, sqlite:///path or postgresql://user@host/db")
+        return str(url)
+    if getattr(args, "data", None) is not None or getattr(args, "model", None) is not None:
+        return ""
+    return (config or config_from_args(args)).store.url
+
+
+def open_store_from_args(args: argparse.Namespace, config: Config | None = None) -> DemonstrationStore:
+    """The store of ``--store`` (or the config's), opened with the config's loader settings."""
+    from costmap_learning.store import open_store
+
+    config = config or config_from_args(args)
+    url = store_url_from_args(args, config)
+    if not url:
+        raise QueryError("no store given: pass --store URL or set [store] url in the --config file")
+    return open_store(url, loader=config.loader)
+
+
+def load_store_model(args: argparse.Namespace, url: str, config: Config) -> PlacementModel:
+    """The model of a store through the cache (keyed by its content version), with progress and load summary."""
+    from costmap_learning.model.cache import load_or_fit_store
+    from costmap_learning.store import open_store
+
+    with open_store(url, loader=config.loader) as store, fit_progress(args) as progress:
+        model, info = load_or_fit_store(
+            store, config, use_cache=not getattr(args, "no_cache", False), progress=progress
+        )
+    if info.load_summary:
+        _info(args, info.load_summary)
+    return model
+
+
+def demonstrations_from_args(
+    args: argparse.Namespace, config: Config | None = None
+) -> tuple[Demonstrations, LoadReport]:
+    """The demonstrations of ``--data`` or ``--store`` (else the config's store, else the bundled data).
+
+    For commands that need the rows rather than a model (``evaluate``).
+    """
+    from costmap_learning.demonstrations.csv_loader import load_demonstrations
+
+    config = config or config_from_args(args)
+    if getattr(args, "data", None) is not None and getattr(args, "store", None) is not None:
+        raise QueryError("give either --data or --store, not both")
+    url = store_url_from_args(args, config)
+    if url:
+        with open_store_from_args(args, config) as store:
+            snap = store.snapshot(minimum_sample_size=config.fit.minimum_sample_size)
+        return snap.demonstrations, snap.report
+    return load_demonstrations(
+        getattr(args, "data", None), config.loader, minimum_sample_size=config.fit.minimum_sample_size
+    )
 
 
 def placements_from_args(args: argparse.Namespace) -> Placements:

@@ -36,6 +36,7 @@ __all__ = [
     "cache_key",
     "default_cache_dir",
     "fit_and_cache",
+    "fit_and_cache_store",
     "fit_from_file",
     "load_or_fit",
     "load_or_fit_store",
@@ -256,7 +257,6 @@ def load_or_fit_store(
     *,
     cache_dir: str | Path | None = None,
     use_cache: bool = True,
-    refit: bool = False,
     progress: Progress | None = None,
     key: ModelKey = FROM_ENVIRONMENT,
 ) -> tuple[PlacementModel, CacheInfo]:
@@ -274,8 +274,6 @@ def load_or_fit_store(
         Defaults to :func:`default_cache_dir`.
     use_cache : bool
         False fits without reading or writing the cache.
-    refit : bool
-        Fit anew even when a valid entry exists, and store the result (as :func:`fit_and_cache`).
     progress : callable, optional
     key : bytes, None or FROM_ENVIRONMENT
         The model key, as for :func:`load_or_fit`.
@@ -290,42 +288,66 @@ def load_or_fit_store(
     config = dataclasses.replace(config or Config(), loader=store.loader)
     secret = resolve_key(key)
     source = f"store {store.url}"
-
-    def fit() -> tuple[PlacementModel, LoadReport, str]:
-        from costmap_learning.model.fitting import fit_model  # sklearn is imported only when fitting
-
-        snap = store.snapshot(minimum_sample_size=config.fit.minimum_sample_size)
-        model = fit_model(
-            snap.demonstrations, config.fit, data_sha256=snap.content_version, source=source, progress=progress
-        )
-        return model, snap.report, snap.content_version
-
     if not use_cache:
-        model, report, _ = fit()
+        model, report, _ = _fit_store(store, config, progress)
         return model, CacheInfo(None, False, time.perf_counter() - start, "cache disabled", report.summary())
-    reason = "refit requested"
-    if not refit:
-        version = store.content_version()
-        entry = cache_entry(version, config, cache_dir)
-        reason = "no cache entry"
-        if entry.exists():
-            try:
-                model, header = read_model(entry, key=secret)
-                if header.load_summary is None:
-                    reason = "cache entry has no load summary"
-                elif model.data_sha256 == version and model.fit_config.fingerprint() == config.fit.fingerprint():
-                    logger.info("loaded cached model %s of %s", entry, source)
-                    summary = f"{source}: {header.load_summary}"
-                    return model, CacheInfo(entry, True, time.perf_counter() - start, load_summary=summary)
-                else:
-                    reason = "cache entry belongs to other data or parameters"
-            except ModelFileError as exc:
-                reason = f"cache entry refused: {exc}"
-            logger.warning("%s; refitting", reason)
-    model, report, version = fit()
+    version = store.content_version()
+    entry = cache_entry(version, config, cache_dir)
+    reason = "no cache entry"
+    if entry.exists():
+        try:
+            model, header = read_model(entry, key=secret)
+            if header.load_summary is None:
+                reason = "cache entry has no load summary"
+            elif model.data_sha256 == version and model.fit_config.fingerprint() == config.fit.fingerprint():
+                logger.info("loaded cached model %s of %s", entry, source)
+                summary = f"{source}: {header.load_summary}"
+                return model, CacheInfo(entry, True, time.perf_counter() - start, load_summary=summary)
+            else:
+                reason = "cache entry belongs to other data or parameters"
+        except ModelFileError as exc:
+            reason = f"cache entry refused: {exc}"
+        logger.warning("%s; refitting", reason)
+    model, report, version = _fit_store(store, config, progress)
     entry = cache_entry(version, config, cache_dir)
     failure = _store(model, report, entry, secret)
     seconds = time.perf_counter() - start
     if failure:
         return model, CacheInfo(None, False, seconds, failure, report.summary())
     return model, CacheInfo(entry, False, seconds, reason, report.summary())
+
+
+def fit_and_cache_store(
+    store: VersionedSource,
+    config: Config | None = None,
+    *,
+    progress: Progress | None = None,
+    cache_dir: str | Path | None = None,
+    use_cache: bool = True,
+    key: ModelKey = FROM_ENVIRONMENT,
+) -> tuple[PlacementModel, LoadReport]:
+    """Fit a store anew, like :func:`fit_and_cache` a file, and (unless ``use_cache`` is False) cache the model
+    under the content version of the rows fitted. Returns the model and the load report."""
+    config = dataclasses.replace(config or Config(), loader=store.loader)
+    secret = resolve_key(key)
+    model, report, version = _fit_store(store, config, progress)
+    if use_cache:
+        _store(model, report, cache_entry(version, config, cache_dir), secret)
+    return model, report
+
+
+def _fit_store(
+    store: VersionedSource, config: Config, progress: Progress | None
+) -> tuple[PlacementModel, LoadReport, str]:
+    """Fit a store's rows, read in one transaction with their content version; (model, report, version)."""
+    from costmap_learning.model.fitting import fit_model  # sklearn is imported only when fitting
+
+    snap = store.snapshot(minimum_sample_size=config.fit.minimum_sample_size)
+    model = fit_model(
+        snap.demonstrations,
+        config.fit,
+        data_sha256=snap.content_version,
+        source=f"store {store.url}",
+        progress=progress,
+    )
+    return model, snap.report, snap.content_version
