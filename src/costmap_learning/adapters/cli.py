@@ -28,6 +28,7 @@ from costmap_learning.adapters.cli_common import (
     CLIParser,
     add_group,
     add_source,
+    add_store_option,
     bounded_float,
     bounded_int,
     config_from_args,
@@ -36,12 +37,15 @@ from costmap_learning.adapters.cli_common import (
     group_args,
     is_model_file,
     load_csv_model,
+    load_store_model,
+    open_store_from_args,
     parse_placed_arg,
     placements_from_args,
     print_json,
+    store_url_from_args,
     warn_ignored,
 )
-from costmap_learning.errors import CostmapLearningError, ModelFileError, NoFreePlacementError
+from costmap_learning.errors import CostmapLearningError, ModelFileError, NoFreePlacementError, QueryError
 
 if TYPE_CHECKING:
     from costmap_learning.query.table_setting import TableSetting
@@ -62,13 +66,18 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
     """Fit a CSV, print the load and fit report, store the model in the cache, and save it on request."""
     from costmap_learning.adapters.text import fit_report_lines
     from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
-    from costmap_learning.model.cache import fit_and_cache, fit_from_file
+    from costmap_learning.model.cache import fit_and_cache, fit_and_cache_store, fit_from_file
     from costmap_learning.model.persistence import save_model
 
     config = config_from_args(args)
+    if args.csv is not None and args.store is not None:
+        raise QueryError("give either a CSV or --store, not both")
     path = args.csv or DEFAULT_DATA
     with fit_progress(args) as progress:
-        if args.no_cache:
+        if args.csv is None and store_url_from_args(args, config):
+            with open_store_from_args(args, config) as store:
+                model, report = fit_and_cache_store(store, config, progress=progress, use_cache=not args.no_cache)
+        elif args.no_cache:
             model, report = fit_from_file(path, config, progress=progress)
         else:
             model, report = fit_and_cache(path, config, progress=progress)
@@ -90,10 +99,15 @@ def cmd_inspect(args: argparse.Namespace, out: TextIO) -> int:
     from costmap_learning.adapters.text import inspect_lines
     from costmap_learning.model.persistence import load_model
 
+    config = config_from_args(args)
+    if args.source is not None and args.store is not None:
+        raise QueryError("give either a model file or CSV, or --store, not both")
     if args.source is not None and is_model_file(args.source):
         model = load_model(args.source)
+    elif args.source is None and store_url_from_args(args, config):
+        model = load_store_model(args, store_url_from_args(args, config), config)
     else:
-        model = load_csv_model(args, args.source, config_from_args(args))
+        model = load_csv_model(args, args.source, config)
     for line in inspect_lines(model):
         print(line, file=out)
     return EXIT_OK
@@ -237,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
         "-o", "--output", type=Path, metavar="MODEL", help="also save the fitted model here, as JSON (default: none)"
     )
     p.add_argument("--no-cache", action="store_true", help="do not store the fitted model in the model cache")
+    add_store_option(p, "to fit instead of CSV")
     p.set_defaults(func=cmd_fit)
 
     p = sub.add_parser(
@@ -254,6 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--config", type=Path, metavar="TOML", help="TOML config file (default: the built-in settings)")
     p.add_argument("--no-cache", action="store_true", help="fit anew instead of using the model cache")
+    add_store_option(p, "to fit instead of MODEL_OR_CSV")
     p.set_defaults(func=cmd_inspect)
 
     query = sub.add_parser(
@@ -353,6 +369,10 @@ def build_parser() -> argparse.ArgumentParser:
     from costmap_learning.adapters.plot_cli import add_plot_parser
 
     add_plot_parser(sub, add_source, add_group)
+
+    from costmap_learning.adapters.store_cli import add_store_parsers
+
+    add_store_parsers(sub)
     return parser
 
 
