@@ -890,6 +890,53 @@
     return String(x);
   }
 
+  // Nested records flattened to "a.b.c" -> scalar (lists of scalars joined).
+  function flatten(value, prefix, out) {
+    if (value !== null && typeof value === "object" && !Array.isArray(value)) {
+      for (const [k, v] of Object.entries(value)) flatten(v, prefix ? `${prefix}.${k}` : k, out);
+    } else if (Array.isArray(value) && value.some((v) => v !== null && typeof v === "object")) {
+      value.forEach((v, i) => flatten(v, `${prefix}.${i}`, out));
+    } else {
+      out.set(prefix, Array.isArray(value) ? value.map(formatScalar).join(", ") : value);
+    }
+    return out;
+  }
+
+  // The evaluation report: its notes and settings, then one column per method, one row per measure.
+  function renderReport(report) {
+    const methods = Array.isArray(report.methods) ? report.methods : [];
+    if (!methods.length || !methods.every((m) => m && typeof m === "object" && "method" in m)) return renderValue(report);
+    const root = document.createElement("div");
+    const settings = {};
+    for (const [k, v] of Object.entries(report)) if (k !== "methods" && k !== "notes") settings[k] = v;
+    root.append(renderValue(settings));
+    if (Array.isArray(report.notes) && report.notes.length) {
+      const ul = document.createElement("ul");
+      for (const n of report.notes) ul.append(Object.assign(document.createElement("li"), { textContent: String(n) }));
+      root.append(ul);
+    }
+    const flat = methods.map((m) => flatten(m, "", new Map()));
+    const metrics = [...new Set(flat.flatMap((f) => [...f.keys()]))].filter((k) => k !== "method");
+    const table = document.createElement("table");
+    table.id = "quality-table";
+    const head = table.createTHead().insertRow();
+    head.append(Object.assign(document.createElement("th"), { textContent: "measure" }));
+    for (const m of methods) head.append(Object.assign(document.createElement("th"), { textContent: m.method }));
+    const body = table.createTBody();
+    for (const metric of metrics) {
+      const tr = body.insertRow();
+      tr.append(Object.assign(document.createElement("th"), { textContent: metric }));
+      methods.forEach((m, i) => {
+        const td = tr.insertCell();
+        const v = flat[i].get(metric);
+        td.textContent = formatScalar(v);
+        Object.assign(td.dataset, { method: String(m.method), metric, value: v === undefined ? "" : String(v) });
+      });
+    }
+    root.append(table);
+    return root;
+  }
+
   async function showQuality() {
     const panel = $("quality-panel");
     const body = $("quality-body");
@@ -898,7 +945,7 @@
     body.textContent = "evaluating (this runs once on the server and is then cached)…";
     try {
       const report = await api("/api/evaluate");
-      body.replaceChildren(renderValue(report));
+      body.replaceChildren(renderReport(report));
       body.dataset.state = "ready";
     } catch (e) {
       body.replaceChildren(Object.assign(document.createElement("p"), { className: "error", textContent: `The evaluation is not available: ${e.message}` }));
