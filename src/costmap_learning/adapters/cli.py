@@ -373,6 +373,10 @@ def build_parser() -> argparse.ArgumentParser:
     from costmap_learning.adapters.store_cli import add_store_parsers
 
     add_store_parsers(sub)
+
+    from costmap_learning.adapters.evaluate_cli import add_evaluate_parser
+
+    add_evaluate_parser(sub)
     return parser
 
 
