@@ -40,6 +40,7 @@ DESCRIPTION = (
 )
 _FLAG_DESTS = (
     "data",
+    "store",
     "model",
     "config",
     "minimum_sample_size",
@@ -56,6 +57,11 @@ _FLAG_DESTS = (
 
 def _add_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", help="demonstration CSV (default: the bundled data)")
+    p.add_argument(
+        "--store",
+        help="demonstration store instead of --data: a SQLite file path, sqlite:///path or postgresql://... "
+        "(default: none)",
+    )
     p.add_argument(
         "--model",
         help="a model saved by `costmap-learning fit -o`, served instead of fitting data (default: fit the data)",
