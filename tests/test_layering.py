@@ -11,7 +11,7 @@ from costmap_learning.model.persistence import save_model
 from costmap_learning.model.records import PlacementModel
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "costmap_learning"
-CORE = ["demonstrations", "model", "query", "evaluation", "config.py", "circular.py", "errors.py", "srv"]
+CORE = ["demonstrations", "store", "model", "query", "evaluation", "config.py", "circular.py", "errors.py", "srv"]
 FORBIDDEN = {"rospy", "rosgraph", "genpy", "matplotlib", "fastapi", "uvicorn", "costmap_learning.adapters"}
 
 
@@ -59,3 +59,28 @@ def test_answering_from_a_saved_model_imports_no_sklearn_ros_or_matplotlib(
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=120)
     assert result.stdout.strip() == "[]", result.stdout + result.stderr
+
+
+def test_the_store_is_a_data_in_stage_that_model_and_queries_never_import() -> None:
+    # data in (demonstrations, store) -> model -> query -> adapters: SQL stays in the store.
+    store_files = list((PACKAGE / "store").rglob("*.py"))
+    assert store_files
+    allowed = ("costmap_learning.config", "costmap_learning.errors", "costmap_learning.demonstrations")
+    for path in store_files:
+        own = {
+            n
+            for n in _imports(path)
+            if n.startswith("costmap_learning.") and not n.startswith("costmap_learning.store")
+        }
+        bad = {n for n in own if not n.startswith(allowed)}
+        assert not bad, (
+            f"store/{path.name} imports {sorted(bad)}: the store may use only config, errors, demonstrations"
+        )
+    for entry in ("demonstrations", "model", "query", "evaluation"):
+        for path in (PACKAGE / entry).rglob("*.py"):
+            bad = {
+                n
+                for n in _imports(path)
+                if n.split(".")[0] in ("sqlalchemy", "psycopg") or n.startswith("costmap_learning.store")
+            }
+            assert not bad, f"{path.relative_to(PACKAGE)} imports {sorted(bad)}: only the store may talk to a database"
