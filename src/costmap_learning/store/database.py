@@ -125,7 +125,7 @@ class StoreSnapshot:
     revision: int
 
 
-def sqlalchemy_url(url: str) -> URL:
+def sqlalchemy_url(url: str | os.PathLike[str]) -> URL:
     """The SQLAlchemy URL of a store URL: a bare path is SQLite, ``postgresql://`` uses psycopg 3.
 
     Raises
@@ -133,7 +133,7 @@ def sqlalchemy_url(url: str) -> URL:
     StoreError
         An empty or unparsable URL, an in-memory SQLite database, or another database or driver.
     """
-    text = url.strip() if isinstance(url, str) else ""
+    text = os.fspath(url).strip() if isinstance(url, (str, os.PathLike)) else ""
     expected = "expected a file path, sqlite:///path or postgresql://user@host:port/database"
     if not text:
         raise StoreError(f"the store URL is empty; {expected}")
@@ -168,12 +168,12 @@ def _redacted(text: str) -> str:
         return text.split("@")[-1] if "@" in text else text
 
 
-def open_store(url: str, *, loader: LoaderConfig | None = None) -> DemonstrationStore:
+def open_store(url: str | os.PathLike[str], *, loader: LoaderConfig | None = None) -> DemonstrationStore:
     """Open (and create, on first use) the demonstration store at ``url``.
 
     Parameters
     ----------
-    url : str
+    url : str or path
         A file path or ``sqlite:///path`` (SQLite, created if missing; its directory must exist), or
         ``postgresql://user:password@host:port/database`` (the database must exist; the tables are created).
     loader : LoaderConfig, optional
@@ -200,7 +200,7 @@ class DemonstrationStore:
         The store's URL for messages, with any password hidden.
     """
 
-    def __init__(self, url: str, *, loader: LoaderConfig | None = None) -> None:
+    def __init__(self, url: str | os.PathLike[str], *, loader: LoaderConfig | None = None) -> None:
         self._url = sqlalchemy_url(url)
         self._sqlite = self._url.get_backend_name() == "sqlite"
         self._loader = loader or LoaderConfig()
