@@ -1,0 +1,563 @@
+"""Learning while serving (issue 12 section 2): refit the groups that gained demonstrations, swap atomically.
+
+A :class:`LiveModel` serves one *snapshot* at a time: a fitted :class:`PlacementModel`, the object that
+answers queries from it (built once per model by a ``build`` function, e.g. ``Placements``), its version
+and the store revision it covers. Queries take :meth:`LiveModel.current` once and answer from that
+snapshot alone, so an answer always comes from one whole model. A background thread watches the
+demonstration store (woken by :meth:`LiveModel.notify` after an add, and polling every ``poll_period``
+seconds for other writers), refits only the groups that changed since the served revision, builds the
+new snapshot completely and only then swaps it in under a lock. While it refits, queries go on answering
+from the previous snapshot.
+
+The refit runs in a worker process by default (``processes=True``): fitting holds the interpreter lock for
+long stretches, which would otherwise stall the queries of the serving process.
+
+**What is refitted.** A group's destination and storage costmaps depend only on its own rows, but an item's
+symbolic storage location is the most frequent ``from-location`` of its type over the whole *kitchen*
+(:func:`~costmap_learning.model.fitting.storage_locations`). So :func:`refit` reads every row of the
+kitchens that changed, fits the changed groups anew, and updates the storage locations of the other groups
+of those kitchens. The result equals a fit of the whole store (``same_as``), which the tests check.
+
+**Versions.** Every snapshot the live model swaps in gets the next version (:attr:`PlacementModel.version`),
+starting after the version of the state it resumed from. Versions only grow within one state directory.
+
+**Crash safety.** After each swap, the model is saved into ``state_dir`` atomically (a temporary file, then
+``os.replace``) and then a small manifest naming it, its version and its revision is replaced the same
+way; a model file is deleted only once no manifest names it. A process killed at any moment leaves the
+previous manifest or the new one, each naming a whole model. On start, a live model whose manifest is
+valid for the same store and fit parameters serves that model at once and then refits the groups that
+changed after its revision; otherwise it fits the whole store. Acknowledged demonstrations are the store's
+to keep (it returns from an add only after the commit); nothing here holds rows that the store does not.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import hashlib
+import json
+import logging
+import multiprocessing
+import os
+import tempfile
+import threading
+import time
+import uuid
+from collections.abc import Callable, Collection, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Generic, Protocol, TypeVar
+
+import numpy as np
+
+from costmap_learning.config import FitConfig
+from costmap_learning.demonstrations.records import Demonstrations, GroupKey
+from costmap_learning.errors import CostmapLearningError, DataFileError, ModelFileError
+from costmap_learning.model.persistence import load_model, save_model
+from costmap_learning.model.records import Group, Item, PlacementModel
+from costmap_learning.model.signing import FROM_ENVIRONMENT, ModelKey
+
+__all__ = [
+    "MANIFEST",
+    "DemonstrationSource",
+    "LiveModel",
+    "Snapshot",
+    "fit_groups",
+    "kitchen_groups",
+    "refit",
+    "state_key",
+]
+
+logger = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+MANIFEST = "manifest.json"
+"""Name of the manifest in a live model's state directory."""
+
+_FORMAT = "costmap_learning.live"
+_SCHEMA = 1
+
+
+class DemonstrationSource(Protocol):
+    """What a live model needs of a demonstration store (a subset of ``costmap_learning.store``'s contract)."""
+
+    def load(self, groups: Iterable[GroupKey] | None = None) -> Demonstrations:
+        """The rows of the given groups (all groups when None)."""
+        ...
+
+    def revision(self) -> int:
+        """The store's revision; it grows with every commit that adds rows."""
+        ...
+
+    def content_version(self) -> str:
+        """A string that changes exactly when the content changes."""
+        ...
+
+    def groups_changed_since(self, revision: int) -> set[GroupKey]:
+        """The groups that gained rows in commits after ``revision``."""
+        ...
+
+
+@dataclass(frozen=True, eq=False)
+class Snapshot(Generic[T]):
+    """One served state: a model, what answers from it, and where it stands.
+
+    Attributes
+    ----------
+    model : PlacementModel
+        The fitted model; ``model.version`` equals ``version``.
+    served : T
+        What ``build(model)`` returned, e.g. a ``Placements``.
+    version : int
+        The model's version.
+    revision : int
+        Every row the store committed up to this revision is in the model.
+    fitted_groups : tuple of GroupKey
+        The groups fitted for this snapshot (all of them for a full fit, none when resumed from disk).
+    seconds : float
+        Time it took to load or fit this snapshot's model.
+    """
+
+    model: PlacementModel
+    served: T
+    version: int
+    revision: int
+    fitted_groups: tuple[GroupKey, ...] = ()
+    seconds: float = 0.0
+
+
+# -- the pure part: which groups, and one refit ---------------------------------------------------------------
+
+
+def kitchen_groups(all_groups: Iterable[GroupKey], changed: Collection[GroupKey]) -> list[GroupKey]:
+    """The groups of ``all_groups`` (and of ``changed``) in a kitchen that one of ``changed`` belongs to, sorted."""
+    kitchens = {key[0] for key in changed}
+    return sorted({key for key in all_groups if key[0] in kitchens} | set(changed))
+
+
+def fit_groups(demos: Demonstrations, config: FitConfig) -> dict[GroupKey, Group]:
+    """Fit every group of ``demos`` in this process (one worker); groups that qualify for no type are left out.
+
+    The groups' storage locations are those of ``demos`` alone; :func:`refit` replaces them with the
+    kitchen's. Runs in the live model's worker process.
+    """
+    from costmap_learning.model.fitting import fit_model  # sklearn is imported only when fitting
+
+    if demos.n_rows == 0:
+        return {}
+    try:
+        fitted = fit_model(demos, dataclasses.replace(config, n_jobs=1))
+    except DataFileError:  # no group has a type with minimum_sample_size rows
+        return {}
+    return dict(fitted.groups)
+
+
+def _with_storage(group: Group, storage: Mapping[tuple[str, str], str]) -> Group:
+    """``group`` with each item's storage location taken from ``storage`` (by kitchen and type)."""
+    items: dict[str, Item] = {}
+    changed = False
+    for otype, item in group.items.items():
+        location = storage.get((group.key[0], otype), item.storage_location)
+        if location != item.storage_location:
+            item = dataclasses.replace(item, storage_location=location)
+            changed = True
+        items[otype] = item
+    return dataclasses.replace(group, items=items) if changed else group
+
+
+def refit(
+    model: PlacementModel,
+    demos: Demonstrations,
+    changed: Collection[GroupKey],
+    *,
+    version: int,
+    data_sha256: str | None = None,
+    source: str | None = None,
+    fit: Callable[[Demonstrations, FitConfig], Mapping[GroupKey, Group]] = fit_groups,
+) -> PlacementModel:
+    """The model after refitting the ``changed`` groups from ``demos``; the other groups are kept.
+
+    Parameters
+    ----------
+    model : PlacementModel
+        The model served so far.
+    demos : Demonstrations
+        Every row of every group in the kitchens of ``changed`` (see :func:`kitchen_groups`); more rows do no
+        harm, fewer give wrong storage locations.
+    changed : collection of GroupKey
+        The groups that gained rows.
+    version : int
+        The new model's version.
+    data_sha256, source : str, optional
+        Recorded in the new model; default the old model's.
+    fit : callable
+        ``fit(rows of the changed groups, fit config) -> {key: Group}``; default :func:`fit_groups`.
+
+    Returns
+    -------
+    PlacementModel
+        Equal (``same_as``) to a fit of all the rows, when ``model`` was one of the rows it had.
+    """
+    from costmap_learning.model.fitting import storage_locations
+
+    changed = set(changed)
+    keys = np.array(["\x1f".join(k) for k in zip(demos.kitchen, demos.human, demos.table, demos.context, strict=True)])
+    wanted = np.isin(keys, ["\x1f".join(k) for k in changed]) if keys.size else np.zeros(0, dtype=bool)
+    fitted = fit(demos.select(wanted), model.fit_config) if changed else {}
+    storage = storage_locations(demos) if demos.n_rows else {}
+    kitchens = {key[0] for key in changed}
+    groups: dict[GroupKey, Group] = {}
+    for key in sorted(set(model.groups) - changed | set(fitted)):
+        group = fitted[key] if key in fitted else model.groups[key]
+        groups[key] = _with_storage(group, storage) if key[0] in kitchens else group
+    return PlacementModel(
+        groups=groups,
+        fit_config=model.fit_config,
+        data_sha256=model.data_sha256 if data_sha256 is None else data_sha256,
+        source=model.source if source is None else source,
+        version=version,
+    )
+
+
+def state_key(store_id: str, config: FitConfig) -> str:
+    """The name of the state directory of a store (its URL) and fit parameters."""
+    return hashlib.sha256(json.dumps([store_id, config.fingerprint()]).encode()).hexdigest()[:24]
+
+
+# -- saved state ------------------------------------------------------------------------------------------------
+
+
+def _write_atomically(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+@dataclass(frozen=True)
+class _Manifest:
+    version: int
+    revision: int
+    model_file: str
+    store: str
+    fit: str
+
+    def to_json(self) -> bytes:
+        return json.dumps({"format": _FORMAT, "schema_version": _SCHEMA, **dataclasses.asdict(self)}).encode()
+
+    @classmethod
+    def read(cls, path: Path) -> _Manifest | None:
+        """The manifest at ``path``; None when there is none. A broken one raises ModelFileError."""
+        try:
+            raw = path.read_bytes()
+        except FileNotFoundError:
+            return None
+        except OSError as exc:
+            raise ModelFileError(f"cannot read the live model manifest {path}: {exc.strerror or exc}") from exc
+        try:
+            data = json.loads(raw)
+            if data.get("format") != _FORMAT or data.get("schema_version") != _SCHEMA:
+                raise ValueError("not a live model manifest of this schema")
+            manifest = cls(
+                version=data["version"],
+                revision=data["revision"],
+                model_file=data["model_file"],
+                store=data["store"],
+                fit=data["fit"],
+            )
+            ints = (manifest.version, manifest.revision)
+            if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in ints):
+                raise ValueError("version and revision must be non-negative integers")
+            if not isinstance(manifest.model_file, str) or Path(manifest.model_file).name != manifest.model_file:
+                raise ValueError("model_file must be a file name")
+        except (ValueError, KeyError, TypeError, AttributeError, RecursionError) as exc:
+            raise ModelFileError(f"live model manifest {path} is malformed ({exc})") from exc
+        return manifest
+
+
+# -- the live model -------------------------------------------------------------------------------------------
+
+
+class LiveModel(Generic[T]):
+    """The served model of a demonstration store, refitted in the background and swapped atomically.
+
+    Parameters
+    ----------
+    store : DemonstrationSource
+        The demonstrations; the live model only reads it.
+    build : callable
+        ``build(model) -> T``, what answers queries (e.g. ``Placements``); called once per snapshot, before
+        the swap.
+    config : FitConfig
+        Fit parameters of a full fit (a resumed model must have been fitted with the same).
+    store_id : str
+        Names the store (its URL) in the state directory's manifest.
+    state_dir : path, optional
+        Where the last fully fitted model is kept across restarts; None keeps nothing.
+    source : str
+        Recorded as the model's ``source``.
+    poll_period : float
+        Seconds between looks at the store's revision, for rows added by other writers; 0 looks only when
+        :meth:`notify` is called.
+    processes : bool
+        Refit in a worker process (default) rather than in the background thread itself.
+    on_swap : callable, optional
+        Called with each new snapshot right after it is swapped in (in the refit thread).
+    key : bytes, None or FROM_ENVIRONMENT
+        Signing key of the saved models.
+    """
+
+    def __init__(
+        self,
+        store: DemonstrationSource,
+        build: Callable[[PlacementModel], T],
+        *,
+        config: FitConfig,
+        store_id: str,
+        state_dir: str | Path | None = None,
+        source: str = "",
+        poll_period: float = 2.0,
+        processes: bool = True,
+        on_swap: Callable[[Snapshot[T]], None] | None = None,
+        key: ModelKey = FROM_ENVIRONMENT,
+    ) -> None:
+        self.store = store
+        self.build = build
+        self.config = config
+        self.store_id = store_id
+        self.state_dir = None if state_dir is None else Path(state_dir)
+        self.source = source or store_id
+        self.poll_period = poll_period
+        self.processes = processes
+        self.on_swap = on_swap
+        self.key = key
+        self._lock = threading.Lock()
+        self._snapshot: Snapshot[T] | None = None
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._swapped = threading.Condition(self._lock)
+        self._thread: threading.Thread | None = None
+        self._executor: concurrent.futures.ProcessPoolExecutor | None = None
+        self._busy = False
+        self._failures = 0
+        self._saved_files: list[str] = []
+        self._next_version = 1
+        self.last_error: str | None = None
+
+    # -- reading ----------------------------------------------------------------------------------------------
+
+    def current(self) -> Snapshot[T]:
+        """The snapshot being served; take it once per query and answer from it alone."""
+        snapshot = self._snapshot
+        if snapshot is None:
+            raise CostmapLearningError("the live model has not been started; call start() first")
+        return snapshot
+
+    @property
+    def refitting(self) -> bool:
+        """True while a refit runs, or when the store has rows the served model does not cover yet."""
+        return self._busy or self._wake.is_set()
+
+    def wait_for_revision(self, revision: int, timeout: float) -> Snapshot[T]:
+        """Wait until the served snapshot covers ``revision`` (or ``timeout`` seconds pass); returns the current one."""
+        deadline = time.monotonic() + timeout
+        with self._swapped:
+            while self._snapshot is not None and self._snapshot.revision < revision:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._swapped.wait(left)
+        return self.current()
+
+    # -- starting and stopping ------------------------------------------------------------------------------
+
+    def start(self, *, background: bool = True, progress: Any = None) -> Snapshot[T]:
+        """Serve the saved state if valid (else fit the whole store), then start the refit thread.
+
+        Parameters
+        ----------
+        background : bool
+            Start the refit thread (False: refit only through :meth:`refit_once`).
+        progress : callable, optional
+            Progress callback of a full fit (group key, done, total).
+
+        Returns
+        -------
+        Snapshot
+            The first snapshot served.
+        """
+        snapshot = self._resume()
+        if snapshot is None:
+            snapshot = self._full_fit(progress)
+        self._install(snapshot)
+        if background:
+            if self.processes:
+                context = multiprocessing.get_context(
+                    "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+                )
+                self._executor = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=context)
+            self._thread = threading.Thread(target=self._run, name="costmap-learning-refit", daemon=True)
+            self._thread.start()
+            if snapshot.fitted_groups == () and self.store.revision() > snapshot.revision:
+                self.notify()
+        return snapshot
+
+    def close(self) -> None:
+        """Stop the refit thread and its worker; a refit under way is abandoned (the served model stays)."""
+        self._stop.set()
+        self._wake.set()
+        if self._executor is not None:
+            # shutdown() would wait for a running fit; its worker holds nothing worth keeping, so end it now.
+            workers = list(getattr(self._executor, "_processes", {}).values())
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            for worker in workers:
+                worker.terminate()
+        if self._thread is not None:
+            self._thread.join(timeout=30.0)
+
+    def notify(self) -> None:
+        """Tell the refit thread the store may have changed (e.g. right after an add)."""
+        self._wake.set()
+
+    # -- internals --------------------------------------------------------------------------------------------
+
+    def _resume(self) -> Snapshot[T] | None:
+        """The saved state, when it belongs to this store and fit and its revision is not ahead of the store."""
+        if self.state_dir is None:
+            return None
+        start = time.perf_counter()
+        try:
+            manifest = _Manifest.read(self.state_dir / MANIFEST)
+            if manifest is None:
+                return None
+            self._next_version = manifest.version + 1  # versions keep growing, also after a fresh fit
+            why = ""
+            if manifest.store != self.store_id or manifest.fit != self.config.fingerprint():
+                why = "it belongs to another store or other fit parameters"
+            elif manifest.revision > self.store.revision():
+                why = f"its revision {manifest.revision} is ahead of the store's {self.store.revision()}"
+            if why:
+                logger.warning("not resuming the saved live model in %s: %s; fitting anew", self.state_dir, why)
+                return None
+            model = load_model(self.state_dir / manifest.model_file, key=self.key)
+        except ModelFileError as exc:
+            logger.warning("not resuming the saved live model: %s; fitting the whole store anew", exc)
+            return None
+        model = dataclasses.replace(model, version=manifest.version)
+        self._saved_files = [manifest.model_file]
+        logger.info(
+            "resumed the saved model version %d (store revision %d) from %s",
+            manifest.version,
+            manifest.revision,
+            self.state_dir,
+        )
+        return Snapshot(model, self.build(model), manifest.version, manifest.revision, (), time.perf_counter() - start)
+
+    def _full_fit(self, progress: Any) -> Snapshot[T]:
+        from costmap_learning.model.fitting import fit_model
+
+        start = time.perf_counter()
+        revision = self.store.revision()  # before the load: every row up to it is in what load returns
+        demos = self.store.load()
+        version = self._next_version
+        fitted = fit_model(
+            demos, self.config, data_sha256=self.store.content_version(), source=self.source, progress=progress
+        )
+        model = dataclasses.replace(fitted, version=version)
+        snapshot = Snapshot(
+            model, self.build(model), version, revision, tuple(model.groups), time.perf_counter() - start
+        )
+        self._save(snapshot)
+        return snapshot
+
+    def _install(self, snapshot: Snapshot[T]) -> None:
+        with self._swapped:
+            self._snapshot = snapshot
+            self._swapped.notify_all()
+
+    def _save(self, snapshot: Snapshot[T]) -> None:
+        """Save the snapshot's model, then the manifest naming it, each atomically; then drop older files."""
+        if self.state_dir is None:
+            return
+        try:
+            self.state_dir.mkdir(parents=True, exist_ok=True)
+            name = f"model-{snapshot.version}-{os.getpid()}-{uuid.uuid4().hex[:8]}.json"
+            save_model(snapshot.model, self.state_dir / name, key=self.key)
+            manifest = _Manifest(snapshot.version, snapshot.revision, name, self.store_id, self.config.fingerprint())
+            _write_atomically(self.state_dir / MANIFEST, manifest.to_json())
+        except (OSError, CostmapLearningError) as exc:
+            logger.warning("cannot save the live model version %d: %s", snapshot.version, exc)
+            return
+        for old in self._saved_files:
+            (self.state_dir / old).unlink(missing_ok=True)
+        self._saved_files = [name]
+
+    def refit_once(self) -> Snapshot[T] | None:
+        """Refit the groups that changed since the served revision and swap; None when nothing changed."""
+        current = self.current()
+        revision = self.store.revision()
+        if revision <= current.revision:
+            return None
+        start = time.perf_counter()
+        changed = self.store.groups_changed_since(current.revision)
+        demos = self.store.load(kitchen_groups(self.store.groups_changed_since(0) | set(current.model.groups), changed))
+        content = self.store.content_version()
+        version = current.version + 1
+        logger.info(
+            "refitting %d group(s) for store revision %d: %s",
+            len(changed),
+            revision,
+            ", ".join("/".join(k) for k in sorted(changed)),
+        )
+        model = refit(
+            current.model, demos, changed, version=version, data_sha256=content, source=self.source, fit=self._fit
+        )
+        snapshot = Snapshot(
+            model, self.build(model), version, revision, tuple(sorted(changed)), time.perf_counter() - start
+        )
+        self._install(snapshot)
+        logger.info(
+            "serving model version %d (store revision %d; refitted %d group(s) in %.2f s)",
+            version,
+            revision,
+            len(changed),
+            snapshot.seconds,
+        )
+        if self.on_swap is not None:
+            self.on_swap(snapshot)
+        self._save(snapshot)
+        return snapshot
+
+    def _fit(self, demos: Demonstrations, config: FitConfig) -> Mapping[GroupKey, Group]:
+        if self._executor is None:
+            return fit_groups(demos, config)
+        return self._executor.submit(fit_groups, demos, config).result()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(self.poll_period if self.poll_period > 0 else None)
+            if self._stop.is_set():
+                return
+            self._wake.clear()
+            self._busy = True
+            try:
+                self.refit_once()
+                self._failures = 0
+                self.last_error = None
+            except Exception as exc:  # a failed refit must not stop the serving of the old model
+                if self._stop.is_set():
+                    return
+                self._failures += 1
+                self.last_error = str(exc)
+                logger.error("refit failed (the previous model stays served; retrying): %s", exc)
+                self._stop.wait(min(60.0, 0.5 * 2**self._failures))
+                self._wake.set()
+            finally:
+                self._busy = False
