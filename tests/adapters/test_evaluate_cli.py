@@ -88,3 +88,25 @@ def test_a_missing_data_file_exits_2(tmp_path: Path, capsys: pytest.CaptureFixtu
     code, _ = _run("evaluate", "--data", str(tmp_path / "none.csv"))
     assert code == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_evaluate_reads_a_store(small_csv: Path, tmp_path: Path) -> None:
+    from costmap_learning.store import open_store
+
+    url = str(tmp_path / "demos.db")
+    store = open_store(url)
+    try:
+        store.import_csv(small_csv)
+    finally:
+        store.close()
+    code, out = _run("evaluate", "--store", url, "--method", "thesis", "--folds", "2", "--json", "-q")
+    assert code == 0
+    data = json.loads(out)
+    assert (data["source"], data["n_rows"]) == (url, 210)
+    assert data["methods"][0]["k_recovery"] is None
+
+
+def test_data_and_store_together_exit_2(small_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _ = _run("evaluate", "--data", str(small_csv), "--store", str(tmp_path / "s.db"))
+    assert code == 2
+    assert "give either --data or --store, not both" in capsys.readouterr().err

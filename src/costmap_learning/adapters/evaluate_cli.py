@@ -19,8 +19,15 @@ MAX_FOLDS = 1000
 
 def cmd_evaluate(args: argparse.Namespace, out: TextIO) -> int:
     """Evaluate the named methods (default: every known one) on a CSV, print the table or the JSON report."""
-    from costmap_learning.adapters.cli_common import EXIT_OK, PROG, config_from_args, print_json
-    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA, parse_demonstrations, read_data_file
+    from costmap_learning.adapters.cli_common import (
+        EXIT_OK,
+        PROG,
+        config_from_args,
+        demonstrations_from_args,
+        print_json,
+        store_url_from_args,
+    )
+    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA, read_data_file
     from costmap_learning.evaluation import evaluate, known_methods
     from costmap_learning.evaluation.protocol import check_methods
     from costmap_learning.query import Vocabulary
@@ -28,13 +35,14 @@ def cmd_evaluate(args: argparse.Namespace, out: TextIO) -> int:
     quiet = bool(getattr(args, "quiet", False))
     methods = check_methods(args.method or known_methods())  # before any work: a typo fails at once
     config = config_from_args(args)
-    path = args.data or DEFAULT_DATA
-    raw, sha256 = read_data_file(path)
-    demos, report = parse_demonstrations(
-        raw, str(path), config.loader, minimum_sample_size=config.fit.minimum_sample_size
-    )
+    demos, report = demonstrations_from_args(args, config)
     if not quiet:
         print(f"{PROG}: {report.summary()}", file=sys.stderr)
+    url = store_url_from_args(args, config)
+    truth = None
+    if not url:
+        truth = _bundled_truth(read_data_file(args.data or DEFAULT_DATA)[1], read_data_file(DEFAULT_DATA)[1])
+    source = url or (str(args.data) if args.data else "the bundled demonstrations")
     vocabulary = Vocabulary.from_file(config.vocabulary) if config.vocabulary else None
 
     def progress(line: str) -> None:
@@ -47,8 +55,8 @@ def cmd_evaluate(args: argparse.Namespace, out: TextIO) -> int:
         folds=args.folds,
         config=config,
         vocabulary=vocabulary,
-        truth=_bundled_truth(sha256, read_data_file(DEFAULT_DATA)[1]),
-        source=str(path) if args.data else "the bundled demonstrations",
+        truth=truth,
+        source=source,
         progress=progress,
     )
     if args.json:
@@ -69,7 +77,7 @@ def _bundled_truth(sha256: str, bundled_sha256: str) -> Any:
 
 def add_evaluate_parser(sub: Any) -> None:
     """Add the ``evaluate`` command to the subparsers ``sub`` of the main parser."""
-    from costmap_learning.adapters.cli_common import bounded_int
+    from costmap_learning.adapters.cli_common import add_store_option, bounded_int
 
     p = sub.add_parser(
         "evaluate",
@@ -83,6 +91,7 @@ def add_evaluate_parser(sub: Any) -> None:
     p.add_argument(
         "--data", type=Path, metavar="CSV", help="demonstration CSV to evaluate on (default: the bundled data)"
     )
+    add_store_option(p)
     p.add_argument(
         "--config",
         type=Path,
