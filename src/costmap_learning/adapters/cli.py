@@ -377,6 +377,10 @@ def build_parser() -> argparse.ArgumentParser:
     from costmap_learning.adapters.evaluate_cli import add_evaluate_parser
 
     add_evaluate_parser(sub)
+
+    from costmap_learning.adapters.serve_cli import add_serve_parser
+
+    add_serve_parser(sub)
     return parser
 
 

@@ -1,0 +1,567 @@
+"""The HTTP API (FastAPI): a thin translation of JSON requests into core calls and of the answers back.
+
+Every route is a plain ``def``: queries are CPU-bound, and FastAPI runs such routes in its thread pool. The
+models come from an injected :class:`~costmap_learning.adapters.http.source.ModelSource`. Errors are
+answered, never raised to the server:
+
+- 400 with the package's message for a bad value (NaN, an unknown method, a raster too fine, ...);
+- 404 for an unknown group name or object type (the message lists the known ones);
+- 409 when no free placement is left (an answer, "nowhere", as exit code 3 of the CLI);
+- 401 for a write without the configured token, 413 for a body over the size cap, 422 for a body of the
+  wrong shape (``detail`` names the field), 501 for an endpoint whose feature is not installed;
+- 500 with a short message for a bug (logged with its traceback); the worker keeps serving.
+"""
+
+from __future__ import annotations
+
+import hmac
+import io
+import logging
+import math
+import threading
+from collections.abc import Awaitable, Callable, MutableMapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fastapi import Depends, FastAPI, Header, HTTPException, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, Response
+
+from costmap_learning._version import __version__
+from costmap_learning.adapters.http import schemas
+from costmap_learning.adapters.http.source import ModelSource
+from costmap_learning.errors import (
+    CostmapLearningError,
+    NoFreePlacementError,
+    QueryError,
+    UnknownNameError,
+    UnknownObjectTypeError,
+    clip,
+)
+from costmap_learning.query import CostmapAnswer, Placements
+
+__all__ = ["MAX_BODY_BYTES", "MAX_GRID_CELLS", "STATIC_DIR", "create_app", "raster_window"]
+
+_log = logging.getLogger(__name__)
+
+MAX_BODY_BYTES = 1_000_000
+"""Largest request body, bytes; a larger one is refused with 413."""
+
+MAX_GRID_CELLS = 1_000_000
+"""Most cells of one raster (the ROS node's ``~max_grid_cells`` default)."""
+
+STATIC_DIR = Path(__file__).resolve().parent / "static"
+"""The viewer's files, served at ``/``."""
+
+_ERRORS = {401: "no or wrong token", 404: "unknown group or type", 409: "no free placement left"}
+_ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    code: {"model": schemas.Error, "description": text}
+    for code, text in {
+        400: "a bad value, with the package's message",
+        404: _ERRORS[404],
+        409: _ERRORS[409],
+        413: "request body too large",
+        422: "a body of the wrong shape; detail names the field",
+    }.items()
+}
+
+
+# -- request size cap -------------------------------------------------------------------------------------
+
+ASGIApp = Callable[
+    [MutableMapping[str, Any], Callable[[], Awaitable[Any]], Callable[[Any], Awaitable[None]]], Awaitable[None]
+]
+
+
+class BodySizeLimit:
+    """ASGI middleware that answers 413 to a request whose body is larger than ``max_bytes``.
+
+    A declared ``Content-Length`` over the cap is refused before the body is read; a chunked body is read
+    up to the cap and refused as soon as it exceeds it.
+    """
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(
+        self,
+        scope: MutableMapping[str, Any],
+        receive: Callable[[], Awaitable[Any]],
+        send: Callable[[Any], Awaitable[None]],
+    ) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = dict(scope.get("headers") or []).get(b"content-length")
+        if declared is not None:
+            try:
+                too_large = int(declared) > self.max_bytes
+            except ValueError:
+                too_large = False
+            if too_large:
+                await self._refuse(send)
+                return
+        chunks: list[bytes] = []
+        size = 0
+        more = True
+        while more:
+            message = await receive()
+            if message["type"] != "http.request":
+                break
+            chunk = message.get("body", b"")
+            size += len(chunk)
+            if size > self.max_bytes:
+                await self._refuse(send)
+                return
+            chunks.append(chunk)
+            more = bool(message.get("more_body", False))
+        body = b"".join(chunks)
+        replayed = False
+
+        async def replay() -> Any:
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()
+
+        await self.app(scope, replay, send)
+
+    async def _refuse(self, send: Callable[[Any], Awaitable[None]]) -> None:
+        response = JSONResponse(
+            {"detail": f"request body larger than {self.max_bytes} bytes; send less (e.g. fewer rows per request)"},
+            status_code=413,
+        )
+        await response({"type": "http"}, _no_receive, send)
+
+
+async def _no_receive() -> Any:  # pragma: no cover - a JSONResponse never reads the request
+    return {"type": "http.disconnect"}
+
+
+# -- translation helpers ----------------------------------------------------------------------------------
+
+
+def _status(exc: CostmapLearningError) -> int:
+    if isinstance(exc, NoFreePlacementError):
+        return 409
+    if isinstance(exc, (UnknownNameError, UnknownObjectTypeError)):
+        return 404
+    return 400
+
+
+def _field(loc: Any) -> str:
+    return ".".join(str(part) for part in loc) if isinstance(loc, (list, tuple)) else str(loc)
+
+
+def _validation_message(exc: RequestValidationError) -> str:
+    parts = []
+    for error in exc.errors()[:5]:
+        where = _field(error.get("loc", ()))
+        text = str(error.get("msg", "invalid"))
+        if "input" in error and error.get("type") not in ("missing",):
+            text += f", got {clip(error['input'])}"
+        parts.append(f"{where}: {text}")
+    more = len(exc.errors()) - 5
+    return "; ".join(parts) + (f"; and {more} more" if more > 0 else "")
+
+
+def _names(request: schemas._Query) -> dict[str, str]:
+    return {"kitchen": request.kitchen, "human": request.human, "table": request.table, "context": request.context}
+
+
+def _costmap(placements: Placements, request: schemas.CostmapRequest) -> CostmapAnswer:
+    return placements.costmap(
+        request.object_type,
+        location=request.location,
+        placed=[(p.object_type, p.x, p.y) for p in request.placed],
+        equal_weights=request.equal_weights,
+        kitchen=request.kitchen,
+        human=request.human,
+        table=request.table,
+        context=request.context,
+    )
+
+
+def raster_cells(answer: CostmapAnswer, resolution: float) -> float:
+    """Cells of the answer's raster at ``resolution`` (the union of its boxes), as a float (may be inf)."""
+    x0 = min(c.box.x for c in answer.components)
+    y0 = min(c.box.y for c in answer.components)
+    width = max(c.box.x + c.box.width for c in answer.components) - x0
+    height = max(c.box.y + c.box.height for c in answer.components) - y0
+    return max(1.0, math.ceil(width / resolution - 1e-9)) * max(1.0, math.ceil(height / resolution - 1e-9))
+
+
+def _check_cells(cells: float, resolution: float, max_cells: int, what: str) -> None:
+    if not cells <= max_cells:
+        needed = 1.01 * resolution * math.sqrt(cells / max_cells) if math.isfinite(cells) else 1.0
+        raise QueryError(
+            f"resolution {resolution:g} m gives {cells:.3g} cells over {what}, more than the server's cap of "
+            f"{max_cells}; ask for {needed:.3g} m or coarser"
+        )
+
+
+def raster_window(
+    bottom_left: tuple[float, float],
+    values: np.ndarray,
+    resolution: float,
+    window: tuple[float, float, float, float],
+) -> tuple[tuple[float, float], np.ndarray]:
+    """Re-frame a raster to cover ``window`` = (x_min, x_max, y_min, y_max), on the raster's own cell grid.
+
+    Cells of the window outside the raster are 0 (the density is 0 outside every component's box); cells
+    inside keep their values, so a window never changes a value, only which cells are sent.
+
+    Returns
+    -------
+    bottom_left : (float, float)
+        The corner of the first cell, ``bottom_left + (c0, r0) * resolution`` for integers c0, r0.
+    values : ndarray, shape (rows, columns)
+        Rows along +y, columns along +x.
+    """
+    x_min, x_max, y_min, y_max = window
+    x0, y0 = bottom_left
+    c0 = math.floor((x_min - x0) / resolution + 1e-9)
+    c1 = max(c0 + 1, math.ceil((x_max - x0) / resolution - 1e-9))
+    r0 = math.floor((y_min - y0) / resolution + 1e-9)
+    r1 = max(r0 + 1, math.ceil((y_max - y0) / resolution - 1e-9))
+    out = np.zeros((r1 - r0, c1 - c0))
+    rows, columns = values.shape
+    src_r = slice(max(r0, 0), min(r1, rows))
+    src_c = slice(max(c0, 0), min(c1, columns))
+    if src_r.start < src_r.stop and src_c.start < src_c.stop:
+        out[src_r.start - r0 : src_r.stop - r0, src_c.start - c0 : src_c.stop - c0] = values[src_r, src_c]
+    return (x0 + c0 * resolution, y0 + r0 * resolution), out
+
+
+def _png(values: np.ndarray) -> bytes:
+    """The raster as a PNG: viridis colours, transparent where the density is 0; the top image row is +y."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib import colormaps
+    from matplotlib.image import imsave
+
+    rgba = colormaps["viridis"](np.clip(values, 0.0, 1.0))
+    rgba[..., 3] = np.where(values > 0.0, 1.0, 0.0)
+    buffer = io.BytesIO()
+    imsave(buffer, rgba[::-1], format="png")
+    return buffer.getvalue()
+
+
+# -- the app ----------------------------------------------------------------------------------------------
+
+
+def create_app(
+    source: ModelSource,
+    *,
+    token: str | None = None,
+    max_body_bytes: int = MAX_BODY_BYTES,
+    max_grid_cells: int = MAX_GRID_CELLS,
+    static_dir: Path | None = STATIC_DIR,
+    evaluate: Callable[..., Any] | None = None,
+) -> FastAPI:
+    """The FastAPI app over ``source``.
+
+    Parameters
+    ----------
+    source : ModelSource
+        The served models.
+    token : str, optional
+        When given, ``POST /api/demonstrations`` needs ``Authorization: Bearer <token>``.
+    max_body_bytes : int
+        Larger request bodies are refused with 413.
+    max_grid_cells : int
+        Rasters (JSON and PNG) of more cells are refused with 400, naming the resolution that fits.
+    static_dir : path, optional
+        The viewer's files, served at ``/`` when the directory exists.
+    evaluate : callable, optional
+        ``evaluate(demonstrations, methods=..., config=..., vocabulary=...)``; by default
+        :func:`costmap_learning.evaluation.evaluate` when installed (501 otherwise).
+    """
+    app = FastAPI(
+        title="costmap_learning",
+        version=__version__,
+        description="Where a person puts things on a table, learned from VR demonstrations: symbolic locations, "
+        "costmaps, rasters and sampled poses (the Python API over HTTP). Positions are metres in the frame of the "
+        "demonstrations; yaws are radians in (-pi, pi]. Raster values[row * columns + col]: rows along +y, "
+        "columns along +x.",
+    )
+    app.state.source = source
+    evaluation_lock = threading.Lock()
+
+    @app.exception_handler(CostmapLearningError)
+    def package_error(_request: Request, exc: CostmapLearningError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=_status(exc))
+
+    @app.exception_handler(RequestValidationError)
+    def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        return JSONResponse({"detail": _validation_message(exc)}, status_code=422)
+
+    @app.exception_handler(Exception)
+    def unexpected_error(request: Request, exc: Exception) -> JSONResponse:
+        _log.exception("%s %s failed", request.method, request.url.path)
+        return JSONResponse({"detail": f"internal error ({type(exc).__name__}); the server keeps serving"}, 500)
+
+    def authorised(authorization: str | None = Header(default=None)) -> None:
+        if token is None:
+            return
+        scheme, _, given = (authorization or "").partition(" ")
+        if scheme.lower() != "bearer" or not hmac.compare_digest(given.strip().encode(), token.encode()):
+            raise HTTPException(401, "this endpoint needs 'Authorization: Bearer <token>' with the server's token")
+
+    # -- reads --------------------------------------------------------------------------------------
+
+    @app.get("/api/_ping", include_in_schema=False)
+    def ping() -> dict[str, bool]:
+        return {"ok": True}
+
+    @app.get("/api/health", response_model=schemas.Health)
+    def health() -> dict[str, Any]:
+        """Whether the server answers, the served model's version and its number of groups."""
+        placements = source.placements()
+        return {"status": "ok", "model_version": source.version, "groups": len(placements.model.groups)}
+
+    @app.get("/api/groups", response_model=schemas.GroupsAnswer)
+    def groups(method: str | None = Query(default=None, max_length=schemas.MAX_NAME_CHARS)) -> dict[str, Any]:
+        """Every (kitchen, human, table, context) group and its object types, the methods, and the table."""
+        model = source.placements(method).model
+        return {
+            "groups": [
+                {
+                    "kitchen": key[0],
+                    "human": key[1],
+                    "table": key[2],
+                    "context": key[3],
+                    "items": [{"object_type": t, "n_samples": item.n_samples} for t, item in group.items.items()],
+                }
+                for key, group in model.groups.items()
+            ],
+            "methods": list(source.methods),
+            "table": _table(source),
+        }
+
+    @app.get("/api/model", response_model=schemas.ModelAnswer, responses=_ERROR_RESPONSES)
+    def model(
+        kitchen: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
+        human: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
+        table: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
+        context: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
+        method: str | None = Query(default=None, max_length=schemas.MAX_NAME_CHARS),
+    ) -> dict[str, Any]:
+        """One group's learned destination mixtures, the footprints of its types, its seats and the table."""
+        name = source.method(method)
+        placements = source.placements(name)
+        key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
+        group = placements.model.groups[key]
+        items = {}
+        footprints = {}
+        for t, item in group.items.items():
+            d = item.destination
+            items[t] = {
+                "components": [
+                    {
+                        "mean": [float(v) for v in d.means[j]],
+                        "covariance": [[float(v) for v in row] for row in d.covariances[j]],
+                        "weight": float(d.weights[j]),
+                        "orientation_mean": float(d.orientation_means[j]),
+                        "orientation_variance": float(d.orientation_variances[j]),
+                    }
+                    for j in range(d.n_components)
+                ]
+            }
+            footprint = source.catalogue.get(t).footprint
+            if footprint is not None:
+                footprints[t] = {"shape": footprint.shape, "length": footprint.length, "width": footprint.width}
+        return {
+            "group": dict(zip(("kitchen", "human", "table", "context"), key, strict=True)),
+            "method": name,
+            "model_version": placements.model.version,
+            "items": items,
+            "footprints": footprints,
+            "seats": [],
+            "table": _table(source),
+        }
+
+    @app.get("/api/demo", response_model=schemas.DemoAnswer, responses=_ERROR_RESPONSES)
+    def demo(
+        kitchen: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
+        human: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
+        table: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
+        context: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
+        method: str | None = Query(default=None, max_length=schemas.MAX_NAME_CHARS),
+        seed: int = Query(default=0, ge=0, lt=2**63),
+    ) -> dict[str, Any]:
+        """A breakfast table set one object at a time, as ``costmap-learning demo`` does."""
+        from costmap_learning.query.table_setting import set_table
+
+        placements = source.placements(method)
+        setting = set_table(placements, kitchen=kitchen, human=human, table=table, context=context, seed=seed)
+        return {
+            "group": dict(zip(("kitchen", "human", "table", "context"), setting.group, strict=True)),
+            "steps": [
+                {
+                    "object_type": s.object_type,
+                    "x": s.x,
+                    "y": s.y,
+                    "yaw": s.yaw,
+                    "step": s.step.value,
+                    "candidates": list(s.candidates),
+                    "component": s.component,
+                }
+                for s in setting.steps
+            ],
+            "stopped": [
+                {"object_type": s.object_type, "placed": s.placed, "reason": s.reason.value, "detail": s.detail}
+                for s in setting.stopped
+            ],
+            "complete": setting.complete,
+        }
+
+    @app.get("/api/evaluate", responses={501: {"model": schemas.Error, "description": "evaluate not available"}})
+    def evaluation() -> dict[str, Any]:
+        """The evaluation report of every method on the served demonstrations (computed once, then cached)."""
+        cached = source.evaluation
+        if cached is not None:
+            return cached
+        run = evaluate if evaluate is not None else _default_evaluate()
+        with evaluation_lock:
+            if source.evaluation is None:
+                demos = source.demonstrations()
+                if demos is None:
+                    raise HTTPException(
+                        501, "evaluation needs the demonstrations: start the server with --data or --store, not --model"
+                    )
+                report = run(demos, methods=source.methods, config=source.config, vocabulary=source.vocabulary)
+                source.evaluation = report.to_dict()
+            result: dict[str, Any] = source.evaluation
+        return result
+
+    # -- queries ------------------------------------------------------------------------------------
+
+    @app.post("/api/location", response_model=schemas.LocationAnswer, responses=_ERROR_RESPONSES)
+    def location(request: schemas.LocationRequest) -> dict[str, Any]:
+        """Where an object type is kept (``storage``) or where it goes: a symbolic location."""
+        placements = source.placements(request.method)
+        key = placements.resolve_group(**_names(request))
+        item = placements.resolve_item(key, request.object_type)
+        return {
+            "requested_type": request.object_type,
+            "object_type": item.object_type,
+            "group": dict(zip(("kitchen", "human", "table", "context"), key, strict=True)),
+            "storage": request.storage,
+            "location": item.storage_location if request.storage else item.destination_location,
+        }
+
+    @app.post("/api/costmap", response_model=schemas.CostmapAnswer, responses=_ERROR_RESPONSES)
+    def costmap(request: schemas.CostmapRequest) -> dict[str, Any]:
+        """The costmap of an object type given the objects already placed (``Placements.costmap``)."""
+        answer = _costmap(source.placements(request.method), request)
+        return {"requested_type": request.object_type, **answer.to_dict()}
+
+    def _raster(request: schemas.RasterRequest) -> tuple[CostmapAnswer, tuple[float, float], np.ndarray]:
+        answer = _costmap(source.placements(request.method), request)
+        r = request.resolution
+        bounds = (request.x_min, request.x_max, request.y_min, request.y_max)
+        window: tuple[float, float, float, float] | None = None
+        if any(b is not None for b in bounds):
+            if any(b is None for b in bounds):
+                raise QueryError("a raster window needs all four of x_min, x_max, y_min and y_max, or none")
+            x_min, x_max, y_min, y_max = (float(b) for b in bounds)  # type: ignore[arg-type]
+            if not all(math.isfinite(b) for b in (x_min, x_max, y_min, y_max)) or x_min >= x_max or y_min >= y_max:
+                raise QueryError(
+                    "a raster window needs finite x_min < x_max and y_min < y_max, "
+                    f"got {x_min}, {x_max}, {y_min}, {y_max}"
+                )
+            window = (x_min, x_max, y_min, y_max)
+            _check_cells(
+                math.ceil((x_max - x_min) / r) * math.ceil((y_max - y_min) / r) * 1.0,
+                r,
+                max_grid_cells,
+                f"the window {x_max - x_min:.3g} x {y_max - y_min:.3g} m",
+            )
+        _check_cells(raster_cells(answer, r), r, max_grid_cells, "the answer's boxes")
+        raster = answer.raster(r)
+        if window is None:
+            return answer, raster.bottom_left, np.asarray(raster.values)
+        bottom_left, values = raster_window(raster.bottom_left, np.asarray(raster.values), r, window)
+        return answer, bottom_left, values
+
+    @app.post("/api/raster", response_model=schemas.RasterAnswer, responses=_ERROR_RESPONSES)
+    def raster(request: schemas.RasterRequest) -> dict[str, Any]:
+        """The costmap's density on a grid, JSON (see the README's raster convention)."""
+        answer, bottom_left, values = _raster(request)
+        return {
+            "resolution": request.resolution,
+            "bottom_left": list(bottom_left),
+            "rows": int(values.shape[0]),
+            "columns": int(values.shape[1]),
+            "values": values.ravel().tolist(),
+            "orientations": [c.orientation._asdict() for c in answer.components],
+            "object_type": answer.object_type,
+            "step": answer.step.value,
+            "weights": [c.weight for c in answer.components],
+        }
+
+    @app.post(
+        "/api/raster.png",
+        response_class=Response,
+        responses={**_ERROR_RESPONSES, 200: {"content": {"image/png": {}}, "description": "the raster as a PNG"}},
+    )
+    def raster_png(request: schemas.RasterRequest) -> Response:
+        """The raster as a PNG (viridis; transparent where 0; top row = largest y). Headers give its frame."""
+        answer, bottom_left, values = _raster(request)
+        headers = {
+            "X-Raster-Bottom-Left": f"{bottom_left[0]!r},{bottom_left[1]!r}",
+            "X-Raster-Resolution": repr(request.resolution),
+            "X-Raster-Step": answer.step.value,
+        }
+        return Response(_png(values), media_type="image/png", headers=headers)
+
+    @app.post("/api/samples", response_model=schemas.SamplesAnswer, responses=_ERROR_RESPONSES)
+    def samples(request: schemas.SamplesRequest) -> dict[str, Any]:
+        """Poses drawn from the costmap: a component by weight, a position from it, a yaw from its model."""
+        answer = _costmap(source.placements(request.method), request)
+        poses, components = answer.sample_with_components(request.n, request.seed)
+        return {
+            "samples": [
+                {"x": x, "y": y, "yaw": yaw, "component": int(j)}
+                for (x, y, yaw), j in zip(poses.tolist(), components.tolist(), strict=True)
+            ]
+        }
+
+    # -- writes -------------------------------------------------------------------------------------
+
+    @app.post(
+        "/api/demonstrations",
+        response_model=schemas.DemonstrationsAnswer,
+        responses={**_ERROR_RESPONSES, 401: {"model": schemas.Error, "description": _ERRORS[401]}},
+        dependencies=[Depends(authorised)],
+    )
+    def demonstrations(request: schemas.DemonstrationsRequest) -> dict[str, int]:
+        """Add demonstration rows (CSV field names as keys) to the store, all or none; then refit."""
+        added, revision = source.add_rows(request.rows, episode=request.episode, source="http")
+        return {"added": added, "revision": revision}
+
+    if static_dir is not None and static_dir.is_dir():
+        from fastapi.staticfiles import StaticFiles
+
+        app.mount("/", StaticFiles(directory=static_dir, html=True), name="viewer")
+    return app
+
+
+def _default_evaluate() -> Callable[..., Any]:
+    try:
+        from costmap_learning.evaluation import evaluate
+    except ImportError:
+        raise HTTPException(
+            501, "evaluation is not available in this installation (costmap_learning.evaluation)"
+        ) from None
+    return evaluate
+
+
+def _table(source: ModelSource) -> dict[str, Any]:
+    t = source.config.table
+    return {"name": t.name, "x_min": t.x_min, "x_max": t.x_max, "y_min": t.y_min, "y_max": t.y_max}
