@@ -133,6 +133,15 @@ class Parameter(NamedTuple):
 PARAMETERS: tuple[Parameter, ...] = (
     Parameter("data", None, _text, "demonstration CSV (default: the bundled data)", "--data"),
     Parameter("model", None, _text, "a saved model to serve instead of fitting ~data", "--model"),
+    Parameter(
+        "store",
+        None,
+        _text,
+        "demonstration store (file path, sqlite:///FILE or postgresql://...) to fit from and learn from while "
+        "serving: enables ~add_demonstrations (default: the config's [store] url when neither ~data nor ~model "
+        "is set)",
+        "--store",
+    ),
     Parameter("config", None, _text, "TOML config file (columns, loader, fit, table, vocabulary)", "--config"),
     Parameter(
         "minimum_sample_size",
@@ -169,6 +178,12 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("grid_resolution", DEFAULT_RESOLUTION, _positive, "cell edge of the published grid, metres"),
     Parameter("marker_samples", 50, _non_negative_whole, "poses drawn for ~samples (0: none)"),
     Parameter(
+        "refit_period",
+        2.0,
+        _non_negative,
+        "with a store: seconds between looks for rows other writers added (0: only after ~add_demonstrations)",
+    ),
+    Parameter(
         "master_check_period",
         2.0,
         _non_negative,
@@ -187,6 +202,7 @@ class NodeParams:
 
     data: str | None = None
     model: str | None = None
+    store: str | None = None
     config: str | None = None
     minimum_sample_size: int | None = None
     equal_weights: bool = False
@@ -203,6 +219,7 @@ class NodeParams:
     frame_id: str = "map"
     grid_resolution: float = DEFAULT_RESOLUTION
     marker_samples: int = 50
+    refit_period: float = 2.0
     master_check_period: float = 2.0
 
 
@@ -312,6 +329,7 @@ def describe(params: NodeParams) -> str:
     shown = {
         "data": params.data or "(bundled data)",
         "model": params.model or "(none)",
+        "store": params.store or "(none)",
         "config": params.config or "(defaults)",
         "minimum_sample_size": "(config)" if params.minimum_sample_size is None else params.minimum_sample_size,
         "columns": dict(params.columns) or "(defaults)",
