@@ -295,14 +295,15 @@ class DemonstrationStore:
             yield
         except SQLAlchemyError as exc:
             detail = " ".join(str(getattr(exc, "orig", None) or exc).split())
+            detail = detail if len(detail) <= 300 else f"{detail[:299]}…"
             hint = ""
             if "is not a database" in detail:
-                hint = "; is it a CSV? Import a CSV with `import CSV --store STORE`"
+                hint = "; is it a CSV? Import a CSV into a store with `costmap-learning import CSV --store STORE`"
             elif "locked" in detail:
                 hint = f"; another writer held it for over {BUSY_TIMEOUT_S:g} s"
             elif not self._sqlite and ("connect" in detail or "Connection refused" in detail):
                 hint = "; is the PostgreSQL server running, and are host, port, user and database right?"
-            raise StoreError(f"store {self.url}: cannot {action}: {clip(detail, 300)}{hint}") from exc
+            raise StoreError(f"store {self.url}: cannot {action}: {detail}{hint}") from exc
 
     # -- state --------------------------------------------------------------------------------------------
 
