@@ -17,9 +17,12 @@ from typing import Any, TextIO
 from costmap_learning.adapters.cli_common import (
     EXIT_OK,
     PROG,
+    add_store_option,
     bounded_int,
     config_from_args,
     fit_progress,
+    open_store_from_args,
+    store_url_from_args,
 )
 from costmap_learning.errors import ConfigError, QueryError
 
@@ -41,12 +44,7 @@ def add_serve_parser(sub: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--data", type=Path, metavar="CSV", help="demonstration CSV to fit (default: the bundled data)")
     p.add_argument("--model", type=Path, metavar="MODEL", help="a saved model instead of --data (default: none)")
-    p.add_argument(
-        "--store",
-        metavar="URL",
-        help="a demonstration store (file path, sqlite:///path or postgresql://...) instead of --data; "
-        "enables POST /api/demonstrations (default: none)",
-    )
+    add_store_option(p, "instead of --data; enables POST /api/demonstrations")
     p.add_argument("--config", type=Path, metavar="TOML", help="TOML config file (default: the built-in settings)")
     p.add_argument("--method", default=None, metavar="NAME", help="fitting method (default: the config's)")
     p.add_argument("--host", default="127.0.0.1", metavar="ADDRESS", help="address to bind")
@@ -81,21 +79,15 @@ def source_from_args(args: argparse.Namespace) -> Any:
         raise QueryError(f"give one of --data, --model and --store, not {' and '.join('--' + g for g in given)}")
     config = config_from_args(args)
     if args.method is not None:
-        if not any(f == "method" for f in config.fit.__dataclass_fields__):
-            raise ConfigError(f"--method {args.method!r}: this installation knows only the thesis method")
-        config = replace(config, fit=replace(config.fit, method=args.method))  # type: ignore[call-arg,unused-ignore]
+        config = replace(config, fit=replace(config.fit, method=args.method))
     common: dict[str, Any] = {"lenient_names": args.lenient_names}
     if args.model is not None:
         from costmap_learning.model.persistence import load_model
 
         return ModelSource.from_model(load_model(args.model), config, **common)
-    if args.store is not None:
-        try:
-            from costmap_learning.store import open_store  # type: ignore[import-not-found,unused-ignore]
-        except ImportError as exc:
-            raise QueryError(f"--store needs costmap_learning.store, which this installation lacks ({exc})") from exc
-        store = open_store(args.store, loader=config.loader)
-        return ModelSource.from_store(store, config, **common)
+    if store_url_from_args(args, config):
+        store = open_store_from_args(args, config)
+        return ModelSource.from_store(store, config, use_cache=not args.no_cache, **common)
     return ModelSource.from_csv(args.data, config, use_cache=not args.no_cache, **common)
 
 

@@ -381,7 +381,7 @@ def create_app(
             "model_version": placements.model.version,
             "items": items,
             "footprints": footprints,
-            "seats": [],
+            "seats": _seats(group),
             "table": _table(source),
         }
 
@@ -434,7 +434,10 @@ def create_app(
                     raise HTTPException(
                         501, "evaluation needs the demonstrations: start the server with --data or --store, not --model"
                     )
-                report = run(demos, methods=source.methods, config=source.config, vocabulary=source.vocabulary)
+                truth = source.truth() if source.truth is not None else None
+                report = run(
+                    demos, methods=source.methods, config=source.config, vocabulary=source.vocabulary, truth=truth
+                )
                 source.evaluation = report.to_dict()
             result: dict[str, Any] = source.evaluation
         return result
@@ -550,6 +553,25 @@ def create_app(
 
         app.mount("/", StaticFiles(directory=static_dir, html=True), name="viewer")
     return app
+
+
+def _seats(group: Any) -> list[dict[str, Any]]:
+    """The group's learned seats (place-setting method), empty for the other methods."""
+    model = getattr(group, "seats", None)
+    if model is None:
+        return []
+    return [
+        {
+            "name": f"{seat.side} {i}",
+            "x": seat.x,
+            "y": seat.y,
+            "facing": seat.facing,
+            "side": seat.side,
+            "n_settings": seat.n_settings,
+            "weight": seat.weight,
+        }
+        for i, seat in enumerate(model.seats)
+    ]
 
 
 def _default_evaluate() -> Callable[..., Any]:

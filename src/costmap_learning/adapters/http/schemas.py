@@ -41,6 +41,7 @@ __all__ = [
     "SampledPose",
     "SamplesAnswer",
     "SamplesRequest",
+    "Seat",
     "TableInfo",
 ]
 
@@ -136,6 +137,18 @@ class FootprintInfo(BaseModel):
     width: float
 
 
+class Seat(BaseModel):
+    """A learned seat: its origin on the table edge and the yaw of its forward axis (into the table)."""
+
+    name: str
+    x: float
+    y: float
+    facing: float = Field(description="Yaw of the seat frame's +x axis, rad.")
+    side: str
+    n_settings: int
+    weight: float
+
+
 class ModelAnswer(BaseModel):
     """``GET /api/model``: one group's learned destinations, the types' footprints, the seats and the table."""
 
@@ -144,7 +157,7 @@ class ModelAnswer(BaseModel):
     model_version: int
     items: dict[str, ModelItem]
     footprints: dict[str, FootprintInfo] = Field(description="Per VR type; types without a known size are left out.")
-    seats: list[dict[str, float | str]] = Field(description="Learned seats (empty until the place-setting method).")
+    seats: list[Seat] = Field(description="The group's learned seats (place_settings method; empty otherwise).")
     table: TableInfo
 
 

@@ -16,9 +16,9 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from costmap_learning.config import Config
+from costmap_learning.config import FIT_METHODS, Config
 from costmap_learning.demonstrations.records import Demonstrations
-from costmap_learning.errors import ConfigError, QueryError, clip, did_you_mean
+from costmap_learning.errors import QueryError, clip, did_you_mean
 from costmap_learning.model.cache import Progress
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.objects import ObjectCatalogue
@@ -32,36 +32,25 @@ Fitter = Callable[[Config, "Progress | None"], PlacementModel]
 
 
 def known_methods(config: Config) -> tuple[str, ...]:
-    """The fitting methods this installation knows; the config's own method first.
-
-    The model code lists them (``METHODS`` in :mod:`costmap_learning.model.methods`); before methods existed
-    there was only the thesis procedure.
-    """
-    default = default_method(config)
-    try:
-        from costmap_learning.model.methods import METHODS  # type: ignore[attr-defined,unused-ignore]
-    except ImportError:
-        names: tuple[str, ...] = (default,)
-    else:
-        names = tuple(str(m) for m in METHODS)
-    return (default, *(m for m in names if m != default))
-
-
-def default_method(config: Config) -> str:
-    """The method the config selects (``[fit] method``), or ``"thesis"`` where FitConfig has none."""
-    return str(getattr(config.fit, "method", "thesis"))
+    """The fitting methods (:data:`~costmap_learning.config.FIT_METHODS`), the config's own method first."""
+    return (config.fit.method, *(m for m in FIT_METHODS if m != config.fit.method))
 
 
 def _with_method(config: Config, method: str) -> Config:
-    if method == default_method(config):
+    if method == config.fit.method:
         return config
-    if not any(f.name == "method" for f in dataclasses.fields(config.fit)):
-        raise ConfigError(f"unknown method {clip(method)}; this installation has only {default_method(config)!r}")
-    return dataclasses.replace(config, fit=dataclasses.replace(config.fit, method=method))  # type: ignore[call-arg,unused-ignore]
+    return dataclasses.replace(config, fit=dataclasses.replace(config.fit, method=method))
 
 
 def _versioned(model: PlacementModel, version: int) -> PlacementModel:
     return dataclasses.replace(model, version=version)
+
+
+def _bundled_truth() -> Mapping[tuple[Any, str], int]:
+    """The generator's true component counts of the bundled data (its default configuration)."""
+    from costmap_learning.demonstrations.generator import GeneratorConfig, generate_demonstrations
+
+    return generate_demonstrations(GeneratorConfig()).true_components()
 
 
 class ModelSource:
@@ -82,6 +71,8 @@ class ModelSource:
         Where ``/api/demonstrations`` adds rows; after an add, every fitted method is refitted from it.
     lenient_names : bool
         As :class:`~costmap_learning.query.Placements`.
+    truth : callable () -> mapping, optional
+        The true component count per (group, type), for ``evaluate``'s k recovery (generated data only).
 
     Notes
     -----
@@ -100,9 +91,10 @@ class ModelSource:
         demonstrations: Callable[[], Demonstrations] | None = None,
         store: Any = None,
         lenient_names: bool = False,
+        truth: Callable[[], Mapping[tuple[Any, str], int]] | None = None,
     ) -> None:
         self.config: Config = config or Config()
-        self.default_method: str = default_method(self.config)
+        self.default_method: str = self.config.fit.method
         self.methods: tuple[str, ...] = tuple(methods) if methods else known_methods(self.config)
         self.store: Any = store
         self.catalogue: ObjectCatalogue = self.config.catalogue()
@@ -113,6 +105,7 @@ class ModelSource:
         self.progress: Progress | None = None
         self._demonstrations = demonstrations
         self._lenient = lenient_names
+        self.truth = truth
         self._lock = threading.Lock()
         self._served: Mapping[str, Placements] = {}
         self._version = 0
@@ -124,10 +117,8 @@ class ModelSource:
     @classmethod
     def from_model(cls, model: PlacementModel, config: Config | None = None, **kwargs: Any) -> ModelSource:
         """A source that serves one fitted model (its own method only)."""
-        config = config or Config()
-        method = str(getattr(model.fit_config, "method", default_method(config)))
-        config = _with_method(config, method) if method != default_method(config) else config
-        kwargs.setdefault("methods", (method,))
+        config = _with_method(config or Config(), model.fit_config.method)
+        kwargs.setdefault("methods", (model.fit_config.method,))
         return cls(lambda _config, _progress: model, config, **kwargs)
 
     @classmethod
@@ -148,20 +139,32 @@ class ModelSource:
         def demos() -> Demonstrations:
             return load_demonstrations(path, config.loader, minimum_sample_size=config.fit.minimum_sample_size)[0]
 
+        if path is None:
+            kwargs.setdefault("truth", _bundled_truth)
         return cls(fit, config, demonstrations=demos, **kwargs)
 
     @classmethod
     def from_store(cls, store: Any, config: Config | None = None, **kwargs: Any) -> ModelSource:
-        """A demonstration store (``costmap_learning.store``), fitted per method from its content."""
-        from costmap_learning.model.fitting import fit_model
+        """A demonstration store (``costmap_learning.store``), fitted per method through the model cache.
+
+        The cache key is the store's content version, and the rows and their version are read together.
+        """
+        from costmap_learning.model.cache import load_or_fit_store
+
+        use_cache = kwargs.pop("use_cache", True)
+        config = config or Config()
 
         def fit(cfg: Config, progress: Progress | None) -> PlacementModel:
-            demos = store.load()
-            return fit_model(
-                demos, cfg.fit, data_sha256=str(store.content_version()), source=str(store), progress=progress
-            )
+            model, info = load_or_fit_store(store, cfg, use_cache=use_cache, progress=progress)
+            if info.load_summary:
+                _log.info("%s", info.load_summary)
+            return model
 
-        return cls(fit, config, demonstrations=store.load, store=store, **kwargs)
+        def demos() -> Demonstrations:
+            snapshot = store.snapshot(minimum_sample_size=config.fit.minimum_sample_size)
+            return snapshot.demonstrations  # type: ignore[no-any-return]
+
+        return cls(fit, config, demonstrations=demos, store=store, **kwargs)
 
     # -- serving ----------------------------------------------------------------------------------------
 
