@@ -18,7 +18,7 @@ find_package(catkin REQUIRED COMPONENTS message_generation geometry_msgs)
 
 add_service_files(
   DIRECTORY srv
-  FILES GetCostmap.srv GetSymbolicLocation.srv GetCostmapGrid.srv
+  FILES GetCostmap.srv GetSymbolicLocation.srv GetCostmapGrid.srv AddDemonstrations.srv ModelInfo.srv
 )
 
 # Must precede generate_messages(): genpy writes an empty __init__.py there only when none exists.

@@ -6,6 +6,8 @@ Importing this package generates the Python classes on first use and imports the
 - ``GetSymbolicLocation``, ``GetSymbolicLocationRequest``, ``GetSymbolicLocationResponse``
   (SPEC 5.1, MD5 f99e5ce5...)
 - ``GetCostmapGrid``, ``GetCostmapGridRequest``, ``GetCostmapGridResponse`` (this project's raster service)
+- ``AddDemonstrations``, ``AddDemonstrationsRequest``, ``AddDemonstrationsResponse`` and ``ModelInfo``,
+  ``ModelInfoRequest``, ``ModelInfoResponse`` (this project's services for learning while serving)
 
 The generated code is never committed. It is written once into a cache directory,
 ``$COSTMAP_LEARNING_GENPY_CACHE`` if set, else ``$XDG_CACHE_HOME/costmap_learning/genpy`` (default
@@ -47,14 +49,23 @@ if TYPE_CHECKING:  # generated when this module is imported; to a type checker t
     GetCostmapGrid: Any
     GetCostmapGridRequest: Any
     GetCostmapGridResponse: Any
+    AddDemonstrations: Any
+    AddDemonstrationsRequest: Any
+    AddDemonstrationsResponse: Any
+    ModelInfo: Any
+    ModelInfoRequest: Any
+    ModelInfoResponse: Any
 
 _PACKAGE = "costmap_learning"
 _SRV_DIR = Path(__file__).resolve().parent
-_SERVICES = ("GetCostmap", "GetSymbolicLocation", "GetCostmapGrid")
+_SERVICES = ("GetCostmap", "GetSymbolicLocation", "GetCostmapGrid", "AddDemonstrations", "ModelInfo")
 _COMPLETE_MARKER = "COMPLETE"
 _SEPARATOR = "=" * 80
 
 __all__ = [
+    "AddDemonstrations",
+    "AddDemonstrationsRequest",
+    "AddDemonstrationsResponse",
     "GetCostmap",
     "GetCostmapGrid",
     "GetCostmapGridRequest",
@@ -64,6 +75,9 @@ __all__ = [
     "GetSymbolicLocation",
     "GetSymbolicLocationRequest",
     "GetSymbolicLocationResponse",
+    "ModelInfo",
+    "ModelInfoRequest",
+    "ModelInfoResponse",
 ]
 
 

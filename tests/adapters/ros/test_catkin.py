@@ -28,6 +28,9 @@ pytestmark = pytest.mark.ros
 REPO = Path(__file__).resolve().parents[3]
 SYSTEM_PYTHON = "/usr/bin/python3"
 MD5 = {"GetCostmap": "fa8128cd0094d2afeddab2bff5c491ff", "GetSymbolicLocation": "f99e5ce592d1f9719ae5bfd0ede0ea32"}
+# This project's services for learning while serving (issue 12 section 2): pinned so that a client built
+# against one release keeps finding them.
+LIVE_MD5 = {"AddDemonstrations": "8d56f756d0c9a07a5f1895ee3af9bb19", "ModelInfo": "33f611d95848a9a2218e93dc2197e50e"}
 BUILD_TIMEOUT = 600.0
 NODE_START_TIMEOUT = 120.0
 NAMESPACE = "/rosrun_test"
@@ -146,7 +149,7 @@ def cpp_md5(path: Path, service: str) -> str:
 def test_every_installed_generator_generated_the_services(workspace: Workspace) -> None:
     generators = workspace.generators()
     assert {"genpy", "genlisp"} <= set(generators), generators
-    services = ("GetCostmap", "GetSymbolicLocation", "GetCostmapGrid")
+    services = ("GetCostmap", "GetSymbolicLocation", "GetCostmapGrid", *LIVE_MD5)
     expected = {
         "genpy": [workspace.python_dir / "srv" / f"_{name}.py" for name in services]
         + [workspace.python_dir / "srv" / "__init__.py"],
@@ -176,6 +179,22 @@ def test_generated_code_has_the_original_md5_sums(workspace: Workspace, service:
     assert lisp_md5(lisp, f"{service}-response") == MD5[service]
     if "gencpp" in workspace.generators():
         assert cpp_md5(workspace.devel / "include" / "costmap_learning" / f"{service}.h", service) == MD5[service]
+
+
+@pytest.mark.parametrize("service", sorted(LIVE_MD5))
+def test_every_generator_gives_the_live_services_the_md5_of_the_generated_python(
+    workspace: Workspace, service: str
+) -> None:
+    import costmap_learning.srv as srv
+
+    assert getattr(srv, service)._md5sum == LIVE_MD5[service]
+    assert python_md5(workspace.python_dir / "srv" / f"_{service}.py", service) == LIVE_MD5[service]
+    lisp = workspace.devel / "share" / "common-lisp" / "ros" / "costmap_learning" / "srv" / f"{service}.lisp"
+    assert lisp_md5(lisp, f"{service}-request") == LIVE_MD5[service]
+    assert lisp_md5(lisp, f"{service}-response") == LIVE_MD5[service]
+    if "gencpp" in workspace.generators():
+        path = workspace.devel / "include" / "costmap_learning" / f"{service}.h"
+        assert cpp_md5(path, service) == LIVE_MD5[service]
 
 
 # -- importing costmap_learning with and without the devel space ---------------------------------------------

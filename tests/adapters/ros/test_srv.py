@@ -169,9 +169,11 @@ def test_generation_is_cached_and_safe_under_concurrent_first_imports(tmp_path: 
     assert len(generated) == 1
     assert sorted(p.name for p in generated[0].iterdir()) == [
         "COMPLETE",
+        "_AddDemonstrations.py",
         "_GetCostmap.py",
         "_GetCostmapGrid.py",
         "_GetSymbolicLocation.py",
+        "_ModelInfo.py",
     ]
     assert not [path for path in tmp_path.iterdir() if path.name.startswith(".")], "staging dirs left behind"
     assert {out.decode().split()[0] for out, _ in outputs} == {"costmap_learning.srv._GetCostmap"}
