@@ -4,16 +4,25 @@ gives what the row-by-row loader gives."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from costmap_learning.config import FitConfig
+from costmap_learning.config import FitConfig, LoaderConfig
+from costmap_learning.demonstrations import csv_loader
 from costmap_learning.demonstrations.csv_loader import load_demonstrations
+from costmap_learning.demonstrations.fast_csv import parse_fast
 from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
-from costmap_learning.demonstrations.records import Demonstrations, GroupKey
+from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
+from costmap_learning.errors import DataFileError
 from costmap_learning.model import fitting
 from costmap_learning.model.fitting import fit_model, group_rows, storage_locations
 from costmap_learning.model.records import Group, PlacementModel
+
+REAL_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "vr_table_setting_thomas.csv"
 
 
 @pytest.fixture(scope="module")
@@ -100,3 +109,118 @@ def test_progress_is_called_before_the_workers_start(
     fit_model(four_groups, FitConfig(n_jobs=2), progress=lambda key, done, total: calls.append((done, total)))
     assert started == [1], "the pool must start after the first progress call"
     assert calls == [(i, 4) for i in range(5)]
+
+
+# -- the CSV loader's column-wise fast path ---------------------------------------------------------------
+
+HEADER = (
+    "kitchen_name,human_name,context,object-type,from-location,from-x,from-y,from-orient,"
+    "to-location,to-x,to-y,to-orient,arm,table_name"
+)
+
+
+def _row_by_row(raw: bytes, config: LoaderConfig) -> tuple[Demonstrations, LoadReport]:
+    header, rows = csv_loader.read_csv_cells(raw, "f.csv", config)
+    return csv_loader.demonstrations_from_cells(rows, "f.csv", config, episode=config.columns.episode in header)
+
+
+def _assert_same(fast: tuple[Demonstrations, LoadReport], slow: tuple[Demonstrations, LoadReport]) -> None:
+    (d_fast, r_fast), (d_slow, r_slow) = fast, slow
+    for name, value in vars(d_slow).items():
+        other = getattr(d_fast, name)
+        if value is None:
+            assert other is None, name
+            continue
+        assert other.dtype == value.dtype, (name, other.dtype, value.dtype)
+        np.testing.assert_array_equal(other, value, err_msg=name)
+    assert r_fast == r_slow
+    assert list(r_fast.dropped_missing) == list(r_slow.dropped_missing)  # same first-seen order
+
+
+def _files() -> list[bytes]:
+    with_episode = csv_loader.DEFAULT_DATA.read_bytes()
+    rows = [
+        "K,ALICE,BREAKFAST,Cup,Drawer_1,0.1,0.2,0.3,Table,-0.7,1.0,3.5,LEFT,t",  # yaw wrapped
+        "K,ALICE,BREAKFAST,Cup,Drawer_1,0.1,0.2,NIL,Table,-0.7,1.0,0.5,LEFT,t",  # dropped: from-orient
+        "K,ALICE,BREAKFAST,NIL,Drawer_1,0.1,0.2,0.3,Table,-0.7,1.0,0.5,LEFT,t",  # dropped: missing type
+        ",,,,,,,,,,,,,",  # blank row, skipped
+        "",
+        "K,BOB,BREAKFAST,Bowl,,0.1,0.2,0.3,Table,-0.7,1.0,-3.2,RIGHT,t",  # dropped: empty from-location
+        "K,BOB,BREAKFAST,Bowl,Drawer_2,1e-3,2,0,Table,-0.7,1_0.5,0,RIGHT,t",  # float() spellings
+        "K,ÄLICE,BRUNCH,Bowl,Drawer_2,0.1,0.2,0.3,Table,-0.7,1.0,0.5,,t",  # non-ASCII name, empty arm
+    ]
+    plain = (HEADER + "\n" + "\n".join(rows) + "\n").encode()
+    spaced = (HEADER + "\n" + "\n".join(" " + r.replace(",", " , ") for r in rows if r)).encode()
+    crlf = plain.replace(b"\n", b"\r\n")
+    return [with_episode, plain, spaced, crlf, b"\xef\xbb\xbf" + plain]
+
+
+@pytest.mark.parametrize("index", range(5))
+def test_fast_csv_path_gives_what_the_row_by_row_loader_gives(index: int) -> None:
+    raw = _files()[index]
+    config = LoaderConfig()
+    fast = parse_fast(raw, "f.csv", config)
+    assert fast is not None
+    _assert_same(fast, _row_by_row(raw, config))
+
+
+def test_fast_csv_path_on_generated_and_real_data(four_groups: Demonstrations, tmp_path: Path) -> None:
+    path = tmp_path / "g.csv"
+    generate_demonstrations(large_generator_config(4, seed=3)).write_csv(path)
+    files = [path]
+    if REAL_DATA.is_file():
+        files.append(REAL_DATA)
+    for f in files:
+        raw = f.read_bytes()
+        fast = parse_fast(raw, "f.csv", LoaderConfig())
+        assert fast is not None, f
+        _assert_same(fast, _row_by_row(raw, LoaderConfig()))
+
+
+@pytest.mark.parametrize(
+    ("row", "why"),
+    [
+        ("K,A,C,Cup,Drawer,0.1,0.2,0.3,Table,-0.7,1.0,0.5,LEFT", "a field short"),
+        ("K,A,C,Cup,Drawer,abc,0.2,0.3,Table,-0.7,1.0,0.5,LEFT,t", "not a number"),
+        ("K,A,C,Cup,Drawer,nan,0.2,0.3,Table,-0.7,1.0,0.5,LEFT,t", "not finite"),
+        ("K,A,C,Cup,Drawer,1e6,0.2,0.3,Table,-0.7,1.0,0.5,LEFT,t", "beyond the bound"),
+        ("K,A,C,Cup,Drawer,0.1,0.2,0.3,Table,-0.7,1.0,0.5,LEFT,t\rK", "a lone carriage return"),
+    ],
+)
+def test_fast_csv_path_leaves_bad_files_to_the_row_by_row_loader(row: str, why: str) -> None:
+    raw = (HEADER + "\n" + row + "\n").encode()
+    assert parse_fast(raw, "f.csv", LoaderConfig()) is None, why
+    with pytest.raises(DataFileError, match=r"f\.csv"):  # the loader's own message, naming the file
+        csv_loader.parse_demonstrations(raw, "f.csv")
+
+
+def test_fast_csv_path_leaves_quoted_fields_to_the_loader() -> None:
+    raw = (HEADER + "\n" + 'K,A,C,Cup,"Drawer,1",0.1,0.2,0.3,Table,-0.7,1.0,0.5,LEFT,t' + "\n").encode()
+    assert parse_fast(raw, "f.csv", LoaderConfig()) is None
+    demos, _ = csv_loader.parse_demonstrations(raw, "f.csv")
+    assert demos.from_location.tolist() == ["Drawer,1"]
+
+
+def test_fast_csv_path_leaves_files_without_kept_rows_or_columns_to_the_loader() -> None:
+    assert parse_fast(HEADER.encode() + b"\n", "f.csv", LoaderConfig()) is None
+    assert parse_fast(b"a,b\n1,2\n", "f.csv", LoaderConfig()) is None
+    assert parse_fast(b"", "f.csv", LoaderConfig()) is None
+
+
+_CELLS = st.sampled_from(["", "NIL", " ", "x", "Ä", "0.5", "-3.5", "4", "1e2", "nan", "7e5"])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.lists(_CELLS, min_size=14, max_size=14), min_size=1, max_size=12), st.booleans())
+def test_fast_csv_path_agrees_with_the_loader_on_any_plain_file(cells: list[list[str]], crlf: bool) -> None:
+    text = HEADER + "\n" + "\n".join(",".join(r) for r in cells) + "\n"
+    raw = text.replace("\n", "\r\n" if crlf else "\n").encode()
+    config = LoaderConfig(max_abs_coordinate=1e5)
+    fast = parse_fast(raw, "f.csv", config)
+    try:
+        slow = _row_by_row(raw, config)
+    except DataFileError:
+        assert fast is None  # every error is the row-by-row loader's to raise
+        return
+    if fast is not None:  # None is always allowed: the loader then reads the file itself
+        _assert_same(fast, slow)

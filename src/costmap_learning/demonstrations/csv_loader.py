@@ -22,6 +22,7 @@ import numpy as np
 
 from costmap_learning.circular import wrap_angle
 from costmap_learning.config import ColumnNames, LoaderConfig
+from costmap_learning.demonstrations.fast_csv import parse_fast
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
 from costmap_learning.errors import DataFileError, DataRowError, clip
 
@@ -174,10 +175,15 @@ def parse_demonstrations(
             columns=columns or config.columns,
             missing_marker=config.missing_marker if missing_marker is None else missing_marker,
         )
-    header, rows = read_csv_cells(raw, source, config)
-    demos, report = demonstrations_from_cells(
-        rows, source, config, episode=config.columns.episode in header, minimum_sample_size=minimum_sample_size
-    )
+    # Plain files take a column-wise path with the same result; any other file is read row by row.
+    fast = parse_fast(raw, source, config, minimum_sample_size)
+    if fast is not None:
+        demos, report = fast
+    else:
+        header, rows = read_csv_cells(raw, source, config)
+        demos, report = demonstrations_from_cells(
+            rows, source, config, episode=config.columns.episode in header, minimum_sample_size=minimum_sample_size
+        )
     logger.info("loaded %s: %d of %d rows kept", source, report.rows_kept, report.rows_read)
     return demos, report
 

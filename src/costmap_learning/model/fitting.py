@@ -260,7 +260,7 @@ def fit_model(
                 progress(key, done, len(keys))
 
     if address:
-        from costmap_learning.model.distributed import fit_on_cluster  # dask is imported only when used
+        from costmap_learning.model.cluster import fit_on_cluster  # dask is imported only when used
 
         collect(fit_on_cluster(address, _fit_job, jobs))
     elif n_jobs > 1 and len(keys) >= 4:

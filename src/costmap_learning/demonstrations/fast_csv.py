@@ -1,0 +1,257 @@
+"""A column-wise fast path of the CSV loader, for the plain files an export writes.
+
+The row-by-row loader (:mod:`costmap_learning.demonstrations.csv_loader`) checks every row as a dict of
+cells, which costs seconds at a few hundred thousand rows. This path reads the same files column by column
+and gives the same :class:`Demonstrations` and :class:`LoadReport`, value for value, dtype for dtype. It
+handles only files without surprises: UTF-8 text without quotes or lone carriage returns, a header with
+every required column, every row with the header's number of fields, and every kept number finite and
+within bounds. On anything else it returns ``None`` and the caller runs the row-by-row loader, whose
+checks and error messages (naming the line and column) are then the ones a user sees.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import numpy as np
+import numpy.typing as npt
+
+from costmap_learning.circular import wrap_angle
+from costmap_learning.config import LoaderConfig
+from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
+
+__all__ = ["parse_fast"]
+
+_CHUNK_LINES = 32768
+"""Lines split into fields at a time: bounds the memory of the per-cell strings."""
+
+_ASCII_SPACE = " \t\x0b\x0c\x1c\x1d\x1e\x1f"
+"""The ASCII characters str.strip() removes, besides line breaks (which cannot be inside a line here)."""
+
+
+def parse_fast(
+    raw: bytes, source: str, config: LoaderConfig, minimum_sample_size: int = 10
+) -> tuple[Demonstrations, LoadReport] | None:
+    """The demonstrations and load report of a plain CSV file, or ``None`` when the file needs the slow path.
+
+    Parameters
+    ----------
+    raw : bytes
+        The file's bytes.
+    source : str
+        Names the file in the report.
+    config : LoaderConfig
+        Column names, missing-value marker, bound on coordinates.
+    minimum_sample_size : int
+        Only used to list, in the report, the object types that the fit will leave out.
+
+    Returns
+    -------
+    (Demonstrations, LoadReport) or None
+        Exactly what :func:`~costmap_learning.demonstrations.csv_loader.parse_demonstrations` returns for
+        the file; ``None`` when the file is empty, binary, not UTF-8, quoted, has lone carriage returns,
+        lacks or repeats columns, has a row of the wrong length, keeps no row, or holds a bad number.
+    """
+    if b"\x00" in raw or b'"' in raw:
+        return None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return None
+    if "\r" in text:
+        text = text.replace("\r\n", "\n")
+        if "\r" in text:
+            return None
+    lines = text.split("\n")
+    del text
+    names = config.columns
+    header = [h.strip() for h in lines[0].split(",")]
+    if len(set(header)) != len(header) or any(c not in header for c in names.required):
+        return None
+    index = {name: header.index(name) for name in header}
+    # Cells are stripped as the csv loader strips them; a plain ASCII file without spaces needs no strip.
+    strip = not raw.isascii() or any(ch.encode() in raw for ch in _ASCII_SPACE)
+    episode = names.episode in index
+    str_cols = (
+        names.kitchen,
+        names.human,
+        names.table,
+        names.context,
+        names.object_type,
+        names.from_location,
+        names.to_location,
+        *((names.episode,) if episode else ()),
+    )
+    wanted = tuple(dict.fromkeys((*names.required, *str_cols)))  # every column read, each once
+
+    marker = config.missing_marker
+    required = names.required
+    key_cols = (names.kitchen, names.human, names.table, names.context, names.object_type)
+    # The group and type columns hold few distinct names: coded through a dict per column, so the report's
+    # counts are integer work and the string arrays are built from the distinct names only.
+    key_names: dict[str, dict[str, int]] = {c: {} for c in key_cols}
+    key_codes: dict[str, list[npt.NDArray[np.intp]]] = {c: [] for c in key_cols}
+    other_strings: dict[str, list[npt.NDArray[np.str_]]] = {c: [] for c in str_cols if c not in key_cols}
+    kept_numbers: dict[str, list[npt.NDArray[np.float64]]] = {c: [] for c in names.numeric}
+    kept_lines: list[int] = []
+    dropped_lines: list[int] = []
+    dropped_missing: Counter[str] = Counter()
+    dropped_types: Counter[str] = Counter()
+    rows_read = 0
+    n_fields = len(header)
+    for first in range(1, len(lines), _CHUNK_LINES):
+        numbers: list[int] = []
+        body: list[str] = []
+        for offset, line in enumerate(lines[first : first + _CHUNK_LINES]):
+            # A row whose cells are all blank is skipped, as the csv loader skips it.
+            # (A first character that is neither a comma nor a space starts a non-blank first cell.)
+            if (not line or line[0] == "," or line[0].isspace()) and not line.replace(",", "").strip():
+                continue
+            if line.count(",") != n_fields - 1:
+                return None
+            numbers.append(first + offset + 1)
+            body.append(line)
+        if not body:
+            continue
+        rows_read += len(body)
+        flat = ",".join(body).split(",")  # every line has n_fields fields, so column i is flat[i::n_fields]
+        del body
+        if strip:
+            flat = [v.strip() for v in flat]
+        cells: dict[str, list[str]] = {c: flat[index[c] :: n_fields] for c in wanted}
+        # A row with a missing value is dropped and counted under its first missing required column.
+        first_missing: list[int] | None = None
+        if "" in flat or marker in flat:
+            for j, c in enumerate(required):
+                column = cells[c]
+                if "" in column or marker in column:
+                    first_missing = first_missing or [-1] * len(numbers)
+                    for i, v in enumerate(column):
+                        if first_missing[i] < 0 and (v == "" or v == marker):
+                            first_missing[i] = j
+        del flat
+        if first_missing is not None:
+            keep = [i for i, j in enumerate(first_missing) if j < 0]
+            for i, j in enumerate(first_missing):
+                if j >= 0:
+                    dropped_missing[required[j]] += 1
+                    otype = cells[names.object_type][i]
+                    dropped_types[otype if otype not in ("", marker) else "(missing type)"] += 1
+                    dropped_lines.append(numbers[i])
+            cells = {c: [column[i] for i in keep] for c, column in cells.items()}
+            numbers = [numbers[i] for i in keep]
+        kept_lines.extend(numbers)
+        for c in names.numeric:
+            try:
+                kept_numbers[c].append(np.array(list(map(float, cells[c])), dtype=np.float64))
+            except ValueError:
+                return None
+        for c in key_cols:
+            seen = key_names[c]
+            key_codes[c].append(np.array([seen.setdefault(v, len(seen)) for v in cells[c]], dtype=np.intp))
+        for c in other_strings:
+            other_strings[c].append(np.array(cells[c], dtype=str))
+    del lines
+    if not kept_lines:
+        return None
+
+    values: dict[str, npt.NDArray[np.float64]] = {}
+    wrapped = 0
+    yaw_cols = (names.from_yaw, names.to_yaw)
+    for c in names.numeric:
+        number = np.concatenate(kept_numbers.pop(c))
+        if not np.isfinite(number).all() or np.any(np.abs(number) > config.max_abs_coordinate):
+            return None
+        if c in yaw_cols:
+            outside = np.flatnonzero(~((-math.pi < number) & (number <= math.pi)))
+            if outside.shape[0]:
+                number[outside] = [wrap_angle(a) for a in number[outside].tolist()]
+                wrapped += int(outside.shape[0])
+        values[c] = number
+
+    # Ranks of each key column's names in sorted order, and the rows' ranks: np.array(names)[ranks] is the
+    # column, and (kitchen, human, table, context, type) rank tuples sort as the name tuples do.
+    sorted_names: dict[str, npt.NDArray[np.str_]] = {}
+    ranks: dict[str, npt.NDArray[np.intp]] = {}
+    for c in key_cols:
+        distinct = np.array(list(key_names[c]), dtype=str)
+        order = np.argsort(distinct, kind="stable")
+        rank_of_code = np.empty(len(order), dtype=np.intp)
+        rank_of_code[order] = np.arange(len(order))
+        sorted_names[c] = distinct[order]
+        ranks[c] = rank_of_code[np.concatenate(key_codes.pop(c))]
+
+    def strings(c: str) -> npt.NDArray[np.str_]:
+        if c in ranks:
+            # The dtype np.array(all kept values, dtype=str) has: as wide as the widest name.
+            return sorted_names[c][ranks[c]]
+        # np.concatenate widens to the widest chunk: again the dtype of np.array(all kept values).
+        return _concatenate(other_strings.pop(c))
+
+    def pairs(x: str, y: str) -> npt.NDArray[np.float64]:
+        return np.stack([values[x], values[y]], axis=1)
+
+    demos = Demonstrations(
+        kitchen=strings(names.kitchen),
+        human=strings(names.human),
+        table=strings(names.table),
+        context=strings(names.context),
+        object_type=strings(names.object_type),
+        from_location=strings(names.from_location),
+        from_xy=pairs(names.from_x, names.from_y),
+        from_yaw=values[names.from_yaw],
+        to_location=strings(names.to_location),
+        to_xy=pairs(names.to_x, names.to_y),
+        to_yaw=values[names.to_yaw],
+        line=np.array(kept_lines, dtype=np.int64),
+        episode=strings(names.episode) if episode else None,
+    )
+    report = LoadReport(
+        source=source,
+        rows_read=rows_read,
+        rows_kept=demos.n_rows,
+        dropped_missing=dict(dropped_missing),
+        dropped_lines=tuple(dropped_lines),
+        dropped_per_type=dict(sorted(dropped_types.items())),
+        yaws_wrapped=wrapped,
+        rows_per_type=_rows_per_type(sorted_names[names.object_type], ranks[names.object_type]),
+        below_minimum=_below_minimum(
+            [sorted_names[c] for c in key_cols], [ranks[c] for c in key_cols], minimum_sample_size
+        ),
+        minimum_sample_size=minimum_sample_size,
+    )
+    return demos, report
+
+
+def _concatenate(parts: list[npt.NDArray[np.str_]]) -> npt.NDArray[np.str_]:
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+def _rows_per_type(names: npt.NDArray[np.str_], ranks: npt.NDArray[np.intp]) -> dict[str, int]:
+    counts = np.bincount(ranks, minlength=len(names))
+    return {str(n): int(k) for n, k in zip(names.tolist(), counts.tolist(), strict=True) if k}
+
+
+def _below_minimum(
+    names: list[npt.NDArray[np.str_]], ranks: list[npt.NDArray[np.intp]], minimum: int
+) -> tuple[tuple[GroupKey, str, int], ...]:
+    """(group, object type, rows) with fewer than ``minimum`` rows, sorted as the row-by-row loader sorts them.
+
+    ``names`` and ``ranks`` are, for kitchen, human, table, context and type, the sorted names and each row's
+    index into them.
+    """
+    code = np.zeros(ranks[0].shape[0], dtype=np.int64)
+    for members, r in zip(names, ranks, strict=True):
+        code = code * len(members) + r
+    codes, counts = np.unique(code, return_counts=True)
+    out: list[tuple[GroupKey, str, int]] = []
+    for c, n in zip(codes.tolist(), counts.tolist(), strict=True):
+        if n >= minimum:
+            continue
+        parts: list[str] = []
+        for members in reversed(names):
+            c, i = divmod(c, len(members))
+            parts.append(str(members[i]))
+        out.append(((parts[4], parts[3], parts[2], parts[1]), parts[0], int(n)))
+    return tuple(out)

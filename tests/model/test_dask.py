@@ -1,0 +1,77 @@
+"""Fitting on a Dask distributed cluster: a real LocalCluster of two worker processes gives the model the
+local worker processes give, bit for bit; an unreachable scheduler is a clear error."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from costmap_learning.config import FitConfig
+from costmap_learning.demonstrations.csv_loader import load_demonstrations
+from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
+from costmap_learning.demonstrations.records import Demonstrations
+from costmap_learning.errors import SchedulerError
+from costmap_learning.model import cluster
+from costmap_learning.model.fitting import fit_model
+
+distributed = pytest.importorskip("distributed", reason="Dask distributed is not installed")
+
+
+@pytest.fixture(scope="module")
+def local_cluster() -> Iterator[str]:
+    """A LocalCluster of 2 worker processes with one thread each; yields the scheduler's address."""
+    with distributed.LocalCluster(
+        n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None, host="127.0.0.1"
+    ) as lc:
+        yield str(lc.scheduler_address)
+
+
+@pytest.fixture(scope="module")
+def four_groups(tmp_path_factory: pytest.TempPathFactory) -> Demonstrations:
+    path = tmp_path_factory.mktemp("dask") / "g4.csv"
+    generate_demonstrations(large_generator_config(4, seed=5)).write_csv(path)
+    demos, _ = load_demonstrations(path)
+    return demos
+
+
+@pytest.mark.parametrize("method", ["thesis", "regularised"])
+def test_dask_model_equals_the_multiprocessing_one(local_cluster: str, four_groups: Demonstrations, method: str) -> None:
+    config = FitConfig(n_jobs=2, method=method)
+    seen: list[tuple[int, int]] = []
+    on_cluster = fit_model(
+        four_groups, config, scheduler=local_cluster, progress=lambda key, done, total: seen.append((done, total))
+    )
+    local = fit_model(four_groups, config)
+    assert len(local.groups) == len(four_groups.group_keys()) >= 4
+    assert list(on_cluster.groups) == list(local.groups)
+    assert on_cluster.same_as(local)
+    assert seen == [(i, len(local.groups)) for i in range(len(local.groups) + 1)]
+
+
+def test_results_come_back_in_job_order_with_a_small_window(
+    local_cluster: str, four_groups: Demonstrations, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(cluster, "_JOBS_PER_THREAD", 1)  # window of 8 < jobs: submitted as results come in
+    out = list(cluster.fit_on_cluster(local_cluster, abs, range(-20, 0)))
+    assert out == list(range(20, 0, -1))
+
+
+def test_unreachable_scheduler_is_a_clear_error(four_groups: Demonstrations, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 1.0)
+    with pytest.raises(SchedulerError, match=r"cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'.*dask scheduler"):
+        fit_model(four_groups, FitConfig(), scheduler="tcp://127.0.0.1:9")
+
+
+def test_a_failing_job_is_reported_with_its_cause(local_cluster: str) -> None:
+    with pytest.raises(SchedulerError, match=r"a group fit failed on the Dask cluster.*ZeroDivisionError"):
+        list(cluster.fit_on_cluster(local_cluster, _divide, [1, 0]))
+
+
+def _divide(x: int) -> float:
+    return 1 / x
+
+
+def test_dask_scheduler_unused_without_an_address(four_groups: Demonstrations, tmp_path: Path) -> None:
+    assert getattr(FitConfig(), "scheduler", "") == ""
