@@ -35,7 +35,7 @@ from costmap_learning.model.fitting import fit_model
 
 
 def _check(label: str, ok: bool, detail: str) -> bool:
-    print(f"  {'PASS' if ok else 'FAIL'}  {label:<66} {detail}")
+    print(f"  {'PASS' if ok else 'FAIL'}  {label:<72} {detail}")
     return ok
 
 
@@ -82,6 +82,8 @@ def _bundled_targets(report: EvaluationReport, default: str) -> list[bool]:
     new = _by_method(report).get(default)
     if new is not None and new.k_recovery is not None:
         out.append(_check(f"{default}: k recovery 100%", new.k_recovery == 1.0, f"{100 * new.k_recovery:.1f}%"))
+        for key, otype, fitted, true in new.k_misses:
+            print(f"        {'/'.join(key)} {otype}: fitted k={fitted}, true k={true}")
     for m in report.methods:
         n = m.next_object
         _check(
