@@ -1,7 +1,7 @@
 """Placement quality (issue 10): the ``evaluate`` table of the real data and of the bundled data, the issue's
 targets with PASS/FAIL, and how long the evaluation and a fit take.
 
-Run: ``.venv/bin/python benchmarks/quality.py [--methods thesis regularised ...] [--folds 5]``
+Run: ``.venv/bin/python benchmarks/quality.py [--methods thesis regularised ...] [--folds 5] [--markdown]``
 
 Without the real data (``../shared/data/vr_table_setting_thomas.csv``) its part is skipped with a message.
 Targets (issue 10 §3), for the default method against ``thesis``:
@@ -18,6 +18,7 @@ the real data (stand-in protocol), within 10 cm >= 95% on the generated episodes
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -92,6 +93,42 @@ def _bundled_targets(report: EvaluationReport, default: str) -> list[bool]:
     return out
 
 
+def _markdown(report: EvaluationReport) -> str:
+    """The report's rows as a Markdown table (for the README)."""
+
+    def num(v: float) -> str:
+        return "n/a" if math.isnan(v) else f"{v:+.2f}" if abs(v) < 1000 else f"{v:+.0f}"
+
+    def pct(v: float | None) -> str:
+        return "n/a" if v is None or math.isnan(v) else f"{100 * v:.1f}%"
+
+    def cm(v: float) -> str:
+        return "n/a" if math.isnan(v) else "inf" if math.isinf(v) else f"{100 * v:.1f} cm"
+
+    lines = [
+        "| method | ll mean | ll median | ll worst | coverage | yaw ll | yaw ll sym | next median | next p90 "
+        "| ≤5 cm | ≤10 cm | ≤20 cm | k recovery |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for m in report.methods:
+        ll, n = m.log_likelihood, m.next_object
+        cells = [
+            f"`{m.method}`",
+            num(ll.mean),
+            num(ll.median),
+            num(ll.worst),
+            pct(m.coverage),
+            num(m.yaw.mean),
+            num(m.yaw_symmetric.mean),
+            cm(n.median),
+            cm(n.p90),
+            *(pct(n.within[r]) for r in (0.05, 0.10, 0.20)),
+            pct(m.k_recovery),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _timed(fn: Callable[[], EvaluationReport]) -> tuple[EvaluationReport, float]:
     start = time.perf_counter()
     report = fn()
@@ -103,6 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--methods", nargs="+", default=list(known_methods()), help="default: every known method")
     parser.add_argument("--folds", type=int, default=5)
+    parser.add_argument("--markdown", action="store_true", help="also print the tables as Markdown")
     args = parser.parse_args(argv)
     default = FitConfig().method
     methods = args.methods if "thesis" in args.methods else ["thesis", *args.methods]
@@ -115,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
             lambda: evaluate(demos, methods, folds=args.folds, config=config, source=str(REAL_DATA))
         )
         print(report.table())
+        if args.markdown:
+            print(_markdown(report))
         fit_times = []
         for _ in range(3):
             start = time.perf_counter()
@@ -140,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     )
     print(report.table())
+    if args.markdown:
+        print(_markdown(report))
     print(f"evaluation took {seconds:.1f} s ({len(methods)} methods, {args.folds} folds)")
     print("targets on the bundled data:")
     results += _bundled_targets(report, default)
