@@ -19,13 +19,15 @@ PostgreSQL database (driven by psycopg 3). The same code runs on both.
   the exported content of every row in store order, so it changes exactly when the export changes; a model
   fitted from a store is cached under it.
 - **Export** writes the KnowRob CSV (header in the KnowRob order, then any other columns the imported files
-  had, then ``episode`` when any row has one); :meth:`DemonstrationStore.load` equals loading that file.
+  had, then ``episode`` when any row has one). :meth:`DemonstrationStore.load` hands the same text to the CSV
+  loader, so it equals loading that file by construction (and uses the loader's fast path).
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -38,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import sqlalchemy as sa
 from sqlalchemy import event
 from sqlalchemy.engine import URL, Connection, Engine, make_url
@@ -47,6 +50,7 @@ from costmap_learning.config import LoaderConfig
 from costmap_learning.demonstrations.csv_loader import (
     check_row,
     demonstrations_from_cells,
+    parse_demonstrations,
     read_csv_cells,
     read_data_file,
 )
@@ -77,6 +81,12 @@ _GROUP_CHUNK = 500
 _PG_INIT_LOCK = 0x636F_7374_6D61_70  # pg_advisory_xact_lock key of schema creation ("costmap")
 _SQLITE_TABLES = {rows_table.name, meta_table.name}
 _CONTENT_COLUMNS = (*(column for _, column in FIELDS), "episode", "extra")
+_EXPORTED = (
+    rows_table.c.position,
+    rows_table.c.episode,
+    rows_table.c.extra,
+    *(rows_table.c[column] for _, column in FIELDS),
+)
 
 
 @dataclass(frozen=True)
@@ -525,10 +535,12 @@ class DemonstrationStore:
         return self.snapshot(groups).demonstrations
 
     def snapshot(self, groups: Iterable[GroupKey] | None = None, *, minimum_sample_size: int = 10) -> StoreSnapshot:
-        """:meth:`load`, with the load report, content version and revision read in the same transaction."""
-        names = self._loader.columns
+        """:meth:`load`, with the load report, content version and revision read in the same transaction.
+
+        The rows are loaded by the CSV loader itself, from the text an export would write, so they are what
+        loading the export gives by construction.
+        """
         keys = None if groups is None else sorted({tuple(str(part) for part in key) for key in groups})
-        columns = [rows_table.c.position, rows_table.c.episode, *(rows_table.c[c] for _, c in FIELDS)]
         with self._errors("load"), self._transaction(write=False) as conn:
             meta = self._meta(conn)
             if keys is None and not meta.row_count:
@@ -539,33 +551,29 @@ class DemonstrationStore:
             has_episode = self._has_episode(conn)
             fetched: list[Any] = []
             if keys is None:
-                fetched = list(conn.execute(sa.select(*columns).order_by(rows_table.c.position)))
+                fetched = list(conn.execute(sa.select(*_EXPORTED).order_by(rows_table.c.position)))
             else:
                 group_columns = sa.tuple_(
                     rows_table.c.kitchen, rows_table.c.human, rows_table.c.table_name, rows_table.c.context
                 )
                 for start in range(0, len(keys), _GROUP_CHUNK):
                     chunk = keys[start : start + _GROUP_CHUNK]
-                    fetched.extend(conn.execute(sa.select(*columns).where(group_columns.in_(chunk))))
+                    fetched.extend(conn.execute(sa.select(*_EXPORTED).where(group_columns.in_(chunk))))
                 fetched.sort(key=lambda row: row.position)
         source = f"store {self.url}"
-        column_of = [(getattr(names, attribute), column) for attribute, column in FIELDS]
-
-        def cells() -> Iterator[tuple[int, dict[str, str]]]:
-            for row in fetched:
-                fields = {name: getattr(row, column) or "" for name, column in column_of}
-                if has_episode:
-                    fields[names.episode] = row.episode or ""
-                yield int(row.position) + 1, fields
-
-        demos, report = demonstrations_from_cells(
-            cells(),
-            source,
-            self._loader,
-            episode=has_episode,
-            minimum_sample_size=minimum_sample_size,
-            allow_empty=keys is not None,
+        if not fetched:
+            demos, report = demonstrations_from_cells(
+                [], source, self._loader, episode=has_episode, minimum_sample_size=minimum_sample_size, allow_empty=True
+            )
+            return StoreSnapshot(demos, report, str(meta.content_version), int(meta.revision))
+        text = self._csv_text(fetched, has_episode=has_episode)
+        demos, report = parse_demonstrations(
+            text.encode("utf-8"), source, self._loader, minimum_sample_size=minimum_sample_size
         )
+        if keys is not None:  # lines of the subset's text -> lines of the whole export
+            line_of = np.array([0, 0, *(int(row.position) + 1 for row in fetched)], dtype=np.int64)
+            demos = dataclasses.replace(demos, line=line_of[demos.line])
+            report = dataclasses.replace(report, dropped_lines=tuple(int(line_of[n]) for n in report.dropped_lines))
         return StoreSnapshot(demos, report, str(meta.content_version), int(meta.revision))
 
     def _has_episode(self, conn: Connection) -> bool:
@@ -587,17 +595,23 @@ class DemonstrationStore:
             A database error.
         """
         path = Path(path)
-        names = self._loader.columns
-        columns = [rows_table.c.episode, rows_table.c.extra, *(rows_table.c[c] for _, c in FIELDS)]
         with self._errors("export"), self._transaction(write=False) as conn:
-            fetched = list(conn.execute(sa.select(*columns).order_by(rows_table.c.position)))
-        has_episode = any(row.episode is not None for row in fetched)
+            fetched = list(conn.execute(sa.select(*_EXPORTED).order_by(rows_table.c.position)))
+        text = self._csv_text(fetched, has_episode=any(row.episode is not None for row in fetched))
+        _write_atomically(path, text)
+        logger.info("exported %d row(s) of %s to %s", len(fetched), self.url, path)
+        return len(fetched)
+
+    def _csv_text(self, fetched: Sequence[Any], *, has_episode: bool) -> str:
+        """The KnowRob CSV of rows (of :data:`_EXPORTED`), in the given order; see :meth:`export_csv`."""
+        names = self._loader.columns
         has_arm = any(row.arm is not None for row in fetched)
         extras: dict[str, None] = {}
-        decoded = []
+        decoded: list[dict[str, str] | None] = []
         for row in fetched:
-            extra: dict[str, str] = json.loads(row.extra) if row.extra else {}
-            extras.update(dict.fromkeys(extra))
+            extra: dict[str, str] | None = json.loads(row.extra) if row.extra else None
+            if extra:
+                extras.update(dict.fromkeys(extra))
             decoded.append(extra)
         fields = [(getattr(names, a), c) for a, c in FIELDS if a != "arm" or has_arm]
         header = [name for name, _ in fields] + list(extras) + ([names.episode] if has_episode else [])
@@ -607,18 +621,18 @@ class DemonstrationStore:
                 f"store {self.url}: column(s) {clash} of imported files clash with the configured column names; "
                 "export with the [columns] settings the files were imported with"
             )
+        columns = [c for _, c in fields]
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(header)
         for row, extra in zip(fetched, decoded, strict=True):
-            values = [getattr(row, column) or "" for _, column in fields]
-            values += [extra.get(name, "") for name in extras]
+            values = [getattr(row, column) or "" for column in columns]
+            if extras:
+                values += [extra.get(name, "") for name in extras] if extra else [""] * len(extras)
             if has_episode:
                 values.append(row.episode or "")
             writer.writerow(values)
-        _write_atomically(path, buffer.getvalue())
-        logger.info("exported %d row(s) of %s to %s", len(fetched), self.url, path)
-        return len(fetched)
+        return buffer.getvalue()
 
 
 def _create_engine(url: URL) -> Engine:
