@@ -23,7 +23,7 @@ def test_defaults_classes_sizes_and_symmetry() -> None:
     assert plate == ObjectInfo("PlateClassic28", "dishes", Footprint("disc", 0.28, 0.28), True)
     assert catalogue.get("BowlLarge").symmetric and catalogue.get("GlassRound").symmetric
     assert catalogue.get("GlassTall").object_class == "drinkware"
-    assert not catalogue.get("Cup").symmetric  # the handle's direction is learned, see objects.py
+    assert catalogue.get("Cup").symmetric  # the handle's direction is no placement choice, see objects.py
     knife = catalogue.get("KnifeTable")
     assert (knife.object_class, knife.symmetric) == ("cutlery", False)
     assert knife.footprint is not None and knife.footprint.shape == "rectangle"
@@ -50,12 +50,12 @@ def test_from_file_merges_over_defaults_and_vocabulary_ignores_objects(tmp_path:
         tmp_path,
         '[types]\nSPOON = ["SpoonSoup"]\nTEAPOT = ["Teapot"]\n\n'
         '[objects.Teapot]\nclass = "shared food"\nfootprint = {shape = "disc", diameter = 0.2}\n\n'
-        '[objects.Cup]\nclass = "drinkware"\nsymmetric = true\n'
+        '[objects.Cup]\nclass = "drinkware"\nsymmetric = false\n'
         'footprint = {shape = "rectangle", length = 0.12, width = 0.09}\n',
     )
     catalogue = ObjectCatalogue.from_file(path)
     assert catalogue.get("Teapot") == ObjectInfo("Teapot", "shared food", Footprint.disc(0.2), False)
-    assert catalogue.get("Cup") == ObjectInfo("Cup", "drinkware", Footprint.rectangle(0.12, 0.09), True)
+    assert catalogue.get("Cup") == ObjectInfo("Cup", "drinkware", Footprint.rectangle(0.12, 0.09), False)
     assert catalogue.get("PlateClassic28") == DEFAULT_OBJECTS["PlateClassic28"]
     assert Vocabulary.from_file(path).types == {"SPOON": ("SpoonSoup",), "TEAPOT": ("Teapot",)}
 

@@ -39,10 +39,14 @@ BaerenMarkeFrischeAlpenmilch38     shared food  rectangle 0.07 x 0.07         a 
 HohesCOrange                       shared food  rectangle 0.09 x 0.065        a 1 l juice carton's base
 =================================  ===========  ============================  ==========================================
 
-Symmetry: plates, bowls and glasses are round, so their yaw is arbitrary and declared symmetric. A cup with a
-handle is **not** declared symmetric: its yaw says where the handle points, which matters to whoever picks it
-up, and the real demonstrations show a consistent handle direction (mean resultant length 0.73 over its 62
-rows), so there is something to learn. Cutlery and packaging are not symmetric either.
+Symmetry: plates, bowls and glasses are round, so their yaw is arbitrary: declared symmetric. A cup with a
+handle is declared symmetric too, for placement: its yaw says where the handle points, and the real
+demonstrations show that this is not a choice of the person's. The cups' map-frame yaw is about 2.3 rad at
+*every* seat, near side and far side alike (so the handle points the same way in the room, however the
+person sits: the cup keeps the yaw it came out of the cupboard with), and it spreads by about 0.8 rad
+(mean resultant length 0.73 over 62 rows). A learned cup yaw would tell a robot nothing about the table
+setting, so it may put a cup down in any yaw (and turn the handle for its own grasp). Cutlery and packaging
+are not symmetric: their yaw follows the seat (SPEC 6).
 """
 
 from __future__ import annotations
@@ -145,7 +149,7 @@ DEFAULT_OBJECTS: Mapping[str, ObjectInfo] = {
     for info in (
         _info("PlateClassic28", "dishes", Footprint.disc(0.28), symmetric=True),
         _info("BowlLarge", "dishes", Footprint.disc(0.16), symmetric=True),
-        _info("Cup", "drinkware", Footprint.disc(0.09)),
+        _info("Cup", "drinkware", Footprint.disc(0.09), symmetric=True),
         _info("GlassRound", "drinkware", Footprint.disc(0.08), symmetric=True),
         _info("GlassTall", "drinkware", Footprint.disc(0.07), symmetric=True),
         _info("SpoonSoup", "cutlery", Footprint.rectangle(0.19, 0.04)),

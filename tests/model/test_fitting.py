@@ -40,8 +40,15 @@ def test_every_destination_is_island_area(real_model: PlacementModel) -> None:
         assert item.destination_location == "IslandArea"
 
 
-def test_destination_component_counts_in_range(real_model: PlacementModel) -> None:
-    for item in _only_group(real_model).items.values():
+@pytest.fixture(scope="module")
+def thesis_model(real_data: Path) -> PlacementModel:
+    """The real data fitted by the seed procedure (``method="thesis"``), whose k comes from the silhouette."""
+    model, _ = fit_from_file(real_data, Config(fit=FitConfig(method="thesis")))
+    return model
+
+
+def test_destination_component_counts_in_range(thesis_model: PlacementModel) -> None:
+    for item in _only_group(thesis_model).items.values():
         assert 2 <= item.destination.n_components <= 9
         scores = item.destination.silhouette
         assert item.destination.n_components == max(scores, key=lambda k: (scores[k], -k))
@@ -84,8 +91,8 @@ def test_mixture_invariants(real_model: PlacementModel) -> None:
             assert params.labels.shape == (params.points.shape[0],)
 
 
-def test_orientation_is_circular_mean_of_assigned_yaws(real_model: PlacementModel) -> None:
-    spoon = _only_group(real_model).items["SpoonSoup"].destination
+def test_orientation_is_circular_mean_of_assigned_yaws(thesis_model: PlacementModel) -> None:
+    spoon = _only_group(thesis_model).items["SpoonSoup"].destination
     for j in range(spoon.n_components):
         mine = spoon.yaws[spoon.labels == j]
         mean, var = circular_mean_variance(mine)

@@ -293,7 +293,7 @@ def _break_means_shape(p: dict[str, Any]) -> None:
 
 
 def _ragged_means(p: dict[str, Any]) -> None:
-    _first_item(p)["destination"]["means"][0] = [1.0]
+    _first_item(p)["destination"]["means"] = [[1.0], [1.0, 2.0]]
 
 
 def _break_covariance_shape(p: dict[str, Any]) -> None:

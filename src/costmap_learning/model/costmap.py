@@ -36,15 +36,26 @@ class CostmapEstimator:
         The silhouette search range.
     random_state : int
         Seed of k-means and of the Gaussian mixture.
+    n_init : int
+        k-means restarts of the silhouette search (the thesis procedure's 10).
+
+    This is the ``thesis`` method's estimator (SPEC 3); :mod:`costmap_learning.model.methods` has the others.
     """
 
     def __init__(
-        self, *, n_components: int | None = None, k_min: int = 2, k_max: int = 9, random_state: int = 0
+        self,
+        *,
+        n_components: int | None = None,
+        k_min: int = 2,
+        k_max: int = 9,
+        random_state: int = 0,
+        n_init: int = 10,
     ) -> None:
         self.n_components = n_components
         self.k_min = k_min
         self.k_max = k_max
         self.random_state = random_state
+        self.n_init = n_init
 
     def fit(self, xy: npt.ArrayLike, yaw: npt.ArrayLike) -> CostmapEstimator:
         """Fit the mixture to ``xy`` (shape (n, 2)) and the orientation models to ``yaw`` (shape (n,))."""
@@ -58,7 +69,7 @@ class CostmapEstimator:
             raise QueryError("expected at least one row and only finite positions and yaws")
 
         if self.n_components is None:
-            scores = silhouette_scores(points, self.k_min, self.k_max, self.random_state)
+            scores = silhouette_scores(points, self.k_min, self.k_max, self.random_state, self.n_init)
             k = select_n_components(scores)
         else:
             scores = {}

@@ -27,12 +27,14 @@ import numpy.typing as npt
 from sklearn import config_context as sklearn_config_context
 from threadpoolctl import threadpool_limits
 
-from costmap_learning.config import FitConfig
+from costmap_learning.config import FitConfig, TableRect
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey
 from costmap_learning.errors import DataFileError
 from costmap_learning.model.costmap import CostmapEstimator
+from costmap_learning.model.methods import TABLE_PADDING, fit_destination
 from costmap_learning.model.records import Group, Item, PlacementModel
 from costmap_learning.model.relations import nearest_components
+from costmap_learning.objects import ObjectCatalogue
 
 __all__ = ["fit_model", "group_rows", "most_frequent", "storage_locations", "take_rows"]
 
@@ -59,12 +61,22 @@ def storage_locations(demos: Demonstrations) -> dict[tuple[str, str], str]:
     return {key: most_frequent(locs) for key, locs in sorted(by_key.items())}
 
 
+def _padded_bounds(xy: npt.NDArray[np.float64]) -> tuple[float, float, float, float]:
+    """(x_min, x_max, y_min, y_max) of the positions, padded by :data:`TABLE_PADDING`."""
+    low, high = xy.min(axis=0) - TABLE_PADDING, xy.max(axis=0) + TABLE_PADDING
+    return float(low[0]), float(high[0]), float(low[1]), float(high[1])
+
+
 def _fit_group(
     key: GroupKey, demos: Demonstrations, storage: dict[tuple[str, str], str], config: FitConfig
 ) -> Group | None:
     """The group's model; None when no object type has enough rows (the model leaves such groups out)."""
     items: dict[str, Item] = {}
     left_out: dict[str, int] = {}
+    catalogue = ObjectCatalogue()
+    # The background of a regularised costmap covers the group's table: the padded rectangle of all its
+    # destinations, of every type.
+    table = TableRect(key[2], *_padded_bounds(demos.to_xy)) if demos.n_rows else None
     with threadpool_limits(limits=1):
         for otype in sorted(set(str(t) for t in demos.object_type)):
             rows = demos.object_type == otype
@@ -72,16 +84,16 @@ def _fit_group(
             if n < config.minimum_sample_size:
                 left_out[otype] = n
                 continue
-            destination = CostmapEstimator(
-                k_min=config.k_min, k_max=config.k_max, random_state=config.random_state
-            ).fit(demos.to_xy[rows], demos.to_yaw[rows])
+            destination = fit_destination(
+                demos.to_xy[rows], demos.to_yaw[rows], config, object_type=otype, catalogue=catalogue, table=table
+            )
             store = CostmapEstimator(n_components=config.storage_components, random_state=config.random_state).fit(
                 demos.from_xy[rows], demos.from_yaw[rows]
             )
             items[otype] = Item(
                 object_type=otype,
                 storage=store.params(),
-                destination=destination.params(),
+                destination=destination,
                 storage_location=storage[(key[0], otype)],
                 destination_location=most_frequent(str(v) for v in demos.to_location[rows]),
             )

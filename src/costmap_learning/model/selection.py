@@ -13,7 +13,9 @@ from sklearn.metrics import silhouette_score
 __all__ = ["select_n_components", "silhouette_scores"]
 
 
-def silhouette_scores(xy: npt.NDArray[np.float64], k_min: int, k_max: int, random_state: int) -> dict[int, float]:
+def silhouette_scores(
+    xy: npt.NDArray[np.float64], k_min: int, k_max: int, random_state: int, n_init: int = 10
+) -> dict[int, float]:
     """Silhouette score of a k-means clustering for each k in ``k_min..k_max``.
 
     Parameters
@@ -25,6 +27,10 @@ def silhouette_scores(xy: npt.NDArray[np.float64], k_min: int, k_max: int, rando
         2 <= distinct labels <= n - 1.
     random_state : int
         Seed of every k-means run.
+    n_init : int
+        k-means restarts per k, the best kept. The thesis procedure (scikit-learn's default then) used 10;
+        with 1, k depends on the seed (HohesCOrange of the real data gets 2, 3 or 5 over 50 seeds, with 10
+        always 5).
 
     Returns
     -------
@@ -36,7 +42,7 @@ def silhouette_scores(xy: npt.NDArray[np.float64], k_min: int, k_max: int, rando
     for k in range(max(k_min, 2), min(k_max, n_distinct, xy.shape[0] - 1) + 1):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
-            labels = KMeans(n_clusters=k, n_init=1, random_state=random_state).fit_predict(xy)
+            labels = KMeans(n_clusters=k, n_init=n_init, random_state=random_state).fit_predict(xy)
         if 2 <= len(np.unique(labels)) <= xy.shape[0] - 1:
             scores[k] = float(silhouette_score(xy, labels))
     return scores

@@ -1,0 +1,164 @@
+"""Fitting methods (model/methods.py): thesis as the seed procedure, regularised's k, floors and backgrounds."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from costmap_learning.config import Config, FitConfig, TableRect
+from costmap_learning.demonstrations.csv_loader import load_demonstrations
+from costmap_learning.demonstrations.generator import GeneratorConfig, generate_demonstrations
+from costmap_learning.errors import ConfigError, NotFittedError
+from costmap_learning.model.cache import fit_from_file
+from costmap_learning.model.costmap import CostmapEstimator
+from costmap_learning.model.density import position_log_density, yaw_log_density
+from costmap_learning.model.fitting import fit_model
+from costmap_learning.model.methods import (
+    METHODS,
+    RegularisedCostmapEstimator,
+    fit_destination,
+    floor_covariances,
+    placement_area,
+)
+from costmap_learning.model.selection import select_n_components, silhouette_scores
+from costmap_learning.objects import ObjectCatalogue
+
+CATALOGUE = ObjectCatalogue()
+
+
+def _blobs(rng: np.random.Generator, centres: list[tuple[float, float]], n: int, sigma: float) -> np.ndarray:
+    return np.concatenate([rng.normal(c, sigma, size=(n, 2)) for c in centres])
+
+
+def test_methods_and_default() -> None:
+    assert METHODS[:2] == ("thesis", "regularised")
+    assert FitConfig().method == "regularised"
+    with pytest.raises(ConfigError, match=r"method must be one of \['thesis', 'regularised'.*\], got 'bayes'"):
+        FitConfig(method="bayes")
+    assert FitConfig(method="thesis").fingerprint() != FitConfig().fingerprint()  # the method is in the cache key
+
+
+def test_config_file_selects_the_method(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text('[fit]\nmethod = "thesis"\n', encoding="utf-8")
+    from costmap_learning.config import load_config
+
+    assert load_config(path).fit.method == "thesis"
+    path.write_text('[fit]\nmethod = "best"\n', encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"\[fit\]: method must be one of"):
+        load_config(path)
+
+
+def test_bic_picks_one_component_for_one_blob(rng: np.random.Generator) -> None:
+    xy = _blobs(rng, [(0.0, 0.0)], 30, 0.03)
+    params = RegularisedCostmapEstimator().fit(xy, rng.normal(0.0, 0.1, 30)).params()
+    assert params.n_components == 1
+    # The thesis procedure cannot say k = 1: silhouette starts at 2.
+    assert CostmapEstimator().fit(xy, np.zeros(30)).params().n_components >= 2
+
+
+def test_bic_picks_three_for_three_separated_blobs(rng: np.random.Generator) -> None:
+    xy = _blobs(rng, [(0.0, 0.0), (0.6, 0.0), (0.0, 0.6)], 15, 0.03)
+    estimator = RegularisedCostmapEstimator().fit(xy, np.zeros(45))
+    assert estimator.n_components_ == 3
+    assert min(estimator.bic_, key=lambda k: estimator.bic_[k]) == 3
+    assert sorted(np.round(estimator.means_, 1).tolist()) == [[0.0, 0.0], [0.0, 0.6], [0.6, 0.0]]
+
+
+def test_the_floor_holds_for_collapsed_components() -> None:
+    # Two rows on one spot and two on another: scikit-learn's 1e-6 reg_covar would give 1 mm components.
+    xy = np.array([[0.0, 0.0], [0.0, 0.0005], [0.5, 0.5], [0.5, 0.5005]] * 3)
+    estimator = RegularisedCostmapEstimator().fit(xy, np.zeros(12))
+    sigma_min = math.sqrt(float(np.linalg.eigvalsh(estimator.covariances_).min()))
+    assert sigma_min >= estimator.covariance_floor_ - 1e-12 >= 0.01 - 1e-12
+    thesis = CostmapEstimator().fit(xy, np.zeros(12)).params()
+    assert math.sqrt(float(np.linalg.eigvalsh(thesis.covariances).min())) < 0.005
+
+
+def test_floor_covariances_raises_small_eigenvalues_only() -> None:
+    rotation = np.array([[math.cos(0.5), -math.sin(0.5)], [math.sin(0.5), math.cos(0.5)]])
+    cov = np.stack([rotation @ np.diag([0.04, 1e-6]) @ rotation.T, np.diag([0.09, 0.01])])
+    floored = floor_covariances(cov, 0.02)
+    np.testing.assert_allclose(floored[0], rotation @ np.diag([0.04, 0.0004]) @ rotation.T, atol=1e-15)
+    np.testing.assert_allclose(floored[1], cov[1], atol=1e-15)
+
+
+def test_background_bounds_the_worst_case_and_is_no_component(rng: np.random.Generator) -> None:
+    xy = _blobs(rng, [(0.0, 0.0), (0.5, 0.0)], 12, 0.02)
+    table = TableRect("T", -0.5, 1.0, -0.5, 0.5)
+    params = fit_destination(xy, np.zeros(24), FitConfig(), object_type="KnifeTable", catalogue=CATALOGUE, table=table)
+    assert params.background_area == pytest.approx(1.5)
+    assert 0.0 < params.background_weight < 1.0 and params.n_components == 2
+    far = position_log_density(params, [[0.9, 0.4]])[0]
+    assert far >= math.log(params.background_weight / 1.5) - 1e-12
+    thesis = fit_destination(
+        xy, np.zeros(24), FitConfig(method="thesis"), object_type="KnifeTable", catalogue=CATALOGUE, table=table
+    )
+    assert thesis.background_weight == 0.0 and position_log_density(thesis, [[0.9, 0.4]])[0] < far - 50
+    # Without a table: the placements' rectangle, padded by 10 cm on every side.
+    assert placement_area(xy, None) == pytest.approx(float(np.prod(np.ptp(xy, axis=0) + 0.2)))
+
+
+def test_yaw_floor_background_and_symmetry(rng: np.random.Generator) -> None:
+    xy = _blobs(rng, [(0.0, 0.0)], 20, 0.02)
+    yaws = np.full(20, 0.3)  # identical yaws: a needle without a floor
+    knife = fit_destination(xy, yaws, FitConfig(), object_type="KnifeTable", catalogue=CATALOGUE, table=None)
+    assert knife.orientation_variances.min() >= 0.05**2 and knife.yaw_background_weight > 0.0
+    assert not knife.yaw_symmetric
+    # A yaw half a turn away scores at least the yaw background's log(c / 2 pi).
+    worst = yaw_log_density(knife, np.array([0]), np.array([0.3 + math.pi]))[0]
+    assert worst >= math.log(knife.yaw_background_weight / (2 * math.pi)) - 1e-9
+    plate = fit_destination(xy, yaws, FitConfig(), object_type="PlateClassic28", catalogue=CATALOGUE, table=None)
+    assert plate.yaw_symmetric
+    np.testing.assert_array_equal(
+        yaw_log_density(plate, np.zeros(3, dtype=int), np.array([0.0, 1.0, 3.0])), -math.log(2 * math.pi)
+    )
+
+
+def test_cross_validation_sees_only_the_rows_given(rng: np.random.Generator) -> None:
+    xy = _blobs(rng, [(0.0, 0.0), (0.5, 0.0)], 10, 0.02)
+    yaws = rng.normal(0.0, 0.1, 20)
+    a = RegularisedCostmapEstimator(random_state=3).fit(xy, yaws)
+    b = RegularisedCostmapEstimator(random_state=3).fit(xy.copy(), yaws.copy())
+    assert a.params().same_as(b.params())
+    assert a.covariance_floor_ in (0.01, 0.02, 0.03, 0.05, 0.08)
+    with pytest.raises(NotFittedError, match="not fitted yet"):
+        RegularisedCostmapEstimator().params()
+
+
+def test_thesis_is_the_seed_procedure_with_ten_kmeans_restarts(rng: np.random.Generator) -> None:
+    xy = _blobs(rng, [(0.0, 0.0), (0.4, 0.0), (0.0, 0.4), (0.4, 0.4)], 6, 0.05)
+    yaws = rng.normal(0.0, 0.2, 24)
+    params = fit_destination(xy, yaws, FitConfig(method="thesis"), object_type="Cup", catalogue=CATALOGUE, table=None)
+    scores = silhouette_scores(xy, 2, 9, 0, n_init=10)
+    assert params.silhouette == scores and params.n_components == select_n_components(scores)
+    assert CostmapEstimator().fit(xy, yaws).params().same_as(params)
+    assert (params.background_weight, params.yaw_background_weight, params.yaw_symmetric) == (0.0, 0.0, False)
+
+
+def test_thesis_hohes_c_orange_gets_five_components_on_the_real_data(real_data: Path) -> None:
+    demos, _ = load_demonstrations(real_data)
+    rows = demos.object_type == "HohesCOrange"
+    scores = silhouette_scores(demos.to_xy[rows], 2, 9, 0, n_init=10)
+    assert select_n_components(scores) == 5
+    model, _ = fit_from_file(real_data, Config(fit=FitConfig(method="thesis")))
+    group = next(iter(model.groups.values()))
+    assert group.items["HohesCOrange"].destination.n_components == 5
+    assert model.fit_config.method == "thesis"
+
+
+def test_regularised_recovers_k_on_the_bundled_data() -> None:
+    generated = generate_demonstrations(GeneratorConfig())
+    truth = generated.true_components()
+    demos, _ = load_demonstrations(None)
+    model = fit_model(demos, FitConfig(n_jobs=1))
+    wrong = {
+        (key, otype): (item.destination.n_components, truth[(key, otype)])
+        for key, group in model.groups.items()
+        for otype, item in group.items.items()
+        if item.destination.n_components != truth[(key, otype)]
+    }
+    assert not wrong
