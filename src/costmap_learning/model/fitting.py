@@ -232,8 +232,8 @@ def fit_model(
     data_sha256, source : str
         Recorded in the model, to tie it to its data file.
     progress : callable, optional
-        Called with (key, groups done, groups in all): once with 0 done before any group is fitted (before
-        the worker processes start), then as each group finishes, in group order.
+        Called with (key, groups done, groups in all) as each group finishes, in group order; for a
+        parallel fit also once with 0 done, before the worker processes or the cluster start.
     scheduler : str, optional
         The address of a Dask distributed scheduler (``tcp://host:8786``) to send the group fits to; by
         default ``config.scheduler`` when it is set, else local worker processes. The model is the same
@@ -258,8 +258,6 @@ def fit_model(
     address = scheduler if scheduler is not None else str(getattr(config, "scheduler", "") or "")
     storage = storage_locations(demos)
     keys, rows = group_rows(demos)
-    if progress is not None:
-        progress(keys[0], 0, len(keys))
     jobs = ((key, take_rows(demos, r), storage, config) for key, r in zip(keys, rows, strict=True))
     n_jobs = min(config.n_jobs, len(keys))
     groups: dict[GroupKey, Group] = {}
@@ -271,11 +269,14 @@ def fit_model(
             if progress is not None:
                 progress(key, done, len(keys))
 
+    parallel = bool(address) or (n_jobs > 1 and len(keys) >= 4)
+    if parallel and progress is not None:
+        progress(keys[0], 0, len(keys))  # shown before the workers or the cluster take their second to start
     if address:
         from costmap_learning.model.cluster import fit_on_cluster  # dask is imported only when used
 
         collect(fit_on_cluster(address, _fit_job, jobs))
-    elif n_jobs > 1 and len(keys) >= 4:
+    elif parallel:
         # Leaving the block terminates the workers, also on KeyboardInterrupt; imap keeps the group order and
         # draws the jobs lazily, so only a few groups' rows are copied at a time.
         with _worker_pool(n_jobs) as pool:
