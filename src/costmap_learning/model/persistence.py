@@ -42,6 +42,7 @@ from costmap_learning._version import __version__
 from costmap_learning.config import FitConfig
 from costmap_learning.errors import ConfigError, ModelFileError
 from costmap_learning.model.records import SCHEMA_VERSION, CostmapParams, Group, Item, PlacementModel
+from costmap_learning.model.seats import seat_model_from_dict, seat_model_to_dict
 from costmap_learning.model.signing import ENV_KEY, ENV_KEY_FILE, FROM_ENVIRONMENT, ModelKey, resolve_key, sign, verify
 
 __all__ = [
@@ -246,6 +247,7 @@ def model_to_dict(model: PlacementModel) -> dict[str, Any]:
                     }
                     for item in group.items.values()
                 ],
+                **({} if group.seats is None else {"seats": seat_model_to_dict(group.seats)}),
             }
             for group in model.groups.values()
         ],
@@ -314,6 +316,7 @@ def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
                 items=items,
                 relations=relations,
                 left_out={str(t): int(n) for t, n in g["left_out"].items()},
+                seats=None if g.get("seats") is None else seat_model_from_dict(g["seats"], where),
             )
         # Files written before FitConfig.method existed were fitted by the seed procedure.
         fit_config = FitConfig(**{"method": "thesis", **payload["fit_config"]})

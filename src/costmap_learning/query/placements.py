@@ -48,6 +48,7 @@ from costmap_learning.query.answer import (
     Relation,
     Step,
 )
+from costmap_learning.query.settings import PlacedInSeat, PreparedSeats, settings_answer, shared_answer
 from costmap_learning.query.vocabulary import Vocabulary
 
 __all__ = ["MAX_ABS_COORDINATE", "URDF_LINKS", "PlacedObject", "Placements"]
@@ -173,6 +174,7 @@ class _PreparedGroup:
     items: Mapping[str, _PreparedItem]
     known: Mapping[str, str]
     base_order: Mapping[str, tuple[str, ...]]
+    seats: PreparedSeats | None = None
 
 
 def _storage_names(location: str) -> frozenset[str]:
@@ -205,7 +207,8 @@ def _prepare(group: Group) -> _PreparedGroup:
             means_o = group.items[o].destination.means
             spread[t] = float(np.mean([np.linalg.norm(means_t[i] - means_o[j]) for i, j in enumerate(links)]))
         base_order[o] = tuple(sorted(spread, key=lambda t: (spread[t], t)))
-    return _PreparedGroup(group, items, {t.casefold(): t for t in group.items}, base_order)
+    seats = None if group.seats is None else PreparedSeats.of(group.seats, list(group.items))
+    return _PreparedGroup(group, items, {t.casefold(): t for t in group.items}, base_order, seats)
 
 
 _LEVELS = ("kitchen", "human", "table", "context")
@@ -379,7 +382,7 @@ class Placements:
         # Keyed by the id of a prepared component tuple, which lives as long as this object.
         self._reweighted_memo: dict[tuple[int, tuple[int, ...], bool], tuple[Component, ...]] = {}
         self._falls_memo: dict[tuple[GroupKey, str, float, float], tuple[str | None, int]] = {}
-        self._answer_memo: dict[tuple[GroupKey, str, tuple[PlacedObject, ...], bool], CostmapAnswer] = {}
+        self._answer_memo: dict[tuple[GroupKey, str, tuple[PlacedObject, ...], bool, int | None], CostmapAnswer] = {}
 
     # -- resolution -------------------------------------------------------------------------------------
 
@@ -576,6 +579,7 @@ class Placements:
         location: str | None = None,
         placed: Iterable[Any] | None = None,
         equal_weights: bool = False,
+        seat: int | None = None,
     ) -> CostmapAnswer:
         """A costmap for ``object_type`` given the objects already ``placed`` (SPEC 4.2).
 
@@ -593,6 +597,10 @@ class Placements:
             Objects already placed, in the data's frame.
         equal_weights : bool
             Give every returned component the same weight instead of the renormalised fitted ones.
+        seat : int, optional
+            With a model fitted by ``place_settings``: answer a setting type for this seat only (see
+            :mod:`costmap_learning.query.settings`); shared types are placed relative to the table, so it
+            plays no part for them. A model without seats refuses it.
 
         Raises
         ------
@@ -607,16 +615,24 @@ class Placements:
         if loc and loc.casefold() in target.storage_names:
             return self._answer(o, key, Step.STORAGE, target.storage, range(len(target.storage)), equal_weights, (), ())
 
-        if not objects:
+        if seat is not None:
+            if group.seats is None:
+                raise QueryError(
+                    f"a seat was asked for, but {'/'.join(key)} has no seats: fit the model with method "
+                    "place_settings (config [fit] method, --method), or leave the seat out"
+                )
+            if not group.seats.is_setting(o):
+                seat = None
+        if not objects and seat is None:
             n = len(target.destination)
             return self._answer(o, key, Step.ALL, target.destination, range(n), equal_weights, (), ())
         # A planner setting a table asks the same question again and again (after a failed grasp or
         # placement, or from several of its components), so whole answers are memoised too.
-        memo_key = (key, o, objects, bool(equal_weights))
+        memo_key = (key, o, objects, bool(equal_weights), seat)
         hit = self._answer_memo.get(memo_key)
         if hit is not None:
             return hit
-        answer = self._placed_answer(key, group, target, objects, equal_weights)
+        answer = self._placed_answer(key, group, target, objects, equal_weights, seat)
         if sum(len(p.object_type) for p in objects) <= _MEMO_NAME_CHARS:
             if len(self._answer_memo) >= _MEMO_ENTRIES:
                 self._answer_memo.clear()
@@ -630,9 +646,16 @@ class Placements:
         target: _PreparedItem,
         objects: tuple[PlacedObject, ...],
         equal_weights: bool,
+        seat: int | None = None,
     ) -> CostmapAnswer:
-        """Steps 1 to 5 of SPEC 4.2 for ``target`` given the (validated, non-empty) placed ``objects``."""
+        """Steps 1 to 5 of SPEC 4.2 for ``target`` given the (validated, non-empty) placed ``objects``.
+
+        A setting type of a group with seats is answered from its seats instead (:func:`settings_answer`).
+        """
         o = target.item.object_type
+        seats = group.seats
+        in_seats: list[PlacedInSeat] = []
+        in_components: list[int] = []
         ignored: list[IgnoredObject] = []
         own: set[int] = set()
         base: dict[str, list[int]] = {}
@@ -641,11 +664,36 @@ class Placements:
             if t is None:
                 ignored.append(IgnoredObject(p.object_type, p.x, p.y, "object type not known in this group"))
                 continue
+            if seats is not None:
+                in_seats.append(PlacedInSeat(t, j if seats.is_setting(t) else -1, p.x, p.y))
+                in_components.append(j)
             if t == o:
                 own.add(j)
             else:
                 base.setdefault(t, []).append(j)
 
+        if seats is not None:
+            if seats.is_setting(o):
+                chosen = settings_answer(seats, o, target.destination, in_seats, seat=seat, equal_weights=equal_weights)
+            else:
+                others = [(p, c) for p, c in zip(in_seats, in_components, strict=True) if p.object_type != o]
+                chosen = shared_answer(
+                    o,
+                    target.destination,
+                    own,
+                    [p for p, _ in others],
+                    [c for _, c in others],
+                    equal_weights=equal_weights,
+                )
+            return CostmapAnswer(
+                object_type=o,
+                group=key,
+                step=chosen.step,
+                components=chosen.components,
+                relations=chosen.relations,
+                ignored=tuple(ignored),
+                model_version=self.model.version,
+            )
         n = len(target.destination)
         if not own and not base:
             return self._answer(o, key, Step.ALL, target.destination, range(n), equal_weights, (), ignored)

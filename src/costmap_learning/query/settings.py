@@ -1,0 +1,267 @@
+"""Next-object answers from a group's seats (the ``place_settings`` method, issue 11 §1).
+
+With seats (:mod:`costmap_learning.model.seats`), a setting type's destination costmap has component ``s`` at
+seat ``s``. Given the objects already placed, the answer for a setting type ``o`` is chosen so:
+
+1. Every placed *setting item* (class dishes, cutlery or drinkware; any of them starts a setting) is assigned
+   to the seat its type's component is most probable for: the seat whose setting it belongs to. Placed
+   objects of other classes (shared food) start no setting; placed objects of unknown types are ignored.
+2. The *started* settings are the seats with at least one placed setting item. Those that lack an ``o`` are
+   answered (``Step.RELATIONAL``; one relation per placed type and seat followed): each seat's component,
+   weighted by the number of placed items assigned to it (the seat's share of use breaks ties), so the
+   highest-weight component is the setting the placed objects belong to. Placing more items of that
+   setting only adds to its weight, so it never moves the answer away from the started setting.
+3. Only when no started setting lacks an ``o`` are the empty seats answered, weighted by their use
+   (``Step.CUT`` if every placed item is an ``o``, else ``Step.FALLBACK``); with nothing placed, every seat
+   (``Step.ALL``). No seat left: :class:`~costmap_learning.errors.NoFreePlacementError`.
+
+Within a started setting, the component's mean follows the placed items: the person's setting is shifted
+as a whole, so each placed item's residual (where it stands less where its type goes at that seat) moves the
+answer by ``sum(residuals) / (n + SHIFT_PRIOR)``; the covariance and yaw are the seat's.
+
+Every position is in the frame of the model's rows (the map frame), metres.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from costmap_learning.errors import NoFreePlacementError, QueryError
+from costmap_learning.model.seats import SeatModel
+from costmap_learning.query.answer import Box, Component, Relation, Step
+
+__all__ = [
+    "SHARED_REACH",
+    "SHIFT_PRIOR",
+    "PlacedInSeat",
+    "PreparedSeats",
+    "SettingsAnswer",
+    "settings_answer",
+    "shared_answer",
+]
+
+SHIFT_PRIOR = 1.0
+"""Pseudo-items at no shift: how much evidence the placed items of a setting need to move its next object.
+
+It is the ratio of a single placement's noise variance to the variance of a whole setting's shift; 1 says
+they are about equal."""
+
+
+class PlacedInSeat(NamedTuple):
+    """A placed object of a known type, with the seat it was assigned to (-1: not a setting item)."""
+
+    object_type: str
+    seat: int
+    x: float
+    y: float
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedSeats:
+    """A group's seats, with each setting type's mean at every seat, ready for queries.
+
+    Attributes
+    ----------
+    seats : SeatModel
+    means : Mapping of str to tuple of (x, y)
+        Per setting type of the group's items, its component mean at each seat.
+    """
+
+    seats: SeatModel
+    means: Mapping[str, tuple[tuple[float, float], ...]]
+
+    @classmethod
+    def of(cls, seats: SeatModel, item_types: Sequence[str]) -> PreparedSeats:
+        """Prepare ``seats`` for the setting types among ``item_types``."""
+        means = {t: tuple(seats.mean(t, s) for s in range(seats.n_seats)) for t in item_types if t in seats.offsets}
+        return cls(seats=seats, means=means)
+
+    def is_setting(self, object_type: str) -> bool:
+        """Whether ``object_type`` is one of the group's setting types."""
+        return object_type in self.means
+
+
+class SettingsAnswer(NamedTuple):
+    """What :func:`settings_answer` chose: the step, the components (reweighted, shifted) and relations."""
+
+    step: Step
+    components: tuple[Component, ...]
+    relations: tuple[Relation, ...]
+
+
+def _shifted(c: Component, dx: float, dy: float, weight: float) -> Component:
+    box = c.box
+    return Component(
+        c.index,
+        (c.mean[0] + dx, c.mean[1] + dy),
+        c.covariance,
+        weight,
+        Box(box.x + dx, box.y + dy, box.width, box.height),
+        c.orientation,
+    )
+
+
+def settings_answer(
+    prepared: PreparedSeats,
+    object_type: str,
+    components: Sequence[Component],
+    placed: Sequence[PlacedInSeat],
+    *,
+    seat: int | None = None,
+    equal_weights: bool = False,
+    shift_prior: float = SHIFT_PRIOR,
+) -> SettingsAnswer:
+    """The answer for setting type ``object_type`` given the placed objects (see the module docstring).
+
+    Parameters
+    ----------
+    prepared : PreparedSeats
+        The group's seats.
+    object_type : str
+        A setting type of the group (VR name).
+    components : sequence of Component
+        The type's destination components, one per seat, in seat order.
+    placed : sequence of PlacedInSeat
+        The placed objects of known types, with their seats.
+    seat : int, optional
+        Answer for this seat only.
+    equal_weights : bool
+        Give the returned components equal weights.
+    shift_prior : float
+        See :data:`SHIFT_PRIOR`.
+
+    Raises
+    ------
+    QueryError
+        If ``seat`` is not a seat of the group.
+    NoFreePlacementError
+        If every seat (or the requested one) already has an ``object_type``.
+    """
+    n_seats = prepared.seats.n_seats
+    if seat is not None and not (isinstance(seat, int) and not isinstance(seat, bool) and 0 <= seat < n_seats):
+        raise QueryError(f"seat must be an integer in 0..{n_seats - 1} (the group has {n_seats} seats), got {seat!r}")
+    started: dict[int, list[PlacedInSeat]] = {}
+    occupied: set[int] = set()
+    for p in placed:
+        if p.seat < 0:
+            continue
+        started.setdefault(p.seat, []).append(p)
+        if p.object_type == object_type:
+            occupied.add(p.seat)
+    open_started = sorted(s for s in started if s not in occupied and (seat is None or s == seat))
+    if open_started:
+        counts = {s: len(started[s]) + prepared.seats.seats[s].weight for s in open_started}
+        total = sum(counts.values())
+        chosen: list[Component] = []
+        relations: list[Relation] = []
+        for s in open_started:
+            dx = dy = 0.0
+            for p in started[s]:
+                mx, my = prepared.means[p.object_type][s]
+                dx += p.x - mx
+                dy += p.y - my
+            scale = 1.0 / (len(started[s]) + shift_prior)
+            weight = 1.0 / len(open_started) if equal_weights else counts[s] / total
+            chosen.append(_shifted(components[s], dx * scale, dy * scale, weight))
+            relations.extend(Relation(t, s, object_type, s) for t in sorted({p.object_type for p in started[s]}))
+        return SettingsAnswer(Step.RELATIONAL, tuple(chosen), tuple(relations))
+    free = [s for s in range(n_seats) if s not in started and (seat is None or s == seat)]
+    if not free:
+        where = f"seat {seat}" if seat is not None else f"all {n_seats} seats"
+        raise NoFreePlacementError(
+            f"no free placement left for {object_type}: {where} already {'has' if seat is not None else 'have'} "
+            f"a setting with {object_type}" + ("" if seat is not None else " or no place learned for it")
+        )
+    total = sum(components[s].weight for s in free)
+    chosen = [
+        _shifted(components[s], 0.0, 0.0, 1.0 / len(free) if equal_weights else components[s].weight / total)
+        for s in free
+    ]
+    settings = [p for p in placed if p.seat >= 0]
+    if not placed:
+        step = Step.ALL
+    elif settings and all(p.object_type == object_type for p in placed):
+        step = Step.CUT
+    elif not settings:
+        step = Step.ALL
+    else:
+        step = Step.FALLBACK
+    return SettingsAnswer(step, tuple(chosen), ())
+
+
+SHARED_REACH = 0.25
+"""Length scale, metres, over which placed objects draw a shared item's answer towards them."""
+
+
+def shared_answer(
+    object_type: str,
+    components: Sequence[Component],
+    occupied: set[int],
+    placed: Sequence[PlacedInSeat],
+    placed_components: Sequence[int],
+    *,
+    equal_weights: bool = False,
+    reach: float = SHARED_REACH,
+) -> SettingsAnswer:
+    """The answer for a shared type (cereal, milk, juice) of a group with seats, given placed objects.
+
+    Shared items are placed relative to the settings in use, not per seat: every free component (none that a
+    placed ``object_type`` falls into) is weighted by its fitted weight times how close it is to the placed
+    objects of other types, ``sum_i exp(-|x_i - mean_j|^2 / (2 reach^2))``, so the highest-weight component
+    is the one beside the objects already on the table (``Step.RELATIONAL``; the relations say which placed
+    objects' components drew it). With no other placed object it is the cut (``Step.CUT``).
+
+    Parameters
+    ----------
+    object_type : str
+    components : sequence of Component
+        The type's destination components.
+    occupied : set of int
+        Components a placed ``object_type`` falls into.
+    placed : sequence of PlacedInSeat
+        Placed objects of known types other than ``object_type``.
+    placed_components : sequence of int
+        The component of its own type each of ``placed`` falls into.
+    equal_weights : bool
+    reach : float
+        See :data:`SHARED_REACH`.
+
+    Raises
+    ------
+    NoFreePlacementError
+        If every component is occupied.
+    """
+    free = [j for j in range(len(components)) if j not in occupied]
+    if not free:
+        raise NoFreePlacementError(
+            f"no free placement left for {object_type}: all {len(components)} of its places are taken by placed "
+            "objects of that type"
+        )
+    if not placed:
+        scores = [components[j].weight for j in free]
+        step = Step.CUT
+    else:
+        scale = -0.5 / (reach * reach)
+        scores = []
+        for j in free:
+            mx, my = components[j].mean
+            near = sum(math.exp(scale * ((p.x - mx) ** 2 + (p.y - my) ** 2)) for p in placed)
+            scores.append(components[j].weight * (near + 1e-12))
+        step = Step.RELATIONAL
+    total = sum(scores)
+    chosen = tuple(
+        _shifted(components[j], 0.0, 0.0, 1.0 / len(free) if equal_weights else score / total)
+        for j, score in zip(free, scores, strict=True)
+    )
+    relations: tuple[Relation, ...] = ()
+    if placed:
+        best = free[max(range(len(free)), key=lambda i: scores[i])]
+        relations = tuple(
+            sorted(
+                {Relation(p.object_type, c, object_type, best) for p, c in zip(placed, placed_components, strict=True)}
+            )
+        )
+    return SettingsAnswer(step, chosen, relations)

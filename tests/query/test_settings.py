@@ -1,0 +1,212 @@
+"""Next-object answers from seats (the place_settings method): started settings, empty seats, shared items."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from costmap_learning.config import FitConfig, TableRect
+from costmap_learning.demonstrations.csv_loader import load_demonstrations
+from costmap_learning.demonstrations.generator import (
+    SETTING_TYPES,
+    GeneratedDemonstrations,
+    GeneratorConfig,
+    Seat,
+    expected_setting,
+    generate_demonstrations,
+)
+from costmap_learning.demonstrations.records import Demonstrations
+from costmap_learning.errors import NoFreePlacementError, QueryError
+from costmap_learning.model.fitting import fit_model
+from costmap_learning.model.records import Group, PlacementModel
+from costmap_learning.model.relations import nearest_components
+from costmap_learning.model.seats import fit_place_settings
+from costmap_learning.query import Placements, Step
+from costmap_learning.query.table_setting import set_table
+
+
+def seated(model: PlacementModel, demos: Demonstrations) -> PlacementModel:
+    """``model`` with every group's seats learned by :func:`fit_place_settings` from its rows."""
+    groups = {}
+    for key, group in model.groups.items():
+        mask = (demos.kitchen == key[0]) & (demos.human == key[1]) & (demos.table == key[2]) & (demos.context == key[3])
+        items, seats = fit_place_settings(
+            demos.select(np.asarray(mask)), group.items, model.fit_config, table=TableRect()
+        )
+        relations = {
+            (a, b): nearest_components(items[a].destination.means, items[b].destination.means)
+            for a in items
+            for b in items
+            if a != b
+        }
+        groups[key] = Group(key=key, items=items, relations=relations, left_out=group.left_out, seats=seats)
+    return dataclasses.replace(model, groups=groups)
+
+
+@pytest.fixture(scope="module")
+def generated() -> GeneratedDemonstrations:
+    return generate_demonstrations(GeneratorConfig(humans=("ALICE",), contexts=("BREAKFAST",), human_shift=0.0))
+
+
+@pytest.fixture(scope="module")
+def placements(generated: GeneratedDemonstrations, tmp_path_factory: pytest.TempPathFactory) -> Placements:
+    path = generated.write_csv(tmp_path_factory.mktemp("settings") / "demos.csv")
+    demos, _ = load_demonstrations(path)
+    model = fit_model(demos, FitConfig(method="place_settings", n_jobs=1))
+    return Placements(seated(model, demos))
+
+
+@pytest.fixture(scope="module")
+def seats(generated: GeneratedDemonstrations) -> tuple[Seat, ...]:
+    ((_key, truth),) = generated.seats.items()
+    return truth
+
+
+def _at(seat: Seat, otype: str) -> tuple[str, float, float]:
+    x, y, _ = expected_setting(seat, otype)
+    return (otype, x, y)
+
+
+def _top(answer):  # type: ignore[no-untyped-def]
+    return max(answer.components, key=lambda c: c.weight)
+
+
+def _distance(mean: tuple[float, float], seat: Seat, otype: str) -> float:
+    x, y, _ = expected_setting(seat, otype)
+    return math.hypot(mean[0] - x, mean[1] - y)
+
+
+def test_nothing_placed_gives_a_component_at_every_seat(placements: Placements, seats: tuple[Seat, ...]) -> None:
+    answer = placements.costmap("CUP")
+    assert answer.step is Step.ALL
+    assert len(answer.components) == len(seats) == 3
+    for seat in seats:
+        assert min(_distance(c.mean, seat, "Cup") for c in answer.components) < 0.03
+    assert sum(c.weight for c in answer.components) == pytest.approx(1.0)
+
+
+def test_the_answer_is_for_the_started_setting(placements: Placements, seats: tuple[Seat, ...]) -> None:
+    for seat in seats:
+        answer = placements.costmap("SPOON", placed=[_at(seat, "PlateClassic28"), _at(seat, "BowlLarge")])
+        assert answer.step is Step.RELATIONAL
+        assert _distance(_top(answer).mean, seat, "SpoonSoup") < 0.03
+        assert {r.base_type for r in answer.relations} == {"PlateClassic28", "BowlLarge"}
+
+
+def test_placing_more_never_moves_the_answer_away_from_the_started_setting(
+    placements: Placements, seats: tuple[Seat, ...]
+) -> None:
+    seat, other = seats[0], seats[1]
+    order = ["PlateClassic28", "BowlLarge", "KnifeTable", "GlassRound"]
+    placed: list[tuple[str, float, float]] = [_at(other, "PlateClassic28")]  # another setting, started earlier
+    tops = []
+    for otype in order:
+        placed.append(_at(seat, otype))
+        # Shared items on the table too: they start no setting.
+        answer = placements.costmap("CUP", placed=[*placed, ("MILK", -0.9, 1.8)])
+        tops.append(_top(answer))
+        assert answer.step is Step.RELATIONAL
+    assert len({c.index for c in tops}) == 1
+    assert all(_distance(c.mean, seat, "Cup") < 0.03 for c in tops)
+    assert [c.weight for c in tops] == sorted(c.weight for c in tops)
+
+
+def test_an_empty_seat_only_when_no_started_setting_lacks_the_type(
+    placements: Placements, seats: tuple[Seat, ...]
+) -> None:
+    a, b, c = seats
+    # A has a knife, B has a plate and no knife: B, not the empty C.
+    answer = placements.costmap("KNIFE", placed=[_at(a, "KnifeTable"), _at(b, "PlateClassic28")])
+    assert answer.step is Step.RELATIONAL
+    assert len(answer.components) == 1
+    assert _distance(answer.components[0].mean, b, "KnifeTable") < 0.03
+    # Both started settings have a knife: now the empty seat C.
+    answer = placements.costmap("KNIFE", placed=[_at(a, "KnifeTable"), _at(b, "PlateClassic28"), _at(b, "KnifeTable")])
+    assert answer.step is Step.FALLBACK
+    assert [round(_distance(comp.mean, c, "KnifeTable"), 2) < 0.03 for comp in answer.components] == [True]
+    # Only knives placed: the cut.
+    answer = placements.costmap("KNIFE", placed=[_at(a, "KnifeTable")])
+    assert answer.step is Step.CUT
+    assert len(answer.components) == 2
+    with pytest.raises(NoFreePlacementError, match="no free placement left for KnifeTable"):
+        placements.costmap("KNIFE", placed=[_at(s, "KnifeTable") for s in seats])
+
+
+def test_the_started_setting_moves_with_its_placed_items(placements: Placements, seats: tuple[Seat, ...]) -> None:
+    seat = seats[0]
+    plain = _top(placements.costmap("SPOON", placed=[_at(seat, "PlateClassic28")]))
+    # The person put the plate 4 cm off along +y: the spoon follows by half of it (one item, SHIFT_PRIOR = 1).
+    otype, x, y = _at(seat, "PlateClassic28")
+    moved = _top(placements.costmap("SPOON", placed=[(otype, x, y + 0.04)]))
+    assert moved.index == plain.index
+    assert moved.mean[0] == pytest.approx(plain.mean[0], abs=1e-9)
+    assert moved.mean[1] - plain.mean[1] == pytest.approx(0.02, abs=1e-9)
+    assert moved.box.y - plain.box.y == pytest.approx(0.02, abs=1e-9)
+
+
+def test_a_seat_can_be_asked_for(placements: Placements, seats: tuple[Seat, ...]) -> None:
+    a, b, _ = seats
+    full = placements.costmap("PLATE")
+    index_b = min(full.components, key=lambda comp: _distance(comp.mean, b, "PlateClassic28")).index
+    answer = placements.costmap("PLATE", seat=index_b, placed=[_at(a, "BowlLarge")])
+    assert [comp.index for comp in answer.components] == [index_b]
+    assert answer.components[0].weight == pytest.approx(1.0)
+    answer = placements.costmap("PLATE", seat=index_b)
+    assert [comp.index for comp in answer.components] == [index_b]
+    with pytest.raises(NoFreePlacementError, match="seat"):
+        placements.costmap("PLATE", seat=index_b, placed=[_at(b, "PlateClassic28")])
+    with pytest.raises(QueryError, match=r"seat must be an integer in 0\.\.2"):
+        placements.costmap("PLATE", seat=7)
+    # Shared items are placed relative to the table: the seat plays no part.
+    assert placements.costmap("MILK", seat=0) == placements.costmap("MILK")
+
+
+def test_a_model_without_seats_refuses_a_seat(bundled_placements: Placements) -> None:
+    with pytest.raises(QueryError, match="has no seats: fit the model with method place_settings"):
+        bundled_placements.costmap("PLATE", human="ALICE", context="BREAKFAST", seat=0)
+
+
+def test_shared_items_go_beside_what_is_on_the_table(placements: Placements, seats: tuple[Seat, ...]) -> None:
+    answer = placements.costmap("MILK", placed=[_at(seats[0], "PlateClassic28")])
+    assert answer.step is Step.RELATIONAL
+    (milk,) = answer.components
+    with pytest.raises(NoFreePlacementError, match="BaerenMarkeFrischeAlpenmilch38"):
+        placements.costmap("MILK", placed=[("MILK", *milk.mean)])
+
+
+def test_unknown_placed_types_are_ignored(placements: Placements, seats: tuple[Seat, ...]) -> None:
+    answer = placements.costmap("SPOON", placed=[_at(seats[0], "PlateClassic28"), ("TEAPOT", -0.9, 1.0)])
+    assert [i.object_type for i in answer.ignored] == ["TEAPOT"]
+    assert _distance(_top(answer).mean, seats[0], "SpoonSoup") < 0.03
+
+
+def test_the_demo_sets_one_complete_setting_per_seat(placements: Placements, seats: tuple[Seat, ...]) -> None:
+    setting = set_table(placements, seed=1)
+    for seat in seats:
+        for otype in SETTING_TYPES:
+            near = [s for s in setting.steps if s.object_type == otype and _distance((s.x, s.y), seat, otype) < 0.1]
+            assert len(near) == 1, (seat, otype)
+    counts = {t: sum(1 for s in setting.steps if s.object_type == t) for t in {s.object_type for s in setting.steps}}
+    assert counts == {
+        **{t: 3 for t in SETTING_TYPES},
+        "JaNougatBits": 1,
+        "BaerenMarkeFrischeAlpenmilch38": 1,
+        "HohesCOrange": 1,
+    }
+    assert setting.complete
+
+
+def test_answers_are_the_same_after_save_and_load(placements: Placements, tmp_path: Path) -> None:
+    from costmap_learning.model.persistence import load_model, save_model
+
+    path = save_model(placements.model, tmp_path / "seated.model.json", key=None)
+    loaded = load_model(path, key=None)
+    assert all(g.seats is not None for g in loaded.groups.values())
+    assert loaded.same_as(placements.model)
+    again = Placements(loaded)
+    placed = [("PLATE", -0.65, 2.2), ("KNIFE", -0.64, 2.35)]
+    assert again.costmap("CUP", placed=placed) == placements.costmap("CUP", placed=placed)
