@@ -132,8 +132,9 @@
     const types = entry ? entry.items.map((i) => i.object_type) : [];
     const requested = $("requested");
     const place = $("place-type");
-    fillSelect(requested, types, requested.value || preferred(types, ["SpoonSoup", "SpoonDessert"]));
-    fillSelect(place, types, place.value || preferred(types, ["BowlLarge", "PlateClassic28"]));
+    const keep = (select, wishes) => (types.includes(select.value) ? select.value : preferred(types, wishes));
+    fillSelect(requested, types, keep(requested, ["SpoonSoup", "SpoonDessert"]));
+    fillSelect(place, types, keep(place, ["BowlLarge", "PlateClassic28"]));
     for (const opt of requested.options) {
       const item = entry && entry.items.find((i) => i.object_type === opt.value);
       if (item) opt.textContent = `${item.object_type} (${item.n_samples})`;
