@@ -98,7 +98,7 @@ def test_fit_bundled(run: Run) -> None:
     result = ok(run("fit"))
     assert re.search(rf"read {n_rows} rows from .*default_demonstrations\.csv: kept {n_rows}, dropped 0", result.out)
     assert "rows per object type: " in result.out
-    assert "fitted 4 group(s) (k = 2..9 by silhouette" in result.out
+    assert "fitted 4 group(s) (method regularised, k = 1..9 by BIC" in result.out
     for human in ("ALICE", "BOB"):
         assert f"KITCHEN / {human} / rectangular_table / BREAKFAST: " in result.out
     # stderr is not a terminal here: progress is logged as lines instead of a bar

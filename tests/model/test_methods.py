@@ -162,3 +162,43 @@ def test_regularised_recovers_k_on_the_bundled_data() -> None:
         if item.destination.n_components != truth[(key, otype)]
     }
     assert not wrong
+
+
+# -- selecting the method: config, CLI flag, node parameter ------------------------------------------------
+
+
+def test_cli_method_flag_selects_the_fit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from costmap_learning.adapters.cli import main
+    from costmap_learning.model.persistence import load_model
+
+    monkeypatch.setenv("COSTMAP_LEARNING_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "thesis.json"
+    assert main(["-q", "fit", "--method", "thesis", "-o", str(out), "--no-cache"]) == 0
+    model = load_model(out)
+    assert model.fit_config.method == "thesis"
+    assert all(it.destination.background_weight == 0.0 for g in model.groups.values() for it in g.items.values())
+    default = tmp_path / "default.json"
+    assert main(["-q", "fit", "-o", str(default), "--no-cache"]) == 0
+    assert load_model(default).fit_config.method == "regularised"
+
+
+def test_cli_rejects_an_unknown_method(capsys: pytest.CaptureFixture[str]) -> None:
+    from costmap_learning.adapters.cli import main
+
+    with pytest.raises(SystemExit) as exited:
+        main(["query", "location", "BOWL", "--method", "bogus"])
+    assert exited.value.code == 2
+    assert "invalid choice: 'bogus'" in capsys.readouterr().err
+
+
+def test_node_method_parameter() -> None:
+    from costmap_learning.adapters.ros.arguments import node_argument_parser, split_arguments
+    from costmap_learning.adapters.ros.parameters import build_config, params_from_mapping
+
+    params = params_from_mapping({"method": "thesis"})
+    assert params.method == "thesis" and build_config(params).fit.method == "thesis"
+    assert build_config(params_from_mapping({})).fit.method == "regularised"
+    with pytest.raises(ConfigError, match=r"parameter ~method must be one of \['thesis', 'regularised'"):
+        params_from_mapping({"method": "silhouette"})
+    flags, _ = split_arguments(node_argument_parser().parse_args(["--method", "thesis"]))
+    assert flags["method"] == "thesis"

@@ -27,6 +27,7 @@ from costmap_learning.adapters.cli_common import (
     PROG,
     CLIParser,
     add_group,
+    add_method_option,
     add_source,
     add_store_option,
     bounded_float,
@@ -252,6 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-cache", action="store_true", help="do not store the fitted model in the model cache")
     add_store_option(p, "to fit instead of CSV")
+    add_method_option(p)
     p.set_defaults(func=cmd_fit)
 
     p = sub.add_parser(
@@ -270,6 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", type=Path, metavar="TOML", help="TOML config file (default: the built-in settings)")
     p.add_argument("--no-cache", action="store_true", help="fit anew instead of using the model cache")
     add_store_option(p, "to fit instead of MODEL_OR_CSV")
+    add_method_option(p)
     p.set_defaults(func=cmd_inspect)
 
     query = sub.add_parser(

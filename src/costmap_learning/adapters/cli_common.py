@@ -20,7 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
-from costmap_learning.config import Config, load_config
+from costmap_learning.config import FIT_METHODS, Config, load_config
 from costmap_learning.demonstrations.records import Demonstrations, LoadReport
 from costmap_learning.errors import DataFileError, QueryError, clip, did_you_mean
 from costmap_learning.model.cache import Progress
@@ -238,6 +238,18 @@ def add_source(p: argparse.ArgumentParser) -> None:
         help="TOML config file: columns, loader, fit, table, vocabulary (default: the built-in settings)",
     )
     p.add_argument("--no-cache", action="store_true", help="fit anew instead of using the model cache")
+    add_method_option(p)
+
+
+def add_method_option(p: argparse.ArgumentParser) -> None:
+    """Add ``--method NAME``: how destination costmaps are fitted (``FitConfig.method``)."""
+    p.add_argument(
+        "--method",
+        choices=FIT_METHODS,
+        default=None,
+        help="fitting method: 'thesis' is the seed procedure, 'regularised' the quality fixes of issue 10 "
+        "(default: the config's [fit] method, else regularised)",
+    )
 
 
 def add_store_option(p: argparse.ArgumentParser, what: str = "instead of --data", *, required: bool = False) -> None:
@@ -330,11 +342,14 @@ def fit_progress(args: argparse.Namespace) -> Iterator[Progress]:
 
 
 def config_from_args(args: argparse.Namespace) -> Config:
-    """The ``--config`` file's settings, with ``--minimum-sample-size`` applied when given."""
+    """The ``--config`` file's settings, with ``--minimum-sample-size`` and ``--method`` applied when given."""
     config = load_config(getattr(args, "config", None))
     minimum = getattr(args, "minimum_sample_size", None)
     if minimum is not None:
         config = replace(config, fit=replace(config.fit, minimum_sample_size=minimum))
+    method = getattr(args, "method", None)
+    if isinstance(method, str):  # `evaluate --method` is a list of methods to compare, not the fit's
+        config = replace(config, fit=replace(config.fit, method=method))
     return config
 
 

@@ -10,8 +10,12 @@ __all__ = ["fit_report_lines", "inspect_lines"]
 def fit_report_lines(model: PlacementModel) -> list[str]:
     """One line per group: the fitted object types with their component counts, and those left out."""
     cfg = model.fit_config
+    how = {
+        "thesis": f"k = {cfg.k_min}..{cfg.k_max} by silhouette",
+        "regularised": f"k = 1..{cfg.k_max} by BIC, floors and backgrounds by inner cross-validation",
+    }.get(cfg.method, "")
     lines = [
-        f"fitted {len(model.groups)} group(s) (k = {cfg.k_min}..{cfg.k_max} by silhouette, "
+        f"fitted {len(model.groups)} group(s) (method {cfg.method}{', ' + how if how else ''}, "
         f"minimum_sample_size {cfg.minimum_sample_size}, random_state {cfg.random_state})"
     ]
     for key, group in model.groups.items():

@@ -20,6 +20,7 @@ from costmap_learning.adapters.ros.parameters import (
     parameters_epilog,
     params_from_mapping,
 )
+from costmap_learning.config import FIT_METHODS
 from costmap_learning.errors import CostmapLearningError, QueryError
 
 __all__ = [
@@ -44,6 +45,7 @@ _FLAG_DESTS = (
     "model",
     "config",
     "minimum_sample_size",
+    "method",
     "equal_weights",
     "vocabulary",
     "cache_dir",
@@ -69,6 +71,11 @@ def _add_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="TOML config file (columns, loader, fit, table, vocabulary; default: built-in)")
     p.add_argument(
         "--minimum-sample-size", type=int, help="rows an object type needs to be fitted (default: the config's, 10)"
+    )
+    p.add_argument(
+        "--method",
+        choices=FIT_METHODS,
+        help="fitting method; thesis is the seed procedure (default: the config's [fit] method, else regularised)",
     )
     p.add_argument(
         "--equal-weights", action="store_true", default=None, help="equal component weights (default: the fitted ones)"

@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
-from costmap_learning.config import ColumnNames, Config, load_config
+from costmap_learning.config import FIT_METHODS, ColumnNames, Config, load_config
 from costmap_learning.errors import ConfigError, clip
 
 __all__ = [
@@ -47,6 +47,13 @@ def _text(value: Any, name: str) -> str | None:
     if not isinstance(value, str):
         raise ConfigError(f"parameter ~{name} must be a string, got {clip(value)}")
     return value.strip() or None
+
+
+def _method(value: Any, name: str) -> str | None:
+    text = _text(value, name)
+    if text is not None and text not in FIT_METHODS:
+        raise ConfigError(f"parameter ~{name} must be one of {list(FIT_METHODS)}, got {clip(value)}")
+    return text
 
 
 def _flag(value: Any, name: str) -> bool | None:
@@ -150,6 +157,14 @@ PARAMETERS: tuple[Parameter, ...] = (
         "rows an object type needs to be fitted (default: the config's, 10)",
         "--minimum-sample-size",
     ),
+    Parameter(
+        "method",
+        None,
+        _method,
+        f"fitting method, one of {', '.join(FIT_METHODS)}; thesis is the seed procedure (default: the config's "
+        "[fit] method, else regularised)",
+        "--method",
+    ),
     Parameter("equal_weights", False, _flag, "answer with equal component weights", "--equal-weights"),
     Parameter("columns", None, _columns, "dict of CSV column names by field, e.g. {object_type: type}"),
     Parameter("missing_marker", None, _text, "the CSV's missing-value marker (default: the config's, NIL)"),
@@ -205,6 +220,7 @@ class NodeParams:
     store: str | None = None
     config: str | None = None
     minimum_sample_size: int | None = None
+    method: str | None = None
     equal_weights: bool = False
     columns: Mapping[str, str] = field(default_factory=dict)
     missing_marker: str | None = None
@@ -332,6 +348,7 @@ def describe(params: NodeParams) -> str:
         "store": params.store or "(none)",
         "config": params.config or "(defaults)",
         "minimum_sample_size": "(config)" if params.minimum_sample_size is None else params.minimum_sample_size,
+        "method": params.method or "(config)",
         "columns": dict(params.columns) or "(defaults)",
         "missing_marker": "(config)" if params.missing_marker is None else params.missing_marker,
         "vocabulary": params.vocabulary or "(default)",
@@ -357,4 +374,6 @@ def build_config(params: NodeParams) -> Config:
     fit = config.fit
     if params.minimum_sample_size is not None:
         fit = dataclasses.replace(fit, minimum_sample_size=params.minimum_sample_size)
+    if params.method is not None:
+        fit = dataclasses.replace(fit, method=params.method)
     return dataclasses.replace(config, loader=loader, fit=fit)
