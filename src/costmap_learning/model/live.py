@@ -384,7 +384,8 @@ class LiveModel(Generic[T]):
         Parameters
         ----------
         background : bool
-            Start the refit thread (False: refit only through :meth:`refit_once`).
+            Start the refit thread (False: later with :meth:`start_background`, or refit only through
+            :meth:`refit_once`).
         progress : callable, optional
             Progress callback of a full fit (group key, done, total).
 
@@ -398,16 +399,22 @@ class LiveModel(Generic[T]):
             snapshot = self._full_fit(progress)
         self._install(snapshot)
         if background:
-            if self.processes:
-                context = multiprocessing.get_context(
-                    "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-                )
-                self._executor = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=context)
-            self._thread = threading.Thread(target=self._run, name="costmap-learning-refit", daemon=True)
-            self._thread.start()
-            if snapshot.fitted_groups == () and self.store.revision() > snapshot.revision:
-                self.notify()
+            self.start_background()
         return snapshot
+
+    def start_background(self) -> None:
+        """Start the refit thread (and its worker process); it refits at once if the store is ahead."""
+        if self._thread is not None:
+            return
+        if self.processes:
+            context = multiprocessing.get_context(
+                "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+            )
+            self._executor = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=context)
+        self._thread = threading.Thread(target=self._run, name="costmap-learning-refit", daemon=True)
+        self._thread.start()
+        if self.store.revision() > self.current().revision:
+            self.notify()
 
     def close(self) -> None:
         """Stop the refit thread and its worker; a refit under way is abandoned (the served model stays)."""

@@ -2,7 +2,10 @@
 
 It reads its settings once, at start-up (:mod:`.parameters`, :mod:`.arguments`), loads the model through
 the cache (fitting it when the cache has no valid entry), advertises the services (:mod:`.services`), the
-rviz topics (:mod:`.publishing`), logs "ready", and watches the master (:mod:`.master_watch`). This module
+rviz topics (:mod:`.publishing`), logs "ready", and watches the master (:mod:`.master_watch`). With a
+demonstration store (``~store``) it serves a :class:`~costmap_learning.model.live.LiveModel` instead: rows
+added through ``~add_demonstrations`` (or by other writers) are refitted in the background and the served
+model is swapped atomically (README, "Learning while serving"). This module
 only wires those together; run it with ``costmap-learning ros`` or ``python -m
 costmap_learning.adapters.ros.node`` (``-h`` lists every flag and private parameter).
 """
@@ -18,6 +21,7 @@ import signal  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 from collections.abc import Mapping, Sequence  # noqa: E402
+from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import rosgraph  # noqa: E402
@@ -35,14 +39,21 @@ from costmap_learning.adapters.ros.parameters import (  # noqa: E402
     unknown_parameters,
 )
 from costmap_learning.adapters.ros.publishing import AnswerPublisher  # noqa: E402
-from costmap_learning.adapters.ros.services import SERVICES, PlacementServices, guarded  # noqa: E402
+from costmap_learning.adapters.ros.services import (  # noqa: E402
+    LIVE_SERVICES,
+    SERVICES,
+    LiveServices,
+    PlacementServices,
+    guarded,
+)
 from costmap_learning.config import Config  # noqa: E402
-from costmap_learning.errors import CostmapLearningError  # noqa: E402
-from costmap_learning.model.cache import load_or_fit  # noqa: E402
+from costmap_learning.errors import ConfigError, CostmapLearningError  # noqa: E402
+from costmap_learning.model.cache import default_cache_dir, load_or_fit  # noqa: E402
+from costmap_learning.model.live import LiveModel, Snapshot, state_key  # noqa: E402
 from costmap_learning.model.persistence import load_model  # noqa: E402
 from costmap_learning.query import Placements, Vocabulary  # noqa: E402
 
-__all__ = ["NODE_NAME", "load_placements", "main", "run", "serve"]
+__all__ = ["NODE_NAME", "load_placements", "main", "run", "serve", "start_live", "store_url"]
 
 NODE_NAME = "costmap_learning_node"
 
@@ -81,6 +92,61 @@ def load_placements(params: NodeParams, config: Config) -> tuple[Placements, str
     return placements, how
 
 
+def store_url(params: NodeParams, config: Config) -> str | None:
+    """The store the node learns from: ``~store``, else the config's ``[store] url`` when no ~data or ~model.
+
+    Raises
+    ------
+    ConfigError
+        When ``~store`` is given together with ``~data`` or ``~model``.
+    """
+    if params.store is not None:
+        if params.data is not None or params.model is not None:
+            raise ConfigError("~store and ~data/~model name two sources of the model; give one of them")
+        return params.store
+    if params.data is None and params.model is None and config.store.url:
+        return config.store.url
+    return None
+
+
+def start_live(params: NodeParams, config: Config, url: str) -> tuple[LiveModel[Placements], Any, str]:
+    """Open the store and start serving its live model (resumed from its saved state, else fitted).
+
+    Returns the live model (its refit thread not started yet), the store, and a line saying how the first
+    model was obtained.
+    """
+    from costmap_learning.store import open_store
+
+    store = open_store(url, loader=config.loader)
+    vocabulary_file = params.vocabulary or config.vocabulary
+    vocabulary = Vocabulary.from_file(vocabulary_file) if vocabulary_file else None
+
+    def build(model: Any) -> Placements:
+        return Placements(
+            model, vocabulary, lenient_names=params.lenient_names, max_abs_coordinate=config.loader.max_abs_coordinate
+        )
+
+    store_id = store.url if "://" in store.url else str(Path(store.url).resolve())
+    cache_root = Path(params.cache_dir) if params.cache_dir else default_cache_dir()
+    live = LiveModel(
+        store,
+        build,
+        config=config.fit,
+        store_id=store_id,
+        state_dir=cache_root / "live" / state_key(store_id, config.fit),
+        source=store.url,
+        poll_period=params.refit_period,
+    )
+    with fit_progress(logger=logger) as progress:
+        snapshot = live.start(background=False, progress=progress)
+    verb = "resumed the saved model of" if not snapshot.fitted_groups else "fitted"
+    how = (
+        f"{verb} store {store.url} in {snapshot.seconds:.2f} s: model version {snapshot.version}, store revision "
+        f"{snapshot.revision}; groups " + ", ".join("/".join(key) for key in snapshot.model.groups)
+    )
+    return live, store, how
+
+
 class _RospyLogHandler(logging.Handler):
     """Forwards the package's log records to rosout, so that cache, fit and query warnings show up there."""
 
@@ -112,7 +178,14 @@ def serve(params: NodeParams) -> PlacementServices:
     """Load the model, advertise the services (and topics), log "ready"; returns the handlers."""
     rospy.loginfo("parameters: %s", describe(params))
     config = build_config(params)
-    placements, how = load_placements(params, config)
+    url = store_url(params, config)
+    live: LiveModel[Placements] | None = None
+    store = None
+    if url is not None:
+        live, store, how = start_live(params, config, url)
+        placements = live.current().served
+    else:
+        placements, how = load_placements(params, config)
     publisher = (
         AnswerPublisher(params.frame_id, params.grid_resolution, params.marker_samples, config.table)
         if params.publish_grid
@@ -128,11 +201,23 @@ def serve(params: NodeParams) -> PlacementServices:
     )
     for name, service_type, handler in SERVICES:
         rospy.Service(name, service_type, guarded(name, getattr(services, handler)))
+    live_services = LiveServices(services, live, store, source=f"ros:{rospy.get_name()}")
+    for name, service_type, handler in LIVE_SERVICES:
+        rospy.Service(name, service_type, guarded(name.lstrip("~"), getattr(live_services, handler)))
+    if live is not None:
+        started = live
+
+        def swap(snapshot: Snapshot[Placements]) -> None:
+            services.placements = snapshot.served  # one reference: a query uses the old model or the new one
+
+        started.on_swap = swap
+        started.start_background()
+        rospy.on_shutdown(started.close)
     rospy.loginfo(
         "ready: %s; start to ready %.2f s; serving %s",
         how,
         time.monotonic() - _STARTED,
-        ", ".join(rospy.resolve_name(name) for name, _, _ in SERVICES),
+        ", ".join(rospy.resolve_name(name) for name, _, _ in SERVICES + LIVE_SERVICES),
     )
     return services
 

@@ -17,6 +17,10 @@ takes them from :data:`SERVICES`.
     scaled so that the best cell is 1, 0 where no component's 3-sigma box reaches. At most
     ``max_grid_cells`` cells per reply, and at most ``max_concurrent_grids`` computed at once.
 
+``~add_demonstrations`` (costmap_learning/AddDemonstrations) and ``~model_info`` (costmap_learning/ModelInfo)
+    Learning while serving (:class:`LiveServices`): rows go into the node's store, the reply is sent after
+    the commit, and the served model's version, groups and store revision are reported.
+
 Errors of the package reach the client as ``rospy.ServiceException`` with the package's message and the
 log as a warning; the node keeps serving.
 """
@@ -33,25 +37,33 @@ import rospy
 from geometry_msgs.msg import Point
 
 from costmap_learning.adapters.ros.parameters import DEFAULT_RESOLUTION
-from costmap_learning.errors import CostmapLearningError, QueryError, clip
+from costmap_learning.errors import ConfigError, CostmapLearningError, DataFileError, QueryError, clip
+from costmap_learning.model.live import LiveModel
 from costmap_learning.query import Component, CostmapAnswer, Placements
 from costmap_learning.query.placements import placed_from_arrays
 from costmap_learning.srv import (
+    AddDemonstrations,
+    AddDemonstrationsResponse,
     GetCostmap,
     GetCostmapGrid,
     GetCostmapGridResponse,
     GetCostmapResponse,
     GetSymbolicLocation,
     GetSymbolicLocationResponse,
+    ModelInfo,
+    ModelInfoResponse,
 )
 
 __all__ = [
+    "LIVE_SERVICES",
     "SERVICES",
+    "LiveServices",
     "PlacementServices",
     "costmap_response",
     "grid_cells",
     "grid_response",
     "guarded",
+    "rows_from_table",
     "wire_box",
 ]
 
@@ -282,3 +294,125 @@ SERVICES: tuple[tuple[str, Any, str], ...] = (
     ("get_costmap_grid", GetCostmapGrid, "get_costmap_grid"),
 )
 """(service name in the node's namespace, service type, handler method of :class:`PlacementServices`)."""
+
+
+# -- learning while serving -----------------------------------------------------------------------------------
+
+MAX_ADD_VALUES = 1_000_000
+"""Most strings one ~add_demonstrations call may carry (rows x columns)."""
+
+
+def rows_from_table(columns: list[str], values: list[str]) -> list[dict[str, str]]:
+    """The rows of an AddDemonstrations request: ``values`` row-major under ``columns``.
+
+    Raises
+    ------
+    DataFileError
+        When there is no column or no row, a column name is empty or repeated, or the values do not fill
+        whole rows.
+    """
+    if not columns:
+        raise DataFileError("add_demonstrations: no columns given; name the CSV's columns, e.g. [kitchen_name, ...]")
+    names = [str(c) for c in columns]
+    unnamed = [i for i, name in enumerate(names) if not name.strip()]
+    if unnamed:
+        raise DataFileError(f"add_demonstrations: column {unnamed[0]} (from 0) has no name")
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise DataFileError(f"add_demonstrations: columns {clip(repeated)} are given more than once")
+    if len(values) > MAX_ADD_VALUES:
+        raise DataFileError(
+            f"add_demonstrations: {len(values)} values are more than one call takes ({MAX_ADD_VALUES}); "
+            "send the rows in several calls"
+        )
+    if not values or len(values) % len(names):
+        raise DataFileError(
+            f"add_demonstrations: {len(values)} values do not fill rows of the {len(names)} columns; send "
+            f"len(columns) * rows values, row-major (at least one row)"
+        )
+    width = len(names)
+    return [dict(zip(names, values[i : i + width], strict=True)) for i in range(0, len(values), width)]
+
+
+class LiveServices:
+    """``~add_demonstrations`` and ``~model_info`` over a live model, or over a fixed model without a store.
+
+    Parameters
+    ----------
+    services : PlacementServices
+        The query handlers; their ``placements`` is what is served.
+    live : LiveModel, optional
+        The node's live model; None when it serves a CSV or a model file, when adding is refused.
+    store : DemonstrationStore, optional
+        The live model's store, into which rows are added.
+    source : str
+        Who adds the rows, recorded by the store (e.g. ``ros:/costmap_learning_node``).
+    """
+
+    def __init__(
+        self,
+        services: PlacementServices,
+        live: LiveModel[Placements] | None = None,
+        store: Any = None,
+        *,
+        source: str = "ros",
+    ) -> None:
+        self.services = services
+        self.live = live
+        self.store = store
+        self.source = source
+
+    def add_demonstrations(self, request: Any) -> AddDemonstrationsResponse:
+        """Add the request's rows to the store; reply after the commit, then wake the refit.
+
+        Raises
+        ------
+        ConfigError
+            When the node has no store.
+        DataFileError
+            When the rows do not form a table, or a row is refused by the loader's checks (its index and
+            field are named); nothing is added then.
+        """
+        if self.live is None or self.store is None:
+            raise ConfigError(
+                "this node serves a fixed model and has no demonstration store, so it cannot add "
+                "demonstrations; start it with --store URL (or _store:=URL) to learn while serving"
+            )
+        rows = rows_from_table(list(request.columns), list(request.values))
+        result = self.store.add_rows(rows, source=self.source, episode=request.episode or None)
+        self.live.notify()
+        version = self.live.current().version
+        logger.info(
+            "add_demonstrations: added %d row(s), store revision %d; serving model version %d until the refit",
+            result.added,
+            result.revision,
+            version,
+        )
+        return AddDemonstrationsResponse(added=result.added, revision=result.revision, model_version=version)
+
+    def model_info(self, request: Any) -> ModelInfoResponse:
+        """The served model's version, source and groups, and where it stands against the store."""
+        if self.live is None:
+            model = self.services.placements.model
+            return ModelInfoResponse(
+                version=model.version,
+                source=model.source,
+                groups=["/".join(key) for key in model.groups],
+            )
+        snapshot = self.live.current()
+        return ModelInfoResponse(
+            version=snapshot.version,
+            source=snapshot.model.source,
+            groups=["/".join(key) for key in snapshot.model.groups],
+            revision=snapshot.revision,
+            store_revision=self.store.revision(),
+            refitting=self.live.refitting,
+            last_error=(self.live.last_error or "")[:MESSAGE_LIMIT],
+        )
+
+
+LIVE_SERVICES: tuple[tuple[str, Any, str], ...] = (
+    ("~add_demonstrations", AddDemonstrations, "add_demonstrations"),
+    ("~model_info", ModelInfo, "model_info"),
+)
+"""(private service name, service type, handler method of :class:`LiveServices`)."""
