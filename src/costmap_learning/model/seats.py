@@ -53,9 +53,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import linear_sum_assignment
-from sklearn.cluster import KMeans
-from sklearn.exceptions import ConvergenceWarning
 from threadpoolctl import threadpool_limits
 
 from costmap_learning.circular import circular_mean_variance, wrap_angle, wrap_angles
@@ -454,6 +451,10 @@ class SeatEstimator:
         table: TableRect,
     ) -> _State | None:
         """Hard EM for ``k`` seats, started from k-means centres; None if it degenerates below the episode bound."""
+        # Imported here: a saved model is read and queried without scikit-learn.
+        from sklearn.cluster import KMeans
+        from sklearn.exceptions import ConvergenceWarning
+
         with warnings.catch_warnings(), threadpool_limits(limits=1):
             warnings.simplefilter("ignore", ConvergenceWarning)
             centres = KMeans(n_clusters=k, n_init=4, random_state=self.random_state).fit(pts).cluster_centers_
@@ -704,6 +705,8 @@ def _costs(
 
 def _assign(cost: npt.NDArray[np.float64], groups: list[npt.NDArray[np.int64]]) -> npt.NDArray[np.int64]:
     """Each item's cheapest seat; the items of one type in one episode go to distinct seats where they can."""
+    from scipy.optimize import linear_sum_assignment
+
     labels: npt.NDArray[np.int64] = np.argmin(cost, axis=1).astype(np.int64)
     k = cost.shape[1]
     for g in groups:
