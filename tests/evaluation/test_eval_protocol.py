@@ -95,14 +95,14 @@ def _log_wrapped_normal(yaws: np.ndarray, train: np.ndarray) -> np.ndarray:
 
 
 def test_held_out_scores_equal_the_gaussian_fitted_on_the_training_folds_only(make_demos, rng) -> None:
-    rows = _blob(rng, "Cup", (0.0, 0.0), 20, 1.0) + _blob(rng, "PlateClassic28", (1.0, 0.5), 15, -2.0)
+    rows = _blob(rng, "SpoonSoup", (0.0, 0.0), 20, 1.0) + _blob(rng, "PlateClassic28", (1.0, 0.5), 15, -2.0)
     demos = make_demos(rows)
     report = evaluate(demos, ["thesis"], folds=5, config=THESIS_K1)
     scores = report.methods[0]
 
     fold = assign_folds(demos, 5, 10)
-    loglik, mahal, yaw_cup, yaw_plate = [], [], [], []
-    for otype in ("Cup", "PlateClassic28"):
+    loglik, mahal, yaw_spoon, yaw_plate = [], [], [], []
+    for otype in ("SpoonSoup", "PlateClassic28"):
         mine = demos.object_type == otype
         for f in range(5):
             train, test = mine & (fold != f), mine & (fold == f)
@@ -112,7 +112,7 @@ def test_held_out_scores_equal_the_gaussian_fitted_on_the_training_folds_only(ma
             d = demos.to_xy[test] - mean
             mahal.extend(np.sqrt(np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d)))
             yaw = _log_wrapped_normal(demos.to_yaw[test], demos.to_yaw[train])
-            (yaw_cup if otype == "Cup" else yaw_plate).extend(yaw)
+            (yaw_spoon if otype == "SpoonSoup" else yaw_plate).extend(yaw)
     assert scores.log_likelihood.n == 35 and report.held_out == 35
     assert scores.log_likelihood.mean == pytest.approx(np.mean(loglik), rel=1e-6)
     assert scores.log_likelihood.median == pytest.approx(np.median(loglik), rel=1e-6)
@@ -120,13 +120,26 @@ def test_held_out_scores_equal_the_gaussian_fitted_on_the_training_folds_only(ma
     assert scores.coverage == pytest.approx(np.mean(np.array(mahal) <= 3.0))
     # the plate is declared rotationally symmetric, so its yaws are reported apart
     assert (scores.yaw.n, scores.yaw_symmetric.n) == (20, 15)
-    assert scores.yaw.mean == pytest.approx(np.mean(yaw_cup), rel=1e-6)
+    assert scores.yaw.mean == pytest.approx(np.mean(yaw_spoon), rel=1e-6)
     assert scores.yaw_symmetric.mean == pytest.approx(np.mean(yaw_plate), rel=1e-6)
     assert scores.unscored == 0
+    # the same metrics per type: the first 20 hand-computed rows are the spoons'
+    plate, spoon = scores.per_type  # sorted by type
+    assert (spoon.object_type, spoon.symmetric, plate.object_type, plate.symmetric) == (
+        "SpoonSoup",
+        False,
+        "PlateClassic28",
+        True,
+    )
+    assert spoon.log_likelihood.mean == pytest.approx(np.mean(loglik[:20]), rel=1e-6)
+    assert plate.log_likelihood.worst == pytest.approx(np.min(loglik[20:]), rel=1e-6)
+    assert plate.coverage == pytest.approx(np.mean(np.array(mahal[20:]) <= 3.0))
+    assert plate.yaw.mean == pytest.approx(np.mean(yaw_plate), rel=1e-6)
+    assert set(report.to_dict()["methods"][0]["per_type"]) == {"SpoonSoup", "PlateClassic28"}
 
 
 def test_the_catalogue_decides_which_yaws_are_reported_apart(make_demos, rng) -> None:
-    demos = make_demos(_blob(rng, "Cup", (0.0, 0.0), 10, 1.0) + _blob(rng, "PlateClassic28", (1.0, 0.5), 10, 0.0))
+    demos = make_demos(_blob(rng, "SpoonSoup", (0.0, 0.0), 10, 1.0) + _blob(rng, "PlateClassic28", (1.0, 0.5), 10, 0.0))
     report = evaluate(demos, ["thesis"], folds=2, config=THESIS_K1, catalogue=ObjectCatalogue(objects={}))
     assert (report.methods[0].yaw.n, report.methods[0].yaw_symmetric.n) == (20, 0)
     assert math.isnan(report.methods[0].yaw_symmetric.mean)

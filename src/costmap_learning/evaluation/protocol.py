@@ -50,6 +50,7 @@ from costmap_learning.evaluation.report import (
     NEXT_OBJECT_NEARBY,
     EvaluationReport,
     MethodScores,
+    TypeScores,
 )
 from costmap_learning.model import density
 from costmap_learning.model.fitting import fit_model
@@ -271,10 +272,10 @@ def _score_method(
     truth: Mapping[tuple[GroupKey, str], int] | None,
     progress: Progress | None,
 ) -> MethodScores:
+    types: list[str] = []  # the object type of every scored row, aligned with the lists below
     loglik: list[float] = []
     mahal_min: list[float] = []
-    yaw_plain: list[float] = []
-    yaw_sym: list[float] = []
+    yaw: list[float] = []
     errors: list[float] = []
     unscored = 0
     with_episodes = demos.episode is not None
@@ -302,14 +303,28 @@ def _score_method(
                 continue
             params = item.destination
             xy = demos.to_xy[rows]
+            types.extend([otype] * len(rows))
             loglik.extend(density.position_log_density(params, xy).tolist())
             mahal_min.extend(density.mahalanobis_distances(params, xy).min(axis=1).tolist())
             comp = density.most_probable_component(params, xy)
-            yaw = density.yaw_log_density(params, comp, demos.to_yaw[rows]).tolist()
-            (yaw_sym if catalogue.get(otype).symmetric else yaw_plain).extend(yaw)
+            yaw.extend(density.yaw_log_density(params, comp, demos.to_yaw[rows]).tolist())
             for i in rows:
                 placed = episode_neighbours(demos, i) if with_episodes else nearby_neighbours(demos, i)
                 errors.append(next_object_error(placements, key, otype, demos.to_xy[i], placed))
+    kinds = np.asarray(types, dtype=str)
+    ll_a, mahal_a, yaw_a, err_a = (np.asarray(v, dtype=np.float64) for v in (loglik, mahal_min, yaw, errors))
+    symmetric = np.array([catalogue.get(t).symmetric for t in types], dtype=bool)
+    per_type = tuple(
+        TypeScores(
+            object_type=otype,
+            symmetric=catalogue.get(otype).symmetric,
+            log_likelihood=summarise_log_likelihood(ll_a[kinds == otype]),
+            coverage=coverage(mahal_a[kinds == otype].reshape(-1, 1)),
+            yaw=summarise_log_likelihood(yaw_a[kinds == otype]),
+            next_object=summarise_next_object(err_a[kinds == otype]),
+        )
+        for otype in sorted(set(types))
+    )
     k_share: float | None = None
     misses: tuple[tuple[GroupKey, str, int, int], ...] = ()
     if truth is not None:
@@ -324,13 +339,14 @@ def _score_method(
     return MethodScores(
         method=method,
         log_likelihood=summarise_log_likelihood(loglik),
-        coverage=coverage(np.asarray(mahal_min).reshape(-1, 1)),
-        yaw=summarise_log_likelihood(yaw_plain),
-        yaw_symmetric=summarise_log_likelihood(yaw_sym),
-        next_object=summarise_next_object(errors),
+        coverage=coverage(mahal_a.reshape(-1, 1)),
+        yaw=summarise_log_likelihood(yaw_a[~symmetric]),
+        yaw_symmetric=summarise_log_likelihood(yaw_a[symmetric]),
+        next_object=summarise_next_object(err_a),
         k_recovery=k_share,
         k_misses=misses,
         unscored=unscored,
+        per_type=per_type,
     )
 
 

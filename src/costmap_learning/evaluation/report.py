@@ -8,13 +8,45 @@ from typing import Any
 
 from costmap_learning.evaluation.metrics import LogLikelihoodSummary, NextObjectSummary
 
-__all__ = ["EvaluationReport", "MethodScores"]
+__all__ = ["EvaluationReport", "MethodScores", "TypeScores"]
 
 NEXT_OBJECT_EPISODE = "episode"
 """Next-object protocol with an ``episode`` column: the other objects of the left-out row's episode are placed."""
 
 NEXT_OBJECT_NEARBY = "nearby"
 """The stand-in without episodes: the nearest demonstrated object of every other type within a radius."""
+
+
+@dataclass(frozen=True)
+class TypeScores:
+    """The metrics of one method for one object type, pooled over the groups (to find what scores badly).
+
+    Attributes
+    ----------
+    object_type : str
+    symmetric : bool
+        Whether the catalogue declares the type rotationally symmetric.
+    log_likelihood, yaw : LogLikelihoodSummary
+    coverage : float
+    next_object : NextObjectSummary
+    """
+
+    object_type: str
+    symmetric: bool
+    log_likelihood: LogLikelihoodSummary
+    coverage: float
+    yaw: LogLikelihoodSummary
+    next_object: NextObjectSummary
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: every float finite or None."""
+        return {
+            "symmetric": self.symmetric,
+            "log_likelihood": _summary(self.log_likelihood),
+            "coverage": _num(self.coverage),
+            "yaw_log_likelihood": _summary(self.yaw),
+            "next_object": _next_object(self.next_object),
+        }
 
 
 @dataclass(frozen=True)
@@ -43,6 +75,8 @@ class MethodScores:
     unscored : int
         Held-out rows that could not be scored: the fold's model left their type out (fewer than
         ``minimum_sample_size`` training rows).
+    per_type : tuple of TypeScores
+        The same metrics per object type, sorted by type.
     """
 
     method: str
@@ -54,29 +88,24 @@ class MethodScores:
     k_recovery: float | None = None
     k_misses: tuple[tuple[tuple[str, str, str, str], str, int, int], ...] = ()
     unscored: int = 0
+    per_type: tuple[TypeScores, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: every float finite or None (NaN and infinities become None)."""
-        nxt = self.next_object
         return {
             "method": self.method,
             "log_likelihood": _summary(self.log_likelihood),
             "coverage": _num(self.coverage),
             "yaw_log_likelihood": _summary(self.yaw),
             "yaw_log_likelihood_symmetric": _summary(self.yaw_symmetric),
-            "next_object": {
-                "n": nxt.n,
-                "unanswered": nxt.unanswered,
-                "median_m": _num(nxt.median),
-                "p90_m": _num(nxt.p90),
-                "within": {f"{r:g}": _num(share) for r, share in nxt.within.items()},
-            },
+            "next_object": _next_object(self.next_object),
             "k_recovery": _num(self.k_recovery),
             "k_misses": [
                 {"group": list(key), "object_type": otype, "fitted": fitted, "true": true}
                 for key, otype, fitted, true in self.k_misses
             ],
             "unscored": self.unscored,
+            "per_type": {t.object_type: t.to_dict() for t in self.per_type},
         }
 
 
@@ -199,6 +228,16 @@ def _num(value: float | None) -> float | None:
 
 def _summary(s: LogLikelihoodSummary) -> dict[str, Any]:
     return {"n": s.n, "mean": _num(s.mean), "median": _num(s.median), "worst": _num(s.worst)}
+
+
+def _next_object(n: NextObjectSummary) -> dict[str, Any]:
+    return {
+        "n": n.n,
+        "unanswered": n.unanswered,
+        "median_m": _num(n.median),
+        "p90_m": _num(n.p90),
+        "within": {f"{r:g}": _num(share) for r, share in n.within.items()},
+    }
 
 
 def _fmt(value: float) -> str:
