@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
 import sqlite3
 import subprocess
 import sys
@@ -359,3 +361,39 @@ def test_an_unreachable_postgres_is_a_clear_error() -> None:
         with pytest.raises(StoreError, match=r"cannot open: .*is the PostgreSQL server running") as info:
             open_store(f"postgresql://user:secret@127.0.0.1:{port}/db")
     assert "secret" not in str(info.value)
+
+
+KILLED_WRITER = textwrap.dedent(
+    """
+    import sys
+    from costmap_learning.store import open_store
+    store = open_store(sys.argv[1])
+    row = {"kitchen_name": "K", "human_name": "H", "context": "C", "table_name": "T", "object-type": "Cup",
+           "from-location": "D", "from-x": "1", "from-y": "2", "from-orient": "0", "to-location": "T",
+           "to-x": "0", "to-y": "0", "to-orient": "0"}
+    batch = 0
+    while True:
+        batch += 1
+        result = store.add_rows([dict(row, **{"to-x": str(batch), "to-y": str(i)}) for i in range(50)], source="w")
+        print(result.revision, flush=True)  # acknowledged: committed
+    """
+)
+
+
+def test_kill_9_during_adds_loses_no_acknowledged_row_and_leaves_no_half_batch(store_url: str) -> None:
+    open_store(store_url).close()
+    writer = subprocess.Popen(
+        [sys.executable, "-c", KILLED_WRITER, store_url], stdout=subprocess.PIPE, text=True, bufsize=1
+    )
+    assert writer.stdout is not None
+    acknowledged = [int(writer.stdout.readline()) for _ in range(5)]
+    os.kill(writer.pid, signal.SIGKILL)  # at whatever moment the writer is in: most likely mid-transaction
+    writer.wait(timeout=30)
+    acknowledged += [int(line) for line in writer.stdout.read().split()]
+    with open_store(store_url) as store:
+        revision = store.revision()
+        assert revision >= max(acknowledged)
+        demos = store.load()
+        assert store.count() == demos.n_rows == 50 * revision  # whole batches only
+        assert sorted(set(demos.to_xy[:, 0].tolist())) == [float(b) for b in range(1, revision + 1)]
+        assert store.add_rows([row()], source="after").revision == revision + 1  # the store still takes writes
