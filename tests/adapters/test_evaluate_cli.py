@@ -52,6 +52,7 @@ def test_evaluate_json_and_one_method(small_csv: Path) -> None:
     assert [m["method"] for m in data["methods"]] == ["thesis"]
     assert data["folds"] == 2 and data["n_rows"] == 210 and data["next_object_protocol"] == "episode"
     assert set(data["methods"][0]) >= {"log_likelihood", "coverage", "yaw_log_likelihood", "next_object", "k_recovery"}
+    assert "SpoonSoup" in data["methods"][0]["per_type"]
 
 
 def test_k_recovery_is_measured_only_on_the_bundled_data() -> None:

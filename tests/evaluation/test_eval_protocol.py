@@ -135,7 +135,8 @@ def test_held_out_scores_equal_the_gaussian_fitted_on_the_training_folds_only(ma
     assert plate.log_likelihood.worst == pytest.approx(np.min(loglik[20:]), rel=1e-6)
     assert plate.coverage == pytest.approx(np.mean(np.array(mahal[20:]) <= 3.0))
     assert plate.yaw.mean == pytest.approx(np.mean(yaw_plate), rel=1e-6)
-    assert set(report.to_dict()["methods"][0]["per_type"]) == {"SpoonSoup", "PlateClassic28"}
+    assert set(report.to_dict(per_type=True)["methods"][0]["per_type"]) == {"SpoonSoup", "PlateClassic28"}
+    assert "per_type" not in report.to_dict()["methods"][0]  # compact by default (the HTTP API, the viewer)
 
 
 def test_the_catalogue_decides_which_yaws_are_reported_apart(make_demos, rng) -> None:

@@ -60,7 +60,7 @@ def cmd_evaluate(args: argparse.Namespace, out: TextIO) -> int:
         progress=progress,
     )
     if args.json:
-        print_json(result.to_dict(), out)
+        print_json(result.to_dict(per_type=True), out)
     else:
         print(result.table(), file=out)
     return EXIT_OK
@@ -113,5 +113,9 @@ def add_evaluate_parser(sub: Any) -> None:
         metavar="K",
         help="K of the K-fold split within each group and object type",
     )
-    p.add_argument("--json", action="store_true", help="print the report as JSON instead of the table")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print the report as JSON, with every object type's scores too, instead of the table",
+    )
     p.set_defaults(func=cmd_evaluate)

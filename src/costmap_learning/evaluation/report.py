@@ -90,9 +90,12 @@ class MethodScores:
     unscored: int = 0
     per_type: tuple[TypeScores, ...] = ()
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: every float finite or None (NaN and infinities become None)."""
-        return {
+    def to_dict(self, *, per_type: bool = False) -> dict[str, Any]:
+        """JSON-ready: every float finite or None (NaN and infinities become None).
+
+        With ``per_type``, also ``"per_type"``: the metrics of every object type.
+        """
+        out = {
             "method": self.method,
             "log_likelihood": _summary(self.log_likelihood),
             "coverage": _num(self.coverage),
@@ -105,8 +108,10 @@ class MethodScores:
                 for key, otype, fitted, true in self.k_misses
             ],
             "unscored": self.unscored,
-            "per_type": {t.object_type: t.to_dict() for t in self.per_type},
         }
+        if per_type:
+            out["per_type"] = {t.object_type: t.to_dict() for t in self.per_type}
+        return out
 
 
 @dataclass(frozen=True)
@@ -139,8 +144,8 @@ class EvaluationReport:
     nearby_radius: float
     methods: tuple[MethodScores, ...]
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready (``json.dumps(..., allow_nan=False)`` works)."""
+    def to_dict(self, *, per_type: bool = False) -> dict[str, Any]:
+        """JSON-ready (``json.dumps(..., allow_nan=False)`` works); ``per_type`` adds each method's per-type scores."""
         return {
             "source": self.source,
             "n_rows": self.n_rows,
@@ -149,7 +154,7 @@ class EvaluationReport:
             "next_object_protocol": self.next_object_protocol,
             "nearby_radius_m": self.nearby_radius,
             "notes": list(self.notes()),
-            "methods": [m.to_dict() for m in self.methods],
+            "methods": [m.to_dict(per_type=per_type) for m in self.methods],
         }
 
     def notes(self) -> tuple[str, ...]:
