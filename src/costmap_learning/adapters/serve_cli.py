@@ -17,6 +17,7 @@ from typing import Any, TextIO
 from costmap_learning.adapters.cli_common import (
     EXIT_OK,
     PROG,
+    add_method_option,
     add_store_option,
     bounded_int,
     config_from_args,
@@ -46,7 +47,7 @@ def add_serve_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--model", type=Path, metavar="MODEL", help="a saved model instead of --data (default: none)")
     add_store_option(p, "instead of --data; enables POST /api/demonstrations")
     p.add_argument("--config", type=Path, metavar="TOML", help="TOML config file (default: the built-in settings)")
-    p.add_argument("--method", default=None, metavar="NAME", help="fitting method (default: the config's)")
+    add_method_option(p)
     p.add_argument("--host", default="127.0.0.1", metavar="ADDRESS", help="address to bind")
     p.add_argument("--port", type=bounded_int(0, 65535), default=8000, metavar="PORT", help="TCP port")
     p.add_argument(
@@ -70,16 +71,12 @@ def add_serve_parser(sub: Any) -> argparse.ArgumentParser:
 
 def source_from_args(args: argparse.Namespace) -> Any:
     """The :class:`~costmap_learning.adapters.http.source.ModelSource` the arguments name, not yet fitted."""
-    from dataclasses import replace
-
     from costmap_learning.adapters.http.source import ModelSource
 
     given = [name for name in ("data", "model", "store") if getattr(args, name, None) is not None]
     if len(given) > 1:
         raise QueryError(f"give one of --data, --model and --store, not {' and '.join('--' + g for g in given)}")
-    config = config_from_args(args)
-    if args.method is not None:
-        config = replace(config, fit=replace(config.fit, method=args.method))
+    config = config_from_args(args)  # with --method applied
     common: dict[str, Any] = {"lenient_names": args.lenient_names}
     if args.model is not None:
         from costmap_learning.model.persistence import load_model

@@ -3,7 +3,8 @@
 ``live_server`` (session scope) starts ``python -m costmap_learning serve`` on the bundled data, with a
 temporary model cache, in its own process session, waits until ``/api/health`` answers, yields a
 :class:`LiveServer`, and stops the process by its PID (SIGINT, then SIGTERM, then SIGKILL, each with a
-bounded wait). :func:`start_live_server` does the same for other flags, as a context manager.
+bounded wait). :func:`start_live_server` (fixture ``live_server_factory``) does the same for other flags, as a
+context manager.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -101,6 +103,12 @@ def start_live_server(
                 pytest.fail(f"the server did not answer within {START_TIMEOUT} s:\n{log.read_text()}")
             time.sleep(0.2)
         yield LiveServer(url=url, port=port, pid=process.pid, log=log)
+
+
+@pytest.fixture(scope="session")
+def live_server_factory() -> Any:
+    """:func:`start_live_server`, for tests that need a server with other flags."""
+    return start_live_server
 
 
 @pytest.fixture(scope="session")

@@ -290,6 +290,7 @@ def create_app(
         "columns along +x.",
     )
     app.state.source = source
+    app.add_middleware(BodySizeLimit, max_bytes=max_body_bytes)
     evaluation_lock = threading.Lock()
 
     @app.exception_handler(CostmapLearningError)
@@ -545,7 +546,8 @@ def create_app(
     )
     def demonstrations(request: schemas.DemonstrationsRequest) -> dict[str, int]:
         """Add demonstration rows (CSV field names as keys) to the store, all or none; then refit."""
-        added, revision = source.add_rows(request.rows, episode=request.episode, source="http")
+        rows = [{k: v if isinstance(v, str) else repr(v) for k, v in row.items()} for row in request.rows]
+        added, revision = source.add_rows(rows, episode=request.episode, source="http")
         return {"added": added, "revision": revision}
 
     if static_dir is not None and static_dir.is_dir():

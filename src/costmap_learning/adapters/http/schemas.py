@@ -297,7 +297,7 @@ class CostmapAnswer(BaseModel):
     components: list[AnswerComponent]
     relations: list[AnswerRelation]
     ignored: list[IgnoredObject]
-    model_version: int | None = Field(default=None, description="Version of the model that answered.")
+    model_version: int = Field(description="Version of the model that answered (0: a model file without one).")
 
 
 class RasterAnswer(BaseModel):
@@ -362,7 +362,12 @@ class DemoAnswer(BaseModel):
 class DemonstrationsRequest(_Body):
     """``POST /api/demonstrations``: rows with the CSV's field names as keys, all added or none."""
 
-    rows: list[dict[str, str]] = Field(min_length=1, max_length=MAX_ROWS)
+    rows: list[dict[str, str | float]] = Field(
+        min_length=1,
+        max_length=MAX_ROWS,
+        description="One object per row: the CSV's column names as keys, the fields as strings (numbers are taken "
+        "as their decimal text).",
+    )
     episode: str | None = Field(default=None, max_length=MAX_NAME_CHARS)
 
 

@@ -200,8 +200,10 @@ class ModelSource:
         with self._lock:
             served = self._served.get(name)
             if served is None:
-                version = max(self._version, 1)
-                model = _versioned(self._fit(_with_method(self.config, name), self.progress), version)
+                fitted = self._fit(_with_method(self.config, name), self.progress)
+                # A saved model keeps its own version; a fresh fit is version 1.
+                version = max(self._version, fitted.version, 1)
+                model = _versioned(fitted, version)
                 served = self._placements(model)
                 self._served = {**self._served, name: served}
                 self._version = version
