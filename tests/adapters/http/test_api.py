@@ -602,3 +602,38 @@ def test_serve_help_lists_its_options(capsys: pytest.CaptureFixture[str]) -> Non
     text = capsys.readouterr().out
     for option in ("--data", "--model", "--store", "--host", "--port", "--config", "--method", "--token"):
         assert option in text
+
+
+# -- methods and seats ------------------------------------------------------------------------------------
+
+
+def test_each_method_is_fitted_once_on_first_use(bundled_model: PlacementModel) -> None:
+    fitted: list[str] = []
+
+    def fit(config: Config, _progress: Any) -> PlacementModel:
+        fitted.append(config.fit.method)
+        return bundled_model
+
+    source = ModelSource(fit, Config(), methods=("regularised", "thesis"))
+    with TestClient(create_app(source)) as c:
+        assert c.get("/api/groups").json()["methods"] == ["regularised", "thesis"]
+        assert fitted == ["regularised"]
+        for _ in range(3):
+            assert costmap(c, object_type="SPOON", method="THESIS", **ALICE).status_code == 200
+        assert c.get("/api/model", params={**ALICE, "method": "thesis"}).json()["method"] == "thesis"
+        assert c.get("/api/model", params=ALICE).json()["method"] == "regularised"
+    assert fitted == ["regularised", "thesis"]
+
+
+def test_seats_of_a_place_settings_group_are_listed(source: ModelSource) -> None:
+    from types import SimpleNamespace
+
+    from costmap_learning.adapters.http.app import _seats
+
+    seat = SimpleNamespace(x=-0.55, y=1.2, facing=3.14, side="near", n_settings=4, weight=0.5)
+    group = SimpleNamespace(seats=SimpleNamespace(seats=(seat, seat)))
+    assert _seats(group) == [
+        {"name": f"near {i}", "x": -0.55, "y": 1.2, "facing": 3.14, "side": "near", "n_settings": 4, "weight": 0.5}
+        for i in range(2)
+    ]
+    assert _seats(SimpleNamespace(seats=None)) == []
