@@ -202,3 +202,32 @@ def test_node_method_parameter() -> None:
         params_from_mapping({"method": "silhouette"})
     flags, _ = split_arguments(node_argument_parser().parse_args(["--method", "thesis"]))
     assert flags["method"] == "thesis"
+
+
+def test_shrinkage_towards_the_pooled_spread_by_hand() -> None:
+    from costmap_learning.model.methods import regularise_covariances, regularise_variances
+
+    cov = np.stack([np.eye(2) * 0.01, np.eye(2) * 0.05])
+    # pooled = (1 * 0.01 + 3 * 0.05) / 4 = 0.04; with one pseudo-row: (0.01 + 0.04) / 2, (0.15 + 0.04) / 4
+    shrunk = regularise_covariances(cov, [1.0, 3.0], 0.0, 1.0)
+    np.testing.assert_allclose(shrunk, np.stack([np.eye(2) * 0.025, np.eye(2) * 0.0475]), atol=1e-15)
+    # A 20 cm floor raises the first (sigma 10 cm) to 0.04 and leaves the second (sigma 22 cm) alone.
+    floored = regularise_covariances(cov, [1.0, 3.0], 0.2, 0.0)
+    np.testing.assert_allclose(floored, np.stack([np.eye(2) * 0.04, np.eye(2) * 0.05]), atol=1e-15)
+    # pooled yaw variance = (0.01 + 3 * 0.09) / 4 = 0.07; two pseudo-rows: 0.15 / 3, 0.41 / 5; floor 0.25 rad
+    np.testing.assert_allclose(regularise_variances([0.01, 0.09], [1.0, 3.0], 0.25, 2.0), [0.0625, 0.082], atol=1e-15)
+
+
+def test_yaw_outliers_go_to_the_background(rng: np.random.Generator) -> None:
+    xy = _blobs(rng, [(0.0, 0.0)], 30, 0.02)
+    yaws = np.concatenate([rng.normal(0.0, 0.05, 27), [math.pi, 3.0, -3.0]])  # three spoons laid the other way
+    estimator = RegularisedCostmapEstimator(yaw_background_weights=(0.1,), yaw_floors=(0.01,), yaw_shrinkages=(0.0,))
+    estimator.fit(xy, yaws)
+    plain = circular_mean_variance_of(yaws)
+    assert estimator.orientation_variances_[0] < 0.25 * plain  # the three do not widen the wrapped normal
+
+
+def circular_mean_variance_of(yaws: np.ndarray) -> float:
+    from costmap_learning.circular import circular_mean_variance
+
+    return circular_mean_variance(yaws)[1]

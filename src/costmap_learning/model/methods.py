@@ -8,17 +8,24 @@
 ``regularised`` (the default)
     Fixes what makes the thesis model score badly on held-out demonstrations (issue 10):
 
-    - k from 1 upward, by BIC (a shared item has one place; silhouette cannot say k = 1);
+    - k from 1 upward, by BIC of the mixture floored at 2 cm (:data:`SELECTION_FLOOR`; a shared item has
+      one place, which silhouette cannot say; unfloored, two rows a millimetre apart earn a component);
     - a covariance floor at the placement noise: every eigenvalue of a component's covariance is at least
-      ``sigma_floor^2``, so a component fitted on two rows is not a 2 mm needle;
+      ``sigma_floor^2`` (2-8 cm), and components may borrow spread from the pooled covariance of the type
+      (:func:`regularise_covariances`), so a component fitted on two rows is not a 2 mm needle;
     - a small uniform background density ``b / A`` over the table's rectangle (area ``A``), part of the scored
       density (:func:`~costmap_learning.model.density.position_log_density`), never a component sent to a
-      planner: it bounds how badly a placement far from every demonstration can score;
-    - a yaw spread floor and a uniform yaw background ``c``; a rotationally symmetric type (the object
-      catalogue) gets a uniform yaw density;
-    - ``sigma_floor``, ``b``, the yaw floor and ``c`` are chosen from small grids by K-fold cross-validation
-      *inside the rows given to fit* (never on held-out data): for each inner fold the mixture is fitted
-      once, and every grid value is scored on the fold's held-out rows in closed form.
+      planner: it bounds how badly a placement far from every demonstration can score, near ``log(b / A)``;
+    - a yaw spread floor (0.1-0.5 rad), shrinkage towards the pooled yaw variance, and a uniform yaw
+      background ``c``; each wrapped normal is fitted under that background by a few EM steps, so a spoon
+      laid the other way round does not widen it; a rotationally symmetric type (the object catalogue) gets
+      a uniform yaw density;
+    - the floors, shrinkages, ``b`` and ``c`` are chosen from small grids by 3-fold cross-validation *inside
+      the rows given to fit* (never on held-out data): each inner fold's mixture is fitted once, started
+      from the fit on all rows, and every grid value is scored on the fold's held-out rows in closed form.
+
+    The planner's answer (means, covariances, weights, orientation mean and variance) keeps its form; only
+    the spreads differ from ``thesis``.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from __future__ import annotations
 import logging
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -64,17 +72,26 @@ logger = logging.getLogger(__name__)
 METHODS: tuple[str, ...] = FIT_METHODS
 """The names ``FitConfig.method`` accepts, the default ``regularised`` among them."""
 
-COVARIANCE_FLOORS: tuple[float, ...] = (0.01, 0.02, 0.03, 0.05, 0.08)
+COVARIANCE_FLOORS: tuple[float, ...] = (0.02, 0.03, 0.05, 0.08)
 """Candidate position spread floors, metres (a standard deviation): the placement noise of a person in VR."""
 
 BACKGROUND_WEIGHTS: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2, 0.3)
 """Candidate shares of the uniform position background."""
 
-YAW_FLOORS: tuple[float, ...] = (0.05, 0.1, 0.2, 0.3, 0.5)
+YAW_FLOORS: tuple[float, ...] = (0.1, 0.15, 0.2, 0.3, 0.5)
 """Candidate yaw spread floors, radians (a standard deviation)."""
 
 YAW_BACKGROUND_WEIGHTS: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2)
 """Candidate shares of the uniform yaw background."""
+
+SHRINKAGES: tuple[float, ...] = (0.0, 1.0, 3.0)
+"""Candidate pseudo-rows of the pooled covariance added to every component (:func:`regularise_covariances`)."""
+
+YAW_SHRINKAGES: tuple[float, ...] = (0.0, 3.0, 20.0)
+"""Candidate pseudo-rows of the pooled yaw variance added to every component (:func:`regularise_variances`)."""
+
+YAW_EM_STEPS = 3
+"""EM steps that fit each component's wrapped normal under its yaw background (:func:`_orientations`)."""
 
 SELECTION_FLOOR = 0.02
 """Metres: the covariance floor under which the BIC of each k is computed (the typical placement noise)."""
@@ -174,23 +191,40 @@ def placement_area(xy: npt.NDArray[np.float64], table: TableRect | None) -> floa
     return float(span[0] * span[1])
 
 
+Mixture = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]
+"""(weights (k,), means (k, 2), covariances (k, 2, 2)) of a Gaussian mixture."""
+
+
 def _mixture(
-    xy: npt.NDArray[np.float64], k: int, random_state: int
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], float, bool]:
-    """(weights, means, covariances, BIC, converged) of a k-component full-covariance mixture."""
+    xy: npt.NDArray[np.float64], k: int, random_state: int, start: Mixture | None = None
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], bool]:
+    """(weights, means, covariances, converged) of a k-component full-covariance mixture.
+
+    ``start``, a mixture of k components (the fit on all rows, for an inner fold), replaces the k-means
+    initialisation: the fold's EM starts where the full fit ended, which is faster and keeps the fold's
+    components matched to the full fit's.
+    """
+    init: dict[str, Any] = {}
+    if start is not None and start[0].shape[0] == k:
+        init = {
+            "weights_init": start[0],
+            "means_init": start[1],
+            "precisions_init": np.linalg.inv(start[2]),
+        }
     mixture = GaussianMixture(
         n_components=k,
         covariance_type="full",
         init_params="kmeans",
         reg_covar=BASE_REG_COVAR,
         random_state=random_state,
+        **init,
     )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConvergenceWarning)
         mixture.fit(xy)
     for w in caught:
         logger.debug("Gaussian mixture with %d components: %s", k, w.message)
-    return mixture.weights_, mixture.means_, mixture.covariances_, float(mixture.bic(xy)), bool(mixture.converged_)
+    return mixture.weights_, mixture.means_, mixture.covariances_, bool(mixture.converged_)
 
 
 def _component_logs(
@@ -204,9 +238,14 @@ def _component_logs(
 
 
 def _orientations(
-    yaws: npt.NDArray[np.float64], logs: npt.NDArray[np.float64]
+    yaws: npt.NDArray[np.float64], logs: npt.NDArray[np.float64], background: float = 0.0
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]:
-    """Circular mean and variance per component from the yaws of its rows; (means, variances, labels)."""
+    """Wrapped normal per component from the yaws of its rows; (means, variances, labels).
+
+    With a yaw ``background`` weight, the wrapped normal is fitted under the model it is scored with,
+    ``(1 - c) WN + c / 2 pi``, by a few EM steps: a yaw the wrapped normal cannot explain (a spoon laid the
+    other way round) is mostly given to the background instead of widening the wrapped normal.
+    """
     k = logs.shape[1]
     labels = np.argmax(logs, axis=1)
     means = np.empty(k)
@@ -214,28 +253,62 @@ def _orientations(
     for j in range(k):
         mine = labels == j
         if mine.any():
-            means[j], variances[j] = circular_mean_variance(yaws[mine])
+            own = yaws[mine]
+            means[j], variances[j] = circular_mean_variance(own)
+            for _ in range(YAW_EM_STEPS if background > 0.0 and own.size > 2 else 0):
+                wrapped = np.exp(wrapped_normal_log_pdf(own, means[j], variances[j])) * (1.0 - background)
+                keep = wrapped / (wrapped + background / (2.0 * math.pi))
+                means[j], variances[j] = circular_mean_variance(own, keep)
         else:  # no row's most probable component: weigh every yaw by its responsibility
             resp = np.exp(logs[:, j] - logsumexp(logs, axis=1))
             means[j], variances[j] = circular_mean_variance(yaws, resp)
     return means, variances, labels.astype(np.int64)
 
 
-def _yaw_scores(
-    means: npt.NDArray[np.float64],
-    variances: npt.NDArray[np.float64],
-    components: npt.NDArray[np.int64],
-    yaws: npt.NDArray[np.float64],
-    floors: tuple[float, ...],
-    backgrounds: tuple[float, ...],
+def regularise_covariances(
+    covariances: npt.ArrayLike, counts: npt.ArrayLike, floor: float, shrinkage: float
 ) -> npt.NDArray[np.float64]:
-    """Summed yaw log-likelihood of held-out rows for every (floor, background weight) of the grids."""
-    scores = np.empty((len(floors), len(backgrounds)))
-    for i, floor in enumerate(floors):
-        wrapped = wrapped_normal_log_pdf(yaws, means[components], np.maximum(variances[components], floor * floor))
-        for j, c in enumerate(backgrounds):
-            scores[i, j] = float(np.logaddexp(math.log1p(-c) + wrapped, math.log(c) - LOG_2PI).sum())
-    return scores
+    """Covariances shrunk towards their pooled mean, then floored.
+
+    Parameters
+    ----------
+    covariances : array_like, shape (k, 2, 2)
+    counts : array_like, shape (k,)
+        Rows behind each component (weight x rows).
+    floor : float
+        Standard deviation floor of every direction, metres (:func:`floor_covariances`).
+    shrinkage : float
+        Pseudo-rows of the pooled covariance ``sum_j counts_j S_j / sum_j counts_j`` added to each component:
+        ``S_j' = (counts_j S_j + shrinkage * pooled) / (counts_j + shrinkage)``. A component fitted on few rows
+        borrows the spread of the others; 0 leaves them as they are.
+
+    Returns
+    -------
+    ndarray, shape (k, 2, 2)
+    """
+    cov = np.asarray(covariances, dtype=np.float64)
+    if shrinkage > 0.0:
+        c = np.asarray(counts, dtype=np.float64)
+        pooled = np.einsum("k,kij->ij", c, cov) / max(float(c.sum()), 1e-12)
+        cov = (c[:, None, None] * cov + shrinkage * pooled[None]) / (c[:, None, None] + shrinkage)
+    return floor_covariances(cov, floor)
+
+
+def regularise_variances(
+    variances: npt.ArrayLike, counts: npt.ArrayLike, floor: float, shrinkage: float
+) -> npt.NDArray[np.float64]:
+    """Yaw variances shrunk towards their pooled mean as :func:`regularise_covariances`, then at least ``floor**2``.
+
+    Returns
+    -------
+    ndarray, shape (k,)
+    """
+    v = np.asarray(variances, dtype=np.float64)
+    if shrinkage > 0.0:
+        c = np.asarray(counts, dtype=np.float64)
+        pooled = float(np.dot(c, v)) / max(float(c.sum()), 1e-12)
+        v = (c * v + shrinkage * pooled) / (c + shrinkage)
+    return np.asarray(np.maximum(v, floor * floor), dtype=np.float64)
 
 
 class RegularisedCostmapEstimator:
@@ -268,6 +341,8 @@ class RegularisedCostmapEstimator:
         background_weights: tuple[float, ...] = BACKGROUND_WEIGHTS,
         yaw_floors: tuple[float, ...] = YAW_FLOORS,
         yaw_background_weights: tuple[float, ...] = YAW_BACKGROUND_WEIGHTS,
+        shrinkages: tuple[float, ...] = SHRINKAGES,
+        yaw_shrinkages: tuple[float, ...] = YAW_SHRINKAGES,
         inner_folds: int = INNER_FOLDS,
     ) -> None:
         self.k_max = k_max
@@ -278,6 +353,8 @@ class RegularisedCostmapEstimator:
         self.background_weights = background_weights
         self.yaw_floors = yaw_floors
         self.yaw_background_weights = yaw_background_weights
+        self.shrinkages = shrinkages
+        self.yaw_shrinkages = yaw_shrinkages
         self.inner_folds = inner_folds
 
     def _select_k(
@@ -289,7 +366,7 @@ class RegularisedCostmapEstimator:
         bics: dict[int, float] = {}
         best: tuple[int, tuple[npt.NDArray[np.float64], ...], bool] | None = None
         for k in range(1, k_top + 1):
-            weights, means, covariances, _, converged = _mixture(xy, k, self.random_state)
+            weights, means, covariances, converged = _mixture(xy, k, self.random_state)
             # BIC of the mixture as it will be used, floored at the placement noise: unfloored, two rows a
             # few millimetres apart earn a component of their own, and a shared item one true spot gets 3.
             floored = floor_covariances(covariances, SELECTION_FLOOR)
@@ -315,21 +392,25 @@ class RegularisedCostmapEstimator:
             raise QueryError("expected at least one row and only finite positions and yaws")
         area = placement_area(points, self.table)
         k, bics, (weights, means, covariances), converged = self._select_k(points)
-        floor, background, yaw_floor, yaw_background = self._cross_validate(points, yaws, k, area)
-
-        covariances = floor_covariances(covariances, floor)
+        floor, shrinkage, background, yaw_floor, yaw_shrinkage, yaw_background = self._cross_validate(
+            points, yaws, k, area, (weights, means, covariances)
+        )
+        covariances = regularise_covariances(covariances, weights * points.shape[0], floor, shrinkage)
         logs = _component_logs(weights, means, covariances, points)
-        o_means, o_vars, labels = _orientations(yaws, logs)
+        o_means, o_vars, labels = _orientations(yaws, logs, 0.0 if self.symmetric else yaw_background)
+        counts = np.bincount(labels, minlength=k).astype(np.float64)
         self.n_components_ = k
         self.bic_ = bics
         self.means_ = means
         self.covariances_ = covariances
         self.weights_ = weights
         self.orientation_means_ = o_means
-        self.orientation_variances_ = np.maximum(o_vars, yaw_floor * yaw_floor)
+        self.orientation_variances_ = regularise_variances(o_vars, counts, yaw_floor, yaw_shrinkage)
         self.labels_ = labels
         self.converged_ = converged
         self.covariance_floor_ = floor
+        self.shrinkage_ = shrinkage
+        self.yaw_shrinkage_ = yaw_shrinkage
         self.background_weight_ = background
         self.background_area_ = area
         self.yaw_floor_ = yaw_floor
@@ -339,41 +420,52 @@ class RegularisedCostmapEstimator:
         return self
 
     def _cross_validate(
-        self, xy: npt.NDArray[np.float64], yaws: npt.NDArray[np.float64], k: int, area: float
-    ) -> tuple[float, float, float, float]:
-        """(floor, background weight, yaw floor, yaw background weight) with the best inner held-out score."""
+        self, xy: npt.NDArray[np.float64], yaws: npt.NDArray[np.float64], k: int, area: float, start: Mixture
+    ) -> tuple[float, float, float, float, float, float]:
+        """(floor, shrinkage, background weight, yaw floor, yaw shrinkage, yaw background) scoring best inside.
+
+        Every inner fold's mixture is fitted once; the position grid is scored on the fold's held-out rows in
+        closed form, then the yaw grid under the chosen position parameters.
+        """
         n = xy.shape[0]
-        floors, backgrounds = self.covariance_floors, self.background_weights
-        yaw_floors, yaw_backgrounds = self.yaw_floors, self.yaw_background_weights
+        pairs = [(f, s) for s in self.shrinkages for f in self.covariance_floors]
+        backgrounds = self.background_weights
+        yaw_grid = [(f, t) for t in self.yaw_shrinkages for f in self.yaw_floors]
+        yaw_backgrounds = self.yaw_background_weights
         if n < 2 * self.inner_folds:  # too few rows to hold any out: the middle of each grid
-            return (
-                floors[len(floors) // 2],
-                backgrounds[len(backgrounds) // 2],
-                yaw_floors[len(yaw_floors) // 2],
-                yaw_backgrounds[len(yaw_backgrounds) // 2],
-            )
-        position = np.zeros((len(floors), len(backgrounds)))
-        # The yaw grid is scored under every position floor (the labels depend on it); the chosen one's counts.
-        yaw = np.zeros((len(floors), len(yaw_floors), len(yaw_backgrounds)))
+            f, s = pairs[len(pairs) // 2]
+            yf, yt = yaw_grid[len(yaw_grid) // 2]
+            return f, s, backgrounds[len(backgrounds) // 2], yf, yt, yaw_backgrounds[len(yaw_backgrounds) // 2]
+        position = np.zeros((len(pairs), len(backgrounds)))
         log_background = np.log(np.asarray(backgrounds) / area)
         log_keep = np.log1p(-np.asarray(backgrounds))
-        folds = KFold(self.inner_folds, shuffle=True, random_state=self.random_state).split(xy)
-        for train, test in folds:
+        fits = []
+        for train, test in KFold(self.inner_folds, shuffle=True, random_state=self.random_state).split(xy):
             kk = max(1, min(k, len(np.unique(xy[train], axis=0))))
-            weights, means, covariances, _, _ = _mixture(xy[train], kk, self.random_state)
-            for i, floor in enumerate(floors):
-                floored = floor_covariances(covariances, floor)
-                mix = logsumexp(_component_logs(weights, means, floored, xy[test]), axis=1)
+            weights, means, covariances, _ = _mixture(xy[train], kk, self.random_state, start)
+            fits.append((train, test, weights, means, covariances))
+            for i, (floor, shrinkage) in enumerate(pairs):
+                regular = regularise_covariances(covariances, weights * len(train), floor, shrinkage)
+                mix = logsumexp(_component_logs(weights, means, regular, xy[test]), axis=1)
                 position[i] += np.logaddexp(log_keep[None, :] + mix[:, None], log_background[None, :]).sum(axis=0)
-                if self.symmetric:
-                    continue
-                logs = _component_logs(weights, means, floored, xy[train])
-                o_means, o_vars, _ = _orientations(yaws[train], logs)
-                held_out = np.argmax(_component_logs(weights, means, floored, xy[test]), axis=1)
-                yaw[i] += _yaw_scores(o_means, o_vars, held_out, yaws[test], yaw_floors, yaw_backgrounds)
-        fi, bi = np.unravel_index(np.argmax(position), position.shape)
-        yi, ci = np.unravel_index(np.argmax(yaw[fi]), yaw[fi].shape)
-        return floors[fi], backgrounds[bi], yaw_floors[yi], yaw_backgrounds[ci]
+        pi, bi = np.unravel_index(np.argmax(position), position.shape)
+        floor, shrinkage = pairs[pi]
+        if self.symmetric:
+            return floor, shrinkage, backgrounds[bi], 0.0, 0.0, 0.0
+        yaw = np.zeros((len(yaw_backgrounds), len(yaw_grid)))
+        for train, test, weights, means, covariances in fits:
+            regular = regularise_covariances(covariances, weights * len(train), floor, shrinkage)
+            train_logs = _component_logs(weights, means, regular, xy[train])
+            held_out = np.argmax(_component_logs(weights, means, regular, xy[test]), axis=1)
+            for ci, c in enumerate(yaw_backgrounds):
+                o_means, o_vars, labels = _orientations(yaws[train], train_logs, c)
+                counts = np.bincount(labels, minlength=len(weights)).astype(np.float64)
+                variances = np.stack([regularise_variances(o_vars, counts, yf, yt)[held_out] for yf, yt in yaw_grid])
+                wrapped = wrapped_normal_log_pdf(yaws[test][None, :], o_means[held_out][None, :], variances)
+                yaw[ci] += np.logaddexp(math.log1p(-c) + wrapped, math.log(c) - LOG_2PI).sum(axis=1)
+        best_c, best_g = (int(i) for i in np.unravel_index(np.argmax(yaw), yaw.shape))
+        yaw_floor, yaw_shrinkage = yaw_grid[best_g]
+        return floor, shrinkage, backgrounds[bi], yaw_floor, yaw_shrinkage, yaw_backgrounds[best_c]
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "means_"):
