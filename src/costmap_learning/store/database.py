@@ -87,6 +87,8 @@ _EXPORTED = (
     rows_table.c.extra,
     *(rows_table.c[column] for _, column in FIELDS),
 )
+_FIRST_FIELD = 3  # in a row of _EXPORTED
+_ARM = _FIRST_FIELD + [attribute for attribute, _ in FIELDS].index("arm")
 
 
 @dataclass(frozen=True)
@@ -549,17 +551,17 @@ class DemonstrationStore:
                     "(costmap-learning import CSV --store STORE)"
                 )
             has_episode = self._has_episode(conn)
-            fetched: list[Any] = []
+            fetched: list[tuple[Any, ...]] = []
             if keys is None:
-                fetched = list(conn.execute(sa.select(*_EXPORTED).order_by(rows_table.c.position)))
+                fetched = list(conn.execute(sa.select(*_EXPORTED).order_by(rows_table.c.position)).tuples().all())
             else:
                 group_columns = sa.tuple_(
                     rows_table.c.kitchen, rows_table.c.human, rows_table.c.table_name, rows_table.c.context
                 )
                 for start in range(0, len(keys), _GROUP_CHUNK):
                     chunk = keys[start : start + _GROUP_CHUNK]
-                    fetched.extend(conn.execute(sa.select(*_EXPORTED).where(group_columns.in_(chunk))))
-                fetched.sort(key=lambda row: row.position)
+                    fetched.extend(conn.execute(sa.select(*_EXPORTED).where(group_columns.in_(chunk))).tuples())
+                fetched.sort(key=lambda row: row[0])
         source = f"store {self.url}"
         if not fetched:
             demos, report = demonstrations_from_cells(
@@ -571,7 +573,7 @@ class DemonstrationStore:
             text.encode("utf-8"), source, self._loader, minimum_sample_size=minimum_sample_size
         )
         if keys is not None:  # lines of the subset's text -> lines of the whole export
-            line_of = np.array([0, 0, *(int(row.position) + 1 for row in fetched)], dtype=np.int64)
+            line_of = np.array([0, 0, *(int(row[0]) + 1 for row in fetched)], dtype=np.int64)
             demos = dataclasses.replace(demos, line=line_of[demos.line])
             report = dataclasses.replace(report, dropped_lines=tuple(int(line_of[n]) for n in report.dropped_lines))
         return StoreSnapshot(demos, report, str(meta.content_version), int(meta.revision))
@@ -596,42 +598,47 @@ class DemonstrationStore:
         """
         path = Path(path)
         with self._errors("export"), self._transaction(write=False) as conn:
-            fetched = list(conn.execute(sa.select(*_EXPORTED).order_by(rows_table.c.position)))
-        text = self._csv_text(fetched, has_episode=any(row.episode is not None for row in fetched))
+            fetched = conn.execute(sa.select(*_EXPORTED).order_by(rows_table.c.position)).tuples().all()
+        text = self._csv_text(fetched, has_episode=any(row[1] is not None for row in fetched))
         _write_atomically(path, text)
         logger.info("exported %d row(s) of %s to %s", len(fetched), self.url, path)
         return len(fetched)
 
-    def _csv_text(self, fetched: Sequence[Any], *, has_episode: bool) -> str:
-        """The KnowRob CSV of rows (of :data:`_EXPORTED`), in the given order; see :meth:`export_csv`."""
+    def _csv_text(self, fetched: Sequence[tuple[Any, ...]], *, has_episode: bool) -> str:
+        """The KnowRob CSV of rows (tuples of :data:`_EXPORTED`), in the given order; see :meth:`export_csv`."""
         names = self._loader.columns
-        has_arm = any(row.arm is not None for row in fetched)
+        has_arm = any(row[_ARM] is not None for row in fetched)
         extras: dict[str, None] = {}
-        decoded: list[dict[str, str] | None] = []
         for row in fetched:
-            extra: dict[str, str] | None = json.loads(row.extra) if row.extra else None
-            if extra:
-                extras.update(dict.fromkeys(extra))
-            decoded.append(extra)
-        fields = [(getattr(names, a), c) for a, c in FIELDS if a != "arm" or has_arm]
-        header = [name for name, _ in fields] + list(extras) + ([names.episode] if has_episode else [])
+            if row[2]:
+                extras.update(dict.fromkeys(json.loads(row[2])))
+        header = [getattr(names, a) for a, _ in FIELDS if a != "arm" or has_arm]
+        header += [*extras, *([names.episode] if has_episode else [])]
         clash = sorted({h for h in header if header.count(h) > 1})
         if clash:
             raise StoreError(
                 f"store {self.url}: column(s) {clash} of imported files clash with the configured column names; "
                 "export with the [columns] settings the files were imported with"
             )
-        columns = [c for _, c in fields]
+
+        def records() -> Iterator[list[str]]:
+            for row in fetched:
+                values = list(row[_FIRST_FIELD:])  # only arm may be None
+                if has_arm:
+                    values[_ARM - _FIRST_FIELD] = values[_ARM - _FIRST_FIELD] or ""
+                else:
+                    del values[_ARM - _FIRST_FIELD]
+                if extras:
+                    extra = json.loads(row[2]) if row[2] else {}
+                    values += [extra.get(name, "") for name in extras]
+                if has_episode:
+                    values.append(row[1] or "")
+                yield values
+
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(header)
-        for row, extra in zip(fetched, decoded, strict=True):
-            values = [getattr(row, column) or "" for column in columns]
-            if extras:
-                values += [extra.get(name, "") for name in extras] if extra else [""] * len(extras)
-            if has_episode:
-                values.append(row.episode or "")
-            writer.writerow(values)
+        writer.writerows(records())
         return buffer.getvalue()
 
 
