@@ -105,3 +105,13 @@ def test_footprint_validation() -> None:
         Footprint("disc", 0.1, 0.2)
     with pytest.raises(ConfigError, match="positive number"):
         Footprint.rectangle(0.0, 0.1)
+
+
+def test_the_readme_vocabulary_with_objects_loads_as_a_catalogue(tmp_path: Path) -> None:
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    blocks = [b.split("```", 1)[0] for b in readme.split("```toml\n")[1:]]
+    with_objects = [b for b in blocks if "[objects." in b]
+    assert with_objects, "the README shows no [objects.*] table"
+    for text in with_objects:
+        catalogue = ObjectCatalogue.from_file(_write(tmp_path, text))
+        assert catalogue.get("BowlLarge").symmetric and catalogue.get("SpoonSoup").object_class == "cutlery"
