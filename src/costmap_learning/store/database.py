@@ -551,16 +551,16 @@ class DemonstrationStore:
                     "(costmap-learning import CSV --store STORE)"
                 )
             has_episode = self._has_episode(conn)
-            fetched: list[tuple[Any, ...]] = []
+            fetched: list[Any] = []
             if keys is None:
-                fetched = list(conn.execute(sa.select(*_EXPORTED).order_by(rows_table.c.position)).tuples().all())
+                fetched = list(conn.execute(sa.select(*_EXPORTED).order_by(rows_table.c.position)).all())
             else:
                 group_columns = sa.tuple_(
                     rows_table.c.kitchen, rows_table.c.human, rows_table.c.table_name, rows_table.c.context
                 )
                 for start in range(0, len(keys), _GROUP_CHUNK):
                     chunk = keys[start : start + _GROUP_CHUNK]
-                    fetched.extend(conn.execute(sa.select(*_EXPORTED).where(group_columns.in_(chunk))).tuples())
+                    fetched.extend(conn.execute(sa.select(*_EXPORTED).where(group_columns.in_(chunk))))
                 fetched.sort(key=lambda row: row[0])
         source = f"store {self.url}"
         if not fetched:
@@ -598,13 +598,13 @@ class DemonstrationStore:
         """
         path = Path(path)
         with self._errors("export"), self._transaction(write=False) as conn:
-            fetched = conn.execute(sa.select(*_EXPORTED).order_by(rows_table.c.position)).tuples().all()
+            fetched = conn.execute(sa.select(*_EXPORTED).order_by(rows_table.c.position)).all()
         text = self._csv_text(fetched, has_episode=any(row[1] is not None for row in fetched))
         _write_atomically(path, text)
         logger.info("exported %d row(s) of %s to %s", len(fetched), self.url, path)
         return len(fetched)
 
-    def _csv_text(self, fetched: Sequence[tuple[Any, ...]], *, has_episode: bool) -> str:
+    def _csv_text(self, fetched: Sequence[Any], *, has_episode: bool) -> str:
         """The KnowRob CSV of rows (tuples of :data:`_EXPORTED`), in the given order; see :meth:`export_csv`."""
         names = self._loader.columns
         has_arm = any(row[_ARM] is not None for row in fetched)
