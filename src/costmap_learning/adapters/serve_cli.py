@@ -98,21 +98,26 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
     if token is not None and not token.strip():
         raise ConfigError("--token must not be empty")
     source = source_from_args(args)
-    with fit_progress(args) as progress:
-        source.progress = progress
-        placements = source.placements()  # fit (or load) once, before the port opens
-    source.progress = None
-    groups = len(placements.model.groups)
-    app = create_app(source, token=token, max_grid_cells=args.max_grid_cells)
-    quiet = bool(getattr(args, "quiet", False))
-    if not quiet:
-        print(
-            f"{PROG}: serving {groups} group{'s' * (groups != 1)} (method {source.default_method}, model version "
-            f"{source.version}) on http://{args.host}:{args.port}/ ; API docs at /docs; Ctrl-C stops"
-            + ("; writes need the token" if token else ""),
-            file=sys.stderr,
-            flush=True,
-        )
-    level = "info" if getattr(args, "verbose", False) else "error" if quiet else "warning"
-    uvicorn.run(app, host=args.host, port=args.port, log_level=level, access_log=bool(getattr(args, "verbose", False)))
+    try:
+        with fit_progress(args) as progress:
+            source.progress = progress
+            placements = source.placements()  # fit (or load) once, before the port opens
+        source.progress = None
+        groups = len(placements.model.groups)
+        app = create_app(source, token=token, max_grid_cells=args.max_grid_cells)
+        if not getattr(args, "quiet", False):
+            print(
+                f"{PROG}: serving {groups} group{'s' * (groups != 1)} (method {source.default_method}, model "
+                f"version {source.version}) on http://{args.host}:{args.port}/ ; API docs at /docs; Ctrl-C stops"
+                + ("; writes need the token" if token else ""),
+                file=sys.stderr,
+                flush=True,
+            )
+        verbose = bool(getattr(args, "verbose", False))
+        level = "info" if verbose else "error" if getattr(args, "quiet", False) else "warning"
+        uvicorn.run(app, host=args.host, port=args.port, log_level=level, access_log=verbose)
+    finally:
+        source.close()
+        if source.store is not None:
+            source.store.close()
     return EXIT_OK

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import struct
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -470,7 +472,7 @@ def test_demonstrations_are_added_to_the_store_and_refitted(tmp_path: Path, monk
     with open_store(f"sqlite:///{tmp_path / 'demos.db'}") as store:
         store.import_csv(DEFAULT_DATA)
         source = ModelSource.from_store(store, config)
-        with TestClient(create_app(source, token="tok-tok-tok")) as c:
+        with contextlib.closing(source), TestClient(create_app(source, token="tok-tok-tok")) as c:
             auth = {"Authorization": "Bearer tok-tok-tok"}
             assert c.get("/api/health").json()["model_version"] == 1
             before = store.revision()
@@ -637,3 +639,32 @@ def test_seats_of_a_place_settings_group_are_listed(source: ModelSource) -> None
         for i in range(2)
     ]
     assert _seats(SimpleNamespace(seats=None)) == []
+
+
+def _wait_for_version(client: httpx.Client, version: int, timeout: float = 300.0) -> int:
+    deadline = time.monotonic() + timeout
+    while True:
+        current = int(client.get("/api/health").json()["model_version"])
+        if current >= version or time.monotonic() > deadline:
+            return current
+        time.sleep(0.5)
+
+
+def test_live_server_with_a_store_learns_from_both_writers(tmp_path: Path, live_server_factory: Any) -> None:
+    from costmap_learning.store import open_store
+
+    url = f"sqlite:///{tmp_path / 'demos.db'}"
+    with open_store(url) as store:
+        store.import_csv(DEFAULT_DATA)
+    with live_server_factory("--store", url, "--token", "tok-tok-tok") as server:
+        with httpx.Client(base_url=server.url, timeout=120) as c:
+            assert c.get("/api/health").json()["model_version"] == 1
+            auth = {"Authorization": "Bearer tok-tok-tok"}
+            response = c.post("/api/demonstrations", json={"rows": _rows(2), "episode": "e-http"}, headers=auth)
+            assert response.status_code == 200, response.text
+            assert response.json()["added"] == 2
+            assert _wait_for_version(c, 2) == 2
+            with open_store(url) as other:  # another writer (e.g. `costmap-learning add`): found by polling
+                other.add_rows(_rows(1), source="test", episode="e-other")
+            assert _wait_for_version(c, 3) == 3
+            assert costmap(c, object_type="SPOON", **ALICE).json()["model_version"] == 3

@@ -3,8 +3,8 @@
 :class:`ModelSource` is what :func:`costmap_learning.adapters.http.app.create_app` is given, so tests can hand
 the app a source over an already fitted model (:meth:`ModelSource.from_model`). It holds no query logic: it
 returns a :class:`~costmap_learning.query.Placements` per fitting method, fitting (through the model cache)
-the first time a method is asked for, and, with a store, adds demonstrations and refits in a background
-thread, swapping the served models atomically.
+the first time a method is asked for; with a store it serves each method through a live model
+(:mod:`costmap_learning.model.live`) that refits in the background as demonstrations are added.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import logging
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from costmap_learning.config import FIT_METHODS, Config
 from costmap_learning.demonstrations.records import Demonstrations
@@ -24,11 +24,15 @@ from costmap_learning.model.records import PlacementModel
 from costmap_learning.objects import ObjectCatalogue
 from costmap_learning.query import Placements, Vocabulary
 
+if TYPE_CHECKING:
+    from costmap_learning.model.live import LiveModel
+
 __all__ = ["ModelSource", "known_methods"]
 
 _log = logging.getLogger(__name__)
 
 Fitter = Callable[[Config, "Progress | None"], PlacementModel]
+LiveFactory = Callable[[Config, "Progress | None", Callable[[PlacementModel], Placements]], "LiveModel[Placements]"]
 
 
 def known_methods(config: Config) -> tuple[str, ...]:
@@ -73,18 +77,21 @@ class ModelSource:
         As :class:`~costmap_learning.query.Placements`.
     truth : callable () -> mapping, optional
         The true component count per (group, type), for ``evaluate``'s k recovery (generated data only).
+    live : callable (Config, progress, build) -> LiveModel, optional
+        With a store: makes and starts the :class:`~costmap_learning.model.live.LiveModel` of one method,
+        which then serves it (refitting in a worker process as rows arrive, swapping atomically); ``fit``
+        is not used.
 
     Notes
     -----
     Every method's model is fitted once; later requests share its :class:`Placements`, which is safe to
-    share between threads. A refit builds new models aside and swaps the whole mapping at once, so a
-    request answers from either the old models or the new ones, never a mixture. Each swap increases the
-    model version by one.
+    share between threads. With a store, each method's live model swaps in a whole new snapshot after a
+    refit, so a request answers from one model, never a mixture; each swap increases its version by one.
     """
 
     def __init__(
         self,
-        fit: Fitter,
+        fit: Fitter | None,
         config: Config | None = None,
         *,
         methods: Sequence[str] | None = None,
@@ -92,6 +99,7 @@ class ModelSource:
         store: Any = None,
         lenient_names: bool = False,
         truth: Callable[[], Mapping[tuple[Any, str], int]] | None = None,
+        live: LiveFactory | None = None,
     ) -> None:
         self.config: Config = config or Config()
         self.default_method: str = self.config.fit.method
@@ -106,12 +114,11 @@ class ModelSource:
         self._demonstrations = demonstrations
         self._lenient = lenient_names
         self.truth = truth
+        self._live = live
         self._lock = threading.Lock()
         self._served: Mapping[str, Placements] = {}
+        self._lives: Mapping[str, LiveModel[Placements]] = {}
         self._version = 0
-        self._refit_lock = threading.Lock()
-        self._refit_wanted = threading.Event()
-        self._refit_thread: threading.Thread | None = None
         self.evaluation: dict[str, Any] | None = None
 
     @classmethod
@@ -145,33 +152,44 @@ class ModelSource:
 
     @classmethod
     def from_store(cls, store: Any, config: Config | None = None, **kwargs: Any) -> ModelSource:
-        """A demonstration store (``costmap_learning.store``), fitted per method through the model cache.
+        """A demonstration store (``costmap_learning.store``), served live per method.
 
-        The cache key is the store's content version, and the rows and their version are read together.
+        Each method gets a :class:`~costmap_learning.model.live.LiveModel`, as the ROS node does: it resumes
+        the last fully fitted model of the store from the cache directory (``live/``) or fits the store,
+        then refits the groups that gained rows (after :meth:`add_rows`, and every ``poll_period`` seconds
+        for other writers) in a worker process and swaps the new model in at once. ``use_cache=False``
+        keeps no state on disk.
         """
-        from costmap_learning.model.cache import load_or_fit_store
+        from costmap_learning.model.cache import default_cache_dir
+        from costmap_learning.model.live import LiveModel, state_key
 
         use_cache = kwargs.pop("use_cache", True)
+        poll_period = kwargs.pop("poll_period", 2.0)
         config = config or Config()
+        url = str(store.url)
+        store_id = url if "://" in url else str(Path(url).resolve())
 
-        def fit(cfg: Config, progress: Progress | None) -> PlacementModel:
-            model, info = load_or_fit_store(store, cfg, use_cache=use_cache, progress=progress)
-            if info.load_summary:
-                _log.info("%s", info.load_summary)
+        def live(cfg: Config, progress: Progress | None, build: Callable[[PlacementModel], Placements]) -> Any:
+            state = default_cache_dir() / "live" / state_key(store_id, cfg.fit) if use_cache else None
+            model = LiveModel(
+                store, build, config=cfg.fit, store_id=store_id, state_dir=state, source=url, poll_period=poll_period
+            )
+            model.start(progress=progress)
             return model
 
         def demos() -> Demonstrations:
             snapshot = store.snapshot(minimum_sample_size=config.fit.minimum_sample_size)
             return snapshot.demonstrations  # type: ignore[no-any-return]
 
-        return cls(fit, config, demonstrations=demos, store=store, **kwargs)
+        return cls(None, config, demonstrations=demos, store=store, live=live, **kwargs)
 
     # -- serving ----------------------------------------------------------------------------------------
 
     @property
     def version(self) -> int:
-        """The version of the served models (0 before the first fit)."""
-        return self._version
+        """The version of the default method's served model (0 before the first fit)."""
+        live = self._lives.get(self.default_method)
+        return live.current().version if live is not None else self._version
 
     def method(self, name: str | None) -> str:
         """The method a request means: its own, or the default.
@@ -194,17 +212,28 @@ class ModelSource:
     def placements(self, method: str | None = None) -> Placements:
         """The query API over the model of ``method`` (default: the config's), fitted on first use."""
         name = self.method(method)
+        live = self._lives.get(name)
+        if live is not None:
+            return live.current().served
         served = self._served.get(name)
         if served is not None:
             return served
         with self._lock:
+            config = _with_method(self.config, name)
+            if self._live is not None:
+                live = self._lives.get(name)
+                if live is None:
+                    live = self._live(config, self.progress, self._placements)
+                    self._lives = {**self._lives, name: live}
+                return live.current().served
             served = self._served.get(name)
             if served is None:
-                fitted = self._fit(_with_method(self.config, name), self.progress)
+                if self._fit is None:
+                    raise QueryError(f"this source cannot fit method {name!r}")
+                fitted = self._fit(config, self.progress)
                 # A saved model keeps its own version; a fresh fit is version 1.
                 version = max(self._version, fitted.version, 1)
-                model = _versioned(fitted, version)
-                served = self._placements(model)
+                served = self._placements(_versioned(fitted, version))
                 self._served = {**self._served, name: served}
                 self._version = version
             return served
@@ -224,7 +253,7 @@ class ModelSource:
     # -- writing ----------------------------------------------------------------------------------------
 
     def add_rows(self, rows: Sequence[Mapping[str, str]], *, episode: str | None, source: str) -> tuple[int, int]:
-        """Add demonstration rows to the store (all or none), then refit in the background.
+        """Add demonstration rows to the store (all or none); the live models then refit in the background.
 
         Returns
         -------
@@ -243,36 +272,18 @@ class ModelSource:
         result = self.store.add_rows(rows, source=source, episode=episode)
         if result.added:
             self.evaluation = None
-            self.request_refit()
+            for live in self._lives.values():
+                live.notify()
         return int(result.added), int(result.revision)
 
-    def request_refit(self) -> None:
-        """Refit every method served so far, in one background thread; requests in the meantime coalesce."""
-        self._refit_wanted.set()
-        with self._refit_lock:
-            if self._refit_thread is None or not self._refit_thread.is_alive():
-                self._refit_thread = threading.Thread(target=self._refit_loop, name="costmap-refit", daemon=True)
-                self._refit_thread.start()
+    def wait_for_refit(self, timeout: float = 60.0) -> bool:
+        """Wait until every live method's model covers the store's current revision; True when they do."""
+        if self.store is None:
+            return True
+        revision = int(self.store.revision())
+        return all(live.wait_for_revision(revision, timeout).revision >= revision for live in self._lives.values())
 
-    def wait_for_refit(self, timeout: float | None = None) -> bool:
-        """Wait until no refit is pending or running; True when none is."""
-        thread = self._refit_thread
-        if thread is not None:
-            thread.join(timeout)
-            return not thread.is_alive()
-        return True
-
-    def _refit_loop(self) -> None:
-        while self._refit_wanted.is_set():
-            self._refit_wanted.clear()
-            methods = list(self._served) or [self.default_method]
-            try:
-                models = {m: self._fit(_with_method(self.config, m), None) for m in methods}
-            except Exception:  # a refit must never stop the server; the old models keep answering
-                _log.exception("refit after new demonstrations failed; still serving model version %d", self._version)
-                continue
-            with self._lock:
-                version = self._version + 1
-                self._served = {m: self._placements(_versioned(model, version)) for m, model in models.items()}
-                self._version = version
-            _log.info("refitted %s from the store; serving model version %d", ", ".join(methods), version)
+    def close(self) -> None:
+        """Stop the live models' refit threads and workers (the store stays open: its opener closes it)."""
+        for live in self._lives.values():
+            live.close()
