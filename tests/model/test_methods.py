@@ -208,14 +208,16 @@ def test_shrinkage_towards_the_pooled_spread_by_hand() -> None:
     from costmap_learning.model.methods import regularise_covariances, regularise_variances
 
     cov = np.stack([np.eye(2) * 0.01, np.eye(2) * 0.05])
-    # pooled = (1 * 0.01 + 3 * 0.05) / 4 = 0.04; with one pseudo-row: (0.01 + 0.04) / 2, (0.15 + 0.04) / 4
+    # pooled = (1 * 0.01 + 3 * 0.05) / 4 = 0.04; with one pseudo-row: (0.01 + 0.04) / 2, (0.15 + 0.04) / 4;
+    # then the predictive widening (n + 1) / max(n - 1, 1): 2 / 1 = 2 for n = 1, 4 / 2 = 2 for n = 3
     shrunk = regularise_covariances(cov, [1.0, 3.0], 0.0, 1.0)
-    np.testing.assert_allclose(shrunk, np.stack([np.eye(2) * 0.025, np.eye(2) * 0.0475]), atol=1e-15)
-    # A 20 cm floor raises the first (sigma 10 cm) to 0.04 and leaves the second (sigma 22 cm) alone.
-    floored = regularise_covariances(cov, [1.0, 3.0], 0.2, 0.0)
-    np.testing.assert_allclose(floored, np.stack([np.eye(2) * 0.04, np.eye(2) * 0.05]), atol=1e-15)
-    # pooled yaw variance = (0.01 + 3 * 0.09) / 4 = 0.07; two pseudo-rows: 0.15 / 3, 0.41 / 5; floor 0.25 rad
-    np.testing.assert_allclose(regularise_variances([0.01, 0.09], [1.0, 3.0], 0.25, 2.0), [0.0625, 0.082], atol=1e-15)
+    np.testing.assert_allclose(shrunk, np.stack([np.eye(2) * 0.05, np.eye(2) * 0.095]), atol=1e-15)
+    # Many rows: no widening to speak of; a 20 cm floor raises the first (sigma 10 cm) to 0.04 only.
+    floored = regularise_covariances(cov, [1e9, 1e9], 0.2, 0.0)
+    np.testing.assert_allclose(floored, np.stack([np.eye(2) * 0.04, np.eye(2) * 0.05]), atol=1e-9)
+    # pooled yaw variance = (0.01 + 3 * 0.09) / 4 = 0.07; two pseudo-rows: 0.15 / 3 = 0.05, 0.41 / 5 = 0.082;
+    # widened by 2 each: 0.1, 0.164; a 0.35 rad floor (0.1225) raises the first only
+    np.testing.assert_allclose(regularise_variances([0.01, 0.09], [1.0, 3.0], 0.35, 2.0), [0.1225, 0.164], atol=1e-12)
 
 
 def test_yaw_outliers_go_to_the_background(rng: np.random.Generator) -> None:

@@ -16,7 +16,10 @@
     - a small uniform background density ``b / A`` over the table's rectangle (area ``A``), part of the scored
       density (:func:`~costmap_learning.model.density.position_log_density`), never a component sent to a
       planner: it bounds how badly a placement far from every demonstration can score, near ``log(b / A)``;
-    - a yaw spread floor (0.1-0.5 rad), shrinkage towards the pooled yaw variance, and a uniform yaw
+    - every spread is widened from the fitted rows' to a new placement's, by ``(n + 1) / (n - 1)`` for a
+      component of n rows (the Gaussian predictive scale), so a seat seen three times is not too sure of itself;
+    - a yaw spread floor (0.1-0.5 rad), shrinkage towards the pooled yaw variance (or one yaw model for all
+      components, for a type whose yaw does not depend on where it stands), and a uniform yaw
       background ``c``; each wrapped normal is fitted under that background by a few EM steps, so a spoon
       laid the other way round does not widen it; a rotationally symmetric type (the object catalogue) gets
       a uniform yaw density;
@@ -87,7 +90,7 @@ YAW_BACKGROUND_WEIGHTS: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2)
 SHRINKAGES: tuple[float, ...] = (0.0, 1.0, 3.0)
 """Candidate pseudo-rows of the pooled covariance added to every component (:func:`regularise_covariances`)."""
 
-YAW_SHRINKAGES: tuple[float, ...] = (0.0, 3.0, 20.0)
+YAW_SHRINKAGES: tuple[float, ...] = (0.0, 3.0, 20.0, math.inf)
 """Candidate pseudo-rows of the pooled yaw variance added to every component (:func:`regularise_variances`)."""
 
 YAW_EM_STEPS = 3
@@ -265,10 +268,32 @@ def _orientations(
     return means, variances, labels.astype(np.int64)
 
 
+def _yaw_models(
+    yaws: npt.NDArray[np.float64],
+    means: npt.NDArray[np.float64],
+    variances: npt.NDArray[np.float64],
+    counts: npt.NDArray[np.float64],
+    floor: float,
+    shrinkage: float,
+    background: float,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Each component's (mean, variance), regularised; an infinite ``shrinkage`` pools every component into one.
+
+    Pooled, every component gets the wrapped normal of all the type's yaws: for a type whose yaw does not
+    depend on where it stands (a milk carton), that is estimated from all rows instead of a few.
+    """
+    if math.isinf(shrinkage):
+        m, v, _ = _orientations(yaws, np.zeros((yaws.shape[0], 1)), background)
+        n = np.array([float(yaws.shape[0])])
+        v = regularise_variances(v, n, floor, 0.0)
+        return np.full(means.shape, m[0]), np.full(variances.shape, v[0])
+    return means, regularise_variances(variances, counts, floor, shrinkage)
+
+
 def regularise_covariances(
     covariances: npt.ArrayLike, counts: npt.ArrayLike, floor: float, shrinkage: float
 ) -> npt.NDArray[np.float64]:
-    """Covariances shrunk towards their pooled mean, then floored.
+    """Covariances shrunk towards their pooled mean, widened to the predictive spread, then floored.
 
     Parameters
     ----------
@@ -280,7 +305,9 @@ def regularise_covariances(
     shrinkage : float
         Pseudo-rows of the pooled covariance ``sum_j counts_j S_j / sum_j counts_j`` added to each component:
         ``S_j' = (counts_j S_j + shrinkage * pooled) / (counts_j + shrinkage)``. A component fitted on few rows
-        borrows the spread of the others; 0 leaves them as they are.
+        borrows the spread of the others; 0 leaves them as they are. Then each is scaled by
+        ``(counts_j + 1) / max(counts_j - 1, 1)`` (at most 3), the spread of a new placement under a Gaussian
+        whose mean and covariance were estimated from ``counts_j`` rows.
 
     Returns
     -------
@@ -291,13 +318,17 @@ def regularise_covariances(
         c = np.asarray(counts, dtype=np.float64)
         pooled = np.einsum("k,kij->ij", c, cov) / max(float(c.sum()), 1e-12)
         cov = (c[:, None, None] * cov + shrinkage * pooled[None]) / (c[:, None, None] + shrinkage)
+    # The spread a new placement will have, not the fitted rows' maximum-likelihood one, which is too small
+    # for a component of few rows: the Gaussian predictive scale (n + 1) / (n - 1) of a mean and covariance
+    # estimated from n rows.
+    cov = cov * _predictive_factor(counts)[:, None, None]
     return floor_covariances(cov, floor)
 
 
 def regularise_variances(
     variances: npt.ArrayLike, counts: npt.ArrayLike, floor: float, shrinkage: float
 ) -> npt.NDArray[np.float64]:
-    """Yaw variances shrunk towards their pooled mean as :func:`regularise_covariances`, then at least ``floor**2``.
+    """Yaw variances shrunk and widened as :func:`regularise_covariances` does, then at least ``floor**2``.
 
     Returns
     -------
@@ -308,7 +339,14 @@ def regularise_variances(
         c = np.asarray(counts, dtype=np.float64)
         pooled = float(np.dot(c, v)) / max(float(c.sum()), 1e-12)
         v = (c * v + shrinkage * pooled) / (c + shrinkage)
+    v = v * _predictive_factor(counts)
     return np.asarray(np.maximum(v, floor * floor), dtype=np.float64)
+
+
+def _predictive_factor(counts: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """``(n + 1) / max(n - 1, 1)`` per component of ``n`` rows (at most 3, for two rows): fit to predictive spread."""
+    c = np.asarray(counts, dtype=np.float64)
+    return np.asarray((c + 1.0) / np.maximum(c - 1.0, 1.0), dtype=np.float64)
 
 
 class RegularisedCostmapEstimator:
@@ -399,13 +437,14 @@ class RegularisedCostmapEstimator:
         logs = _component_logs(weights, means, covariances, points)
         o_means, o_vars, labels = _orientations(yaws, logs, 0.0 if self.symmetric else yaw_background)
         counts = np.bincount(labels, minlength=k).astype(np.float64)
+        o_means, o_vars = _yaw_models(yaws, o_means, o_vars, counts, yaw_floor, yaw_shrinkage, yaw_background)
         self.n_components_ = k
         self.bic_ = bics
         self.means_ = means
         self.covariances_ = covariances
         self.weights_ = weights
         self.orientation_means_ = o_means
-        self.orientation_variances_ = regularise_variances(o_vars, counts, yaw_floor, yaw_shrinkage)
+        self.orientation_variances_ = o_vars
         self.labels_ = labels
         self.converged_ = converged
         self.covariance_floor_ = floor
@@ -460,8 +499,12 @@ class RegularisedCostmapEstimator:
             for ci, c in enumerate(yaw_backgrounds):
                 o_means, o_vars, labels = _orientations(yaws[train], train_logs, c)
                 counts = np.bincount(labels, minlength=len(weights)).astype(np.float64)
-                variances = np.stack([regularise_variances(o_vars, counts, yf, yt)[held_out] for yf, yt in yaw_grid])
-                wrapped = wrapped_normal_log_pdf(yaws[test][None, :], o_means[held_out][None, :], variances)
+                models = [_yaw_models(yaws[train], o_means, o_vars, counts, yf, yt, c) for yf, yt in yaw_grid]
+                wrapped = wrapped_normal_log_pdf(
+                    yaws[test][None, :],
+                    np.stack([m[held_out] for m, _ in models]),
+                    np.stack([v[held_out] for _, v in models]),
+                )
                 yaw[ci] += np.logaddexp(math.log1p(-c) + wrapped, math.log(c) - LOG_2PI).sum(axis=1)
         best_c, best_g = (int(i) for i in np.unravel_index(np.argmax(yaw), yaw.shape))
         yaw_floor, yaw_shrinkage = yaw_grid[best_g]
