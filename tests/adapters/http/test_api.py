@@ -337,6 +337,8 @@ def test_evaluate_without_demonstrations_is_501(client: TestClient) -> None:
         ({"object_type": "SPOON", "colour": "red", **ALICE}, 422, "colour"),
         ({"object_type": "", **ALICE}, 422, "object_type"),
         ({"object_type": "S" * 300, **ALICE}, 422, "object_type"),
+        ({"object_type": "SPOON", "seat": 0, **ALICE}, 400, "has no seats"),
+        ({"object_type": "SPOON", "seat": -1, **ALICE}, 422, "seat"),
     ],
 )
 def test_bad_requests_get_the_packages_message(

@@ -178,6 +178,7 @@ def _costmap(placements: Placements, request: schemas.CostmapRequest) -> Costmap
         location=request.location,
         placed=[(p.object_type, p.x, p.y) for p in request.placed],
         equal_weights=request.equal_weights,
+        seat=request.seat,
         kitchen=request.kitchen,
         human=request.human,
         table=request.table,

@@ -217,6 +217,12 @@ class CostmapRequest(_Query):
     )
     placed: list[Pose] = Field(default_factory=list, max_length=MAX_PLACED, description="Objects already placed.")
     equal_weights: bool = Field(default=False, description="Give every returned component the same weight.")
+    seat: int | None = Field(
+        default=None,
+        ge=0,
+        description="With the place_settings method: answer a setting type for this seat (index into /api/model "
+        "seats) only.",
+    )
 
 
 class RasterRequest(CostmapRequest):
