@@ -216,6 +216,7 @@ class DemonstrationStore:
         self._url = sqlalchemy_url(url)
         self._sqlite = self._url.get_backend_name() == "sqlite"
         self._loader = loader or LoaderConfig()
+        self._field_columns = [(getattr(self._loader.columns, attribute), column) for attribute, column in FIELDS]
         self.url = str(self._url.database) if self._sqlite else self._url.render_as_string(hide_password=True)
         if self._sqlite:
             parent = Path(str(self._url.database)).parent
@@ -472,16 +473,19 @@ class DemonstrationStore:
         return revision
 
     def _records_of_csv(self, raw: bytes, source: str, *, episode: str | None = None) -> list[dict[str, Any]]:
+        # The loader checks the whole file first (its fast path, where it applies), raising for the first bad
+        # row with its line and column; the rows are then taken as they are.
+        parse_demonstrations(raw, source, self._loader)
         header, rows = read_csv_cells(raw, source, self._loader)
         names = self._loader.columns
         has_episode = names.episode in header
         records = []
         for line, fields in rows:
             cells = {name: value.strip() for name, value in fields.items()}
-            where = f"{source}, line {line}"
-            check_row(cells, self._loader, where=where, line=line)
             row_episode = cells.pop(names.episode) if has_episode else None
-            records.append(self._record(cells, line, _episode(row_episode, episode, where, line, names.episode)))
+            if episode is not None:
+                row_episode = _episode(row_episode, episode, f"{source}, line {line}", line, names.episode)
+            records.append(self._record(cells, line, row_episode))
         return records
 
     def _record_of_mapping(self, row: object, *, where: str, line: int, episode: str | None) -> dict[str, Any]:
@@ -512,10 +516,9 @@ class DemonstrationStore:
 
     def _record(self, cells: dict[str, str], line: int, episode: str | None) -> dict[str, Any]:
         """An insertable row from stripped cells by configured column name (episode already taken out)."""
-        names = self._loader.columns
         record: dict[str, Any] = {"line": line, "episode": episode}
-        for attribute, column in FIELDS:
-            record[column] = cells.pop(getattr(names, attribute), None)
+        for name, column in self._field_columns:
+            record[column] = cells.pop(name, None)
         record["extra"] = json.dumps(cells, ensure_ascii=False, separators=(",", ":")) if cells else None
         return record
 
