@@ -397,3 +397,23 @@ def test_kill_9_during_adds_loses_no_acknowledged_row_and_leaves_no_half_batch(s
         assert store.count() == demos.n_rows == 50 * revision  # whole batches only
         assert sorted(set(demos.to_xy[:, 0].tolist())) == [float(b) for b in range(1, revision + 1)]
         assert store.add_rows([row()], source="after").revision == revision + 1  # the store still takes writes
+
+
+def test_a_changed_line_is_kept_as_first_imported_with_a_warning(
+    store: DemonstrationStore, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    data = tmp_path / "edited.csv"
+    data.write_text(f"{HEADER}\nK,H,C,Cup,D,1,2,0.5,T,-0.7,1.2,3.0,LEFT,T\n")
+    store.import_csv(data)
+    data.write_text(f"{HEADER}\nK,H,C,Cup,D,1,2,0.5,T,-0.9,1.2,3.0,LEFT,T\nK,H,C,Cup,D,1,2,0.5,T,-0.8,1.2,3.0,LEFT,T\n")
+    with caplog.at_level("WARNING", logger="costmap_learning.store"):
+        result = store.import_csv(data)
+    assert (result.added, result.skipped) == (1, 1)
+    assert "1 already imported line(s) differ from the stored rows; the stored rows are kept" in caplog.text
+    assert store.load().to_xy[:, 0].tolist() == [-0.7, -0.8]
+
+
+def test_an_export_that_cannot_be_written_is_a_data_file_error(store: DemonstrationStore, tmp_path: Path) -> None:
+    store.add_rows([row()], source="test")
+    with pytest.raises(DataFileError, match="cannot write"):
+        store.export_csv(tmp_path / "no" / "such" / "dir" / "out.csv")
