@@ -8,7 +8,6 @@ exits with 130, as every command; Ctrl-C while serving is uvicorn's clean shutdo
 from __future__ import annotations
 
 import argparse
-import logging
 import os
 import sys
 from pathlib import Path
@@ -31,8 +30,6 @@ __all__ = ["TOKEN_ENV", "add_serve_parser", "cmd_serve", "source_from_args"]
 
 TOKEN_ENV = "COSTMAP_LEARNING_TOKEN"
 """Environment variable holding the write token when ``--token`` is not given (keeps it out of ``ps``)."""
-
-_log = logging.getLogger("costmap_learning.serve")
 
 
 def add_serve_parser(sub: Any) -> argparse.ArgumentParser:
@@ -103,6 +100,8 @@ def cmd_serve(args: argparse.Namespace, out: TextIO) -> int:
             source.progress = progress
             placements = source.placements()  # fit (or load) once, before the port opens
         source.progress = None
+        for summary in source.load_summaries if not getattr(args, "quiet", False) else ():
+            print(f"{PROG}: {summary}", file=sys.stderr)
         groups = len(placements.model.groups)
         app = create_app(source, token=token, max_grid_cells=args.max_grid_cells)
         if not getattr(args, "quiet", False):

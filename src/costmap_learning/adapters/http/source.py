@@ -120,6 +120,8 @@ class ModelSource:
         self._lives: Mapping[str, LiveModel[Placements]] = {}
         self._version = 0
         self.evaluation: dict[str, Any] | None = None
+        self.load_summaries: list[str] = []
+        """The loader's one-line summary of each CSV fit or cache load, in order (the CLI prints them)."""
 
     @classmethod
     def from_model(cls, model: PlacementModel, config: Config | None = None, **kwargs: Any) -> ModelSource:
@@ -136,11 +138,12 @@ class ModelSource:
 
         use_cache = kwargs.pop("use_cache", True)
         config = config or Config()
+        summaries: list[str] = []
 
         def fit(cfg: Config, progress: Progress | None) -> PlacementModel:
             model, info = load_or_fit(path, cfg, use_cache=use_cache, progress=progress)
             if info.load_summary:
-                _log.info("%s", info.load_summary)
+                summaries.append(info.load_summary)
             return model
 
         def demos() -> Demonstrations:
@@ -148,7 +151,9 @@ class ModelSource:
 
         if path is None:
             kwargs.setdefault("truth", _bundled_truth)
-        return cls(fit, config, demonstrations=demos, **kwargs)
+        source = cls(fit, config, demonstrations=demos, **kwargs)
+        source.load_summaries = summaries
+        return source
 
     @classmethod
     def from_store(cls, store: Any, config: Config | None = None, **kwargs: Any) -> ModelSource:
