@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import json
 import struct
 import threading
@@ -307,6 +308,18 @@ def _demos() -> Any:
     return load_demonstrations(None)[0]
 
 
+def test_evaluate_runs_the_packages_evaluate(bundled_model: PlacementModel) -> None:
+    demos = _demos()
+    one_group = demos.select((demos.human == "ALICE") & (demos.context == "BREAKFAST"))
+    config = Config(fit=dataclasses.replace(Config().fit, method="thesis"))
+    source = ModelSource(lambda _c, _p: bundled_model, config, methods=("thesis",), demonstrations=lambda: one_group)
+    with TestClient(create_app(source)) as c:
+        report = c.get("/api/evaluate").json()
+    assert [m["method"] for m in report["methods"]] == ["thesis"]
+    assert report["n_rows"] == one_group.n_rows
+    assert report["folds"] == 5
+
+
 def test_evaluate_without_demonstrations_is_501(client: TestClient) -> None:
     response = client.get("/api/evaluate")
     assert response.status_code == 501
@@ -516,6 +529,9 @@ def test_live_server_answers_every_endpoint(live_server: Any, placements: Placem
         assert c.get("/").status_code == 200
         assert c.get("/docs").status_code == 200
         assert c.post("/api/demonstrations", json={"rows": _rows(1)}).status_code == 400  # no store: told so
+    log = live_server.log.read_text()
+    assert "default_demonstrations.csv" in log  # the loader's one-line summary
+    assert "serving 4 groups" in log
 
 
 def test_live_server_survives_a_burst_of_bad_requests(live_server: Any) -> None:
