@@ -268,25 +268,30 @@ def _orientations(
     return means, variances, labels.astype(np.int64)
 
 
+def _pooled_yaw(yaws: npt.NDArray[np.float64], background: float) -> tuple[float, float]:
+    """(mean, variance) of one wrapped normal fitted to all ``yaws`` under the yaw ``background``."""
+    m, v, _ = _orientations(yaws, np.zeros((yaws.shape[0], 1)), background)
+    return float(m[0]), float(v[0])
+
+
 def _yaw_models(
-    yaws: npt.NDArray[np.float64],
+    pooled: tuple[float, float],
+    n: int,
     means: npt.NDArray[np.float64],
     variances: npt.NDArray[np.float64],
     counts: npt.NDArray[np.float64],
     floor: float,
     shrinkage: float,
-    background: float,
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Each component's (mean, variance), regularised; an infinite ``shrinkage`` pools every component into one.
+    """Each component's (mean, variance), regularised; an infinite ``shrinkage`` gives every one ``pooled``.
 
-    Pooled, every component gets the wrapped normal of all the type's yaws: for a type whose yaw does not
-    depend on where it stands (a milk carton), that is estimated from all rows instead of a few.
+    Pooled, every component gets the wrapped normal of all the type's ``n`` yaws (:func:`_pooled_yaw`): for
+    a type whose yaw does not depend on where it stands (a milk carton), that is estimated from all rows
+    instead of a few.
     """
     if math.isinf(shrinkage):
-        m, v, _ = _orientations(yaws, np.zeros((yaws.shape[0], 1)), background)
-        n = np.array([float(yaws.shape[0])])
-        v = regularise_variances(v, n, floor, 0.0)
-        return np.full(means.shape, m[0]), np.full(variances.shape, v[0])
+        v = regularise_variances([pooled[1]], [float(n)], floor, 0.0)
+        return np.full(means.shape, pooled[0]), np.full(variances.shape, v[0])
     return means, regularise_variances(variances, counts, floor, shrinkage)
 
 
@@ -437,7 +442,8 @@ class RegularisedCostmapEstimator:
         logs = _component_logs(weights, means, covariances, points)
         o_means, o_vars, labels = _orientations(yaws, logs, 0.0 if self.symmetric else yaw_background)
         counts = np.bincount(labels, minlength=k).astype(np.float64)
-        o_means, o_vars = _yaw_models(yaws, o_means, o_vars, counts, yaw_floor, yaw_shrinkage, yaw_background)
+        pooled = _pooled_yaw(yaws, yaw_background) if math.isinf(yaw_shrinkage) else (0.0, 0.0)
+        o_means, o_vars = _yaw_models(pooled, yaws.shape[0], o_means, o_vars, counts, yaw_floor, yaw_shrinkage)
         self.n_components_ = k
         self.bic_ = bics
         self.means_ = means
@@ -499,7 +505,8 @@ class RegularisedCostmapEstimator:
             for ci, c in enumerate(yaw_backgrounds):
                 o_means, o_vars, labels = _orientations(yaws[train], train_logs, c)
                 counts = np.bincount(labels, minlength=len(weights)).astype(np.float64)
-                models = [_yaw_models(yaws[train], o_means, o_vars, counts, yf, yt, c) for yf, yt in yaw_grid]
+                pooled = _pooled_yaw(yaws[train], c)
+                models = [_yaw_models(pooled, len(train), o_means, o_vars, counts, yf, yt) for yf, yt in yaw_grid]
                 wrapped = wrapped_normal_log_pdf(
                     yaws[test][None, :],
                     np.stack([m[held_out] for m, _ in models]),
