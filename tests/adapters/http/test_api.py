@@ -410,6 +410,20 @@ def test_raster_cells_are_capped(bundled_model: PlacementModel) -> None:
         assert c.post("/api/raster", json={"object_type": "SPOON", "resolution": 0.2, **ALICE}).status_code == 200
 
 
+def test_rasters_wait_for_a_free_slot_then_503(bundled_model: PlacementModel) -> None:
+    app = create_app(ModelSource.from_model(bundled_model), max_concurrent_grids=1, grid_wait=0.2)
+    with TestClient(app) as c:
+        body = {"object_type": "SPOON", "resolution": 0.05, **ALICE}
+        assert app.state.grid_slots.acquire(timeout=1)  # as if another raster were being computed
+        try:
+            response = c.post("/api/raster", json=body)
+            assert response.status_code == 503
+            assert "busy" in response.json()["detail"]
+        finally:
+            app.state.grid_slots.release()
+        assert c.post("/api/raster", json=body).status_code == 200
+
+
 def test_raster_window_needs_all_four_bounds(client: TestClient) -> None:
     response = client.post("/api/raster", json={"object_type": "SPOON", "x_min": 0.0, **ALICE})
     assert response.status_code == 400

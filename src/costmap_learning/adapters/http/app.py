@@ -8,7 +8,8 @@ answered, never raised to the server:
 - 404 for an unknown group name or object type (the message lists the known ones);
 - 409 when no free placement is left (an answer, "nowhere", as exit code 3 of the CLI);
 - 401 for a write without the configured token, 413 for a body over the size cap, 422 for a body of the
-  wrong shape (``detail`` names the field), 501 for an endpoint whose feature is not installed;
+  wrong shape (``detail`` names the field), 501 for an endpoint whose feature is not available, 503 when
+  the raster slots stay busy;
 - 500 with a short message for a bug (logged with its traceback); the worker keeps serving.
 """
 
@@ -261,6 +262,8 @@ def create_app(
     token: str | None = None,
     max_body_bytes: int = MAX_BODY_BYTES,
     max_grid_cells: int = MAX_GRID_CELLS,
+    max_concurrent_grids: int = 2,
+    grid_wait: float = 2.0,
     static_dir: Path | None = STATIC_DIR,
     evaluate: Callable[..., Any] | None = None,
 ) -> FastAPI:
@@ -276,6 +279,9 @@ def create_app(
         Larger request bodies are refused with 413.
     max_grid_cells : int
         Rasters (JSON and PNG) of more cells are refused with 400, naming the resolution that fits.
+    max_concurrent_grids, grid_wait : int, float
+        At most this many rasters are computed at once (as the node's ``~max_concurrent_grids``); another
+        waits up to ``grid_wait`` seconds and is then refused with 503.
     static_dir : path, optional
         The viewer's files, served at ``/`` when the directory exists.
     evaluate : callable, optional
@@ -291,6 +297,8 @@ def create_app(
         "columns along +x.",
     )
     app.state.source = source
+    grid_slots = threading.BoundedSemaphore(max_concurrent_grids)
+    app.state.grid_slots = grid_slots
     app.add_middleware(BodySizeLimit, max_bytes=max_body_bytes)
     evaluation_lock = threading.Lock()
 
@@ -488,7 +496,14 @@ def create_app(
                 f"the window {x_max - x_min:.3g} x {y_max - y_min:.3g} m",
             )
         _check_cells(raster_cells(answer, r), r, max_grid_cells, "the answer's boxes")
-        raster = answer.raster(r)
+        if not grid_slots.acquire(timeout=grid_wait):
+            raise HTTPException(
+                503, f"the server is busy: {max_concurrent_grids} rasters are being computed; try again shortly"
+            )
+        try:
+            raster = answer.raster(r)
+        finally:
+            grid_slots.release()
         if window is None:
             return answer, raster.bottom_left, np.asarray(raster.values)
         bottom_left, values = raster_window(raster.bottom_left, np.asarray(raster.values), r, window)
