@@ -46,7 +46,7 @@ def test_the_version_survives_save_and_load(bundled_model: PlacementModel, tmp_p
 def _rewrite_payload(path: Path, edit: object) -> None:
     import hashlib
 
-    head, payload = path.read_bytes().split(b"\n")[:2]
+    head, payload, *groups = path.read_bytes().split(b"\n")  # an indexed file: the index, then group lines
     data = json.loads(payload)
     if edit is None:
         del data["version"]
@@ -55,7 +55,7 @@ def _rewrite_payload(path: Path, edit: object) -> None:
     body = json.dumps(data, separators=(",", ":")).encode()
     header = json.loads(head)
     header["sha256"] = hashlib.sha256(body).hexdigest()
-    path.write_bytes(json.dumps(header).encode() + b"\n" + body + b"\n")
+    path.write_bytes(json.dumps(header).encode() + b"\n" + b"\n".join([body, *groups]))
 
 
 def test_a_file_written_before_versions_loads_as_version_0(bundled_model: PlacementModel, tmp_path: Path) -> None:

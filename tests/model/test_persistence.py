@@ -29,9 +29,18 @@ from costmap_learning.query import Placements
 
 
 def read_document(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """A model file's two JSON lines: the header and the payload."""
+    """A model file as (header, payload), the two JSON lines of a single-payload file.
+
+    An indexed file's index line gets its group lines back as ``groups``, and its header loses ``layout``:
+    what :func:`write_document` writes from them is the same model as a single-payload file.
+    """
     head, _, body = path.read_bytes().partition(b"\n")
-    return json.loads(head), json.loads(body)
+    header = json.loads(head)
+    if header.pop("layout", None) != "indexed":
+        return header, json.loads(body)
+    index_line, *group_lines = body.rstrip(b"\n").split(b"\n")
+    index = json.loads(index_line)
+    return header, {**{k: v for k, v in index.items() if k != "groups"}, "groups": [json.loads(g) for g in group_lines]}
 
 
 def write_document(path: Path, header: dict[str, Any], payload: Any, *, rehash: bool = True) -> None:
@@ -130,8 +139,8 @@ def test_file_is_plain_json_with_schema_and_checksum(saved: Path, bundled_model:
     assert header["schema_version"] == SCHEMA_VERSION
     assert isinstance(header["package_version"], str)
     assert re.fullmatch(r"[0-9a-f]{64}", header["sha256"])
-    body = raw.partition(b"\n")[2].rstrip(b"\n")
-    assert header["sha256"] == hashlib.sha256(body).hexdigest()
+    index_line = raw.split(b"\n")[1]  # the header's sha256 covers the index, which holds each group line's
+    assert header["sha256"] == hashlib.sha256(index_line).hexdigest()
     assert payload == json.loads(json.dumps(model_to_dict(bundled_model)))
     assert payload["data_sha256"] == bundled_model.data_sha256
 
@@ -274,8 +283,8 @@ def test_deeply_nested_payload_is_refused(tmp_path: Path) -> None:
 
 
 def test_nan_in_payload_is_refused(saved: Path) -> None:
-    header, _ = read_document(saved)
-    body = saved.read_bytes().partition(b"\n")[2]
+    header, payload = read_document(saved)
+    body = json.dumps(payload, separators=(",", ":")).encode()  # as a single-payload file
     body = re.sub(rb'"means":\[\[-?\d+\.\d+', b'"means":[[NaN', body, count=1).rstrip(b"\n")
     header["sha256"] = hashlib.sha256(body).hexdigest()
     saved.write_bytes(json.dumps(header).encode() + b"\n" + body + b"\n")

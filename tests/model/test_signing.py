@@ -36,13 +36,23 @@ def split(path: Path) -> tuple[dict[str, Any], bytes]:
 
 
 def edit_payload_and_rehash(path: Path) -> None:
-    """What someone editing a model file by hand does: change a parameter and recompute the sha256."""
+    """What someone editing a model file by hand does: change a parameter and recompute the sha256s.
+
+    In an indexed file: the first group's line, its sha256 and length in the index, and the index's sha256.
+    """
     header, body = split(path)
-    payload = json.loads(body)
-    payload["groups"][0]["items"][0]["destination_location"] = "Floor"
-    new_body = json.dumps(payload, separators=(",", ":")).encode()
-    header["sha256"] = hashlib.sha256(new_body).hexdigest()
-    path.write_bytes(json.dumps(header).encode() + b"\n" + new_body + b"\n")
+    index_line, *group_lines = body.split(b"\n")
+    index = json.loads(index_line)
+    group = json.loads(group_lines[0])
+    group["items"][0]["destination_location"] = "Floor"
+    group_lines[0] = json.dumps(group, separators=(",", ":")).encode()
+    offset = 0
+    for entry, line in zip(index["groups"], group_lines, strict=True):
+        entry.update(offset=offset, length=len(line), sha256=hashlib.sha256(line).hexdigest())
+        offset += len(line) + 1
+    index_line = json.dumps(index, separators=(",", ":")).encode()
+    header["sha256"] = hashlib.sha256(index_line).hexdigest()
+    path.write_bytes(json.dumps(header).encode() + b"\n" + b"\n".join([index_line, *group_lines]) + b"\n")
 
 
 @pytest.fixture

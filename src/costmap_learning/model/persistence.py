@@ -32,6 +32,8 @@ import logging
 import math
 import os
 import tempfile
+import threading
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,6 +42,7 @@ import numpy as np
 
 from costmap_learning._version import __version__
 from costmap_learning.config import FitConfig
+from costmap_learning.demonstrations.records import GroupKey
 from costmap_learning.errors import ConfigError, ModelFileError
 from costmap_learning.model.records import SCHEMA_VERSION, CostmapParams, Group, Item, PlacementModel
 from costmap_learning.model.seats import seat_model_from_dict, seat_model_to_dict
@@ -217,8 +220,28 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
     )
 
 
-def model_to_dict(model: PlacementModel) -> dict[str, Any]:
-    """The model as JSON-ready plain data (the ``payload`` of a model file)."""
+def _group_to_dict(group: Group) -> dict[str, Any]:
+    """One group as JSON-ready plain data: a group line of an indexed file, an entry of a payload's groups."""
+    return {
+        "key": list(group.key),
+        "left_out": dict(group.left_out),
+        "relations": [[a, b, list(links)] for (a, b), links in group.relations.items()],
+        "items": [
+            {
+                "object_type": item.object_type,
+                "storage_location": item.storage_location,
+                "destination_location": item.destination_location,
+                "storage": _costmap_to_dict(item.storage),
+                "destination": _costmap_to_dict(item.destination),
+            }
+            for item in group.items.values()
+        ],
+        **({} if group.seats is None else {"seats": seat_model_to_dict(group.seats)}),
+    }
+
+
+def _model_fields_to_dict(model: PlacementModel) -> dict[str, Any]:
+    """Everything of the model but its groups, as JSON-ready plain data."""
     return {
         "fit_config": {
             "minimum_sample_size": model.fit_config.minimum_sample_size,
@@ -232,26 +255,12 @@ def model_to_dict(model: PlacementModel) -> dict[str, Any]:
         "data_sha256": model.data_sha256,
         "source": model.source,
         "version": model.version,
-        "groups": [
-            {
-                "key": list(group.key),
-                "left_out": dict(group.left_out),
-                "relations": [[a, b, list(links)] for (a, b), links in group.relations.items()],
-                "items": [
-                    {
-                        "object_type": item.object_type,
-                        "storage_location": item.storage_location,
-                        "destination_location": item.destination_location,
-                        "storage": _costmap_to_dict(item.storage),
-                        "destination": _costmap_to_dict(item.destination),
-                    }
-                    for item in group.items.values()
-                ],
-                **({} if group.seats is None else {"seats": seat_model_to_dict(group.seats)}),
-            }
-            for group in model.groups.values()
-        ],
     }
+
+
+def model_to_dict(model: PlacementModel) -> dict[str, Any]:
+    """The model as JSON-ready plain data (the one ``payload`` line of a single-payload model file)."""
+    return {**_model_fields_to_dict(model), "groups": [_group_to_dict(group) for group in model.groups.values()]}
 
 
 def _version(value: Any) -> int:
@@ -259,6 +268,69 @@ def _version(value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
         raise ModelFileError(f"version: expected a non-negative integer, got {value!r}")
     return value
+
+
+def _model_from_fields(fields: dict[str, Any], groups: Mapping[GroupKey, Group]) -> PlacementModel:
+    """The model of a payload's (or an index's) fields other than the groups, with the given groups."""
+    # Files written before FitConfig.method existed were fitted by the seed procedure.
+    fit_config = FitConfig(**{"method": "thesis", **fields["fit_config"]})
+    return PlacementModel(
+        groups=groups,
+        fit_config=fit_config,
+        data_sha256=str(fields["data_sha256"]),
+        source=str(fields["source"]),
+        version=_version(fields.get("version", 0)),
+    )
+
+
+def _group_from_dict(g: dict[str, Any]) -> Group:
+    """Rebuild one group from :func:`_group_to_dict`'s output, checking its arrays and relations.
+
+    Raises
+    ------
+    ModelFileError
+        If a field is missing or of the wrong kind or shape (``KeyError`` and the like are turned into it
+        by the callers).
+    """
+    key = tuple(str(v) for v in g["key"])
+    if len(key) != 4:
+        raise ModelFileError(f"group key {g['key']!r}: expected (kitchen, human, table, context)")
+    where = "/".join(key)
+    if g["items"] == []:
+        raise ModelFileError(f"group {where} has no object types: it can answer no query; refit the model")
+    items = {}
+    for it in g["items"]:
+        otype = str(it["object_type"])
+        items[otype] = Item(
+            object_type=otype,
+            storage=_costmap_from_dict(it["storage"], f"{where}/{otype}.storage"),
+            destination=_costmap_from_dict(it["destination"], f"{where}/{otype}.destination"),
+            storage_location=str(it["storage_location"]),
+            destination_location=str(it["destination_location"]),
+        )
+    relations = {}
+    for a, b, links in g["relations"]:
+        if a not in items or b not in items or a == b:
+            raise ModelFileError(f"{where}: relation {a}->{b} names an unknown or the same type")
+        links = tuple(int(j) for j in links)
+        if len(links) != items[a].destination.n_components or any(
+            not 0 <= j < items[b].destination.n_components for j in links
+        ):
+            raise ModelFileError(f"{where}: relation {a}->{b} has component indices out of range")
+        relations[(str(a), str(b))] = links
+    missing = sorted((a, b) for a in items for b in items if a != b and (a, b) not in relations)
+    if missing:
+        raise ModelFileError(
+            f"{where}: every ordered pair of object types needs a relation; missing {missing[:3]}"
+            f"{' ...' if len(missing) > 3 else ''}"
+        )
+    return Group(
+        key=(key[0], key[1], key[2], key[3]),
+        items=items,
+        relations=relations,
+        left_out={str(t): int(n) for t, n in g["left_out"].items()},
+        seats=None if g.get("seats") is None else seat_model_from_dict(g["seats"], where),
+    )
 
 
 def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
@@ -277,60 +349,238 @@ def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
             )
         groups: dict[tuple[str, str, str, str], Group] = {}
         for g in payload["groups"]:
-            key = tuple(str(v) for v in g["key"])
-            if len(key) != 4:
-                raise ModelFileError(f"group key {g['key']!r}: expected (kitchen, human, table, context)")
-            where = "/".join(key)
-            if g["items"] == []:
-                raise ModelFileError(f"group {where} has no object types: it can answer no query; refit the model")
-            if key in groups:
-                raise ModelFileError(f"group {where} appears more than once")
-            items = {}
-            for it in g["items"]:
-                otype = str(it["object_type"])
-                items[otype] = Item(
-                    object_type=otype,
-                    storage=_costmap_from_dict(it["storage"], f"{where}/{otype}.storage"),
-                    destination=_costmap_from_dict(it["destination"], f"{where}/{otype}.destination"),
-                    storage_location=str(it["storage_location"]),
-                    destination_location=str(it["destination_location"]),
-                )
-            relations = {}
-            for a, b, links in g["relations"]:
-                if a not in items or b not in items or a == b:
-                    raise ModelFileError(f"{where}: relation {a}->{b} names an unknown or the same type")
-                links = tuple(int(j) for j in links)
-                if len(links) != items[a].destination.n_components or any(
-                    not 0 <= j < items[b].destination.n_components for j in links
-                ):
-                    raise ModelFileError(f"{where}: relation {a}->{b} has component indices out of range")
-                relations[(str(a), str(b))] = links
-            missing = sorted((a, b) for a in items for b in items if a != b and (a, b) not in relations)
-            if missing:
-                raise ModelFileError(
-                    f"{where}: every ordered pair of object types needs a relation; missing {missing[:3]}"
-                    f"{' ...' if len(missing) > 3 else ''}"
-                )
-            groups[(key[0], key[1], key[2], key[3])] = Group(
-                key=(key[0], key[1], key[2], key[3]),
-                items=items,
-                relations=relations,
-                left_out={str(t): int(n) for t, n in g["left_out"].items()},
-                seats=None if g.get("seats") is None else seat_model_from_dict(g["seats"], where),
-            )
-        # Files written before FitConfig.method existed were fitted by the seed procedure.
-        fit_config = FitConfig(**{"method": "thesis", **payload["fit_config"]})
-        return PlacementModel(
-            groups=groups,
-            fit_config=fit_config,
-            data_sha256=str(payload["data_sha256"]),
-            source=str(payload["source"]),
-            version=_version(payload.get("version", 0)),
-        )
+            group = _group_from_dict(g)
+            if group.key in groups:
+                raise ModelFileError(f"group {'/'.join(group.key)} appears more than once")
+            groups[group.key] = group
+        return _model_from_fields(payload, groups)
     except ModelFileError:
         raise
     except (KeyError, TypeError, ValueError, AttributeError, IndexError, ConfigError) as exc:
         raise ModelFileError(f"malformed model payload ({type(exc).__name__}: {exc})") from exc
+
+
+SINGLE_PAYLOAD = "payload"
+"""Layout of schema 1 files: the header line, then one payload line holding every group."""
+
+INDEXED = "indexed"
+"""Layout written since schema 2: the header line, an index line, then one line per group."""
+
+_READABLE_SCHEMAS = (1, 2)
+
+
+class LazyGroups(Mapping[GroupKey, Group]):
+    """The groups of an indexed model file, each decoded (and checked) the first time it is looked up.
+
+    Keys, order, length and membership come from the file's index, so listing the groups decodes none.
+    A decoded group is kept. Lookups are safe from several threads: two threads that ask for the same new
+    group at once may both decode it, and one result is kept.
+
+    Parameters
+    ----------
+    keys : sequence of GroupKey
+        In the file's order (sorted).
+    item_counts : sequence of tuple of (str, int)
+        Per group, its object types and their training rows, from the index.
+    line : callable
+        ``line(i)``: the JSON line of group ``i``, its checksum already verified.
+    decode : callable
+        ``decode(i, line)``: the group, or :class:`ModelFileError`.
+    """
+
+    def __init__(
+        self,
+        keys: list[GroupKey],
+        item_counts: list[tuple[tuple[str, int], ...]],
+        line: Callable[[int], bytes],
+        decode: Callable[[int, bytes], Group],
+    ) -> None:
+        self._keys = keys
+        self._position = {k: i for i, k in enumerate(keys)}
+        self._item_counts = item_counts
+        self._line = line
+        self._decode = decode
+        self._decoded: dict[GroupKey, Group] = {}
+        self._lock = threading.Lock()
+
+    def __getitem__(self, key: GroupKey) -> Group:
+        hit = self._decoded.get(key)
+        if hit is not None:
+            return hit
+        i = self._position[key]  # KeyError for a key the model does not have, as a dict
+        group = self._decode(i, self._line(i))
+        with self._lock:
+            return self._decoded.setdefault(key, group)
+
+    def __iter__(self) -> Iterator[GroupKey]:
+        return iter(self._keys)
+
+    def __len__(self) -> int:
+        return len(self._keys)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._position
+
+    @property
+    def n_decoded(self) -> int:
+        """How many groups have been decoded so far."""
+        return len(self._decoded)
+
+    def item_counts(self, key: GroupKey) -> tuple[tuple[str, int], ...]:
+        """The group's object types and their training rows, from the index (decodes nothing)."""
+        return self._item_counts[self._position[key]]
+
+    def line(self, key: GroupKey) -> bytes:
+        """The group's line in the file, as saved (its checksum verified at load)."""
+        return self._line(self._position[key])
+
+
+def item_counts(model: PlacementModel, key: GroupKey) -> tuple[tuple[str, int], ...]:
+    """A group's object types and their training rows; from the index, without decoding, for a lazy model."""
+    groups = model.groups
+    if isinstance(groups, LazyGroups):
+        return groups.item_counts(key)
+    return tuple((t, item.n_samples) for t, item in groups[key].items.items())
+
+
+def _dumps(value: Any) -> bytes:
+    return json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _indexed_document(model: PlacementModel) -> tuple[bytes, list[bytes]]:
+    """The index line and the group lines of an indexed file.
+
+    A group of a lazily loaded model is written as the line it was read from, without decoding it.
+    """
+    groups = model.groups
+    lines: list[bytes] = []
+    entries: list[dict[str, Any]] = []
+    offset = 0
+    for key in groups:
+        line = groups.line(key) if isinstance(groups, LazyGroups) else _dumps(_group_to_dict(groups[key]))
+        entries.append(
+            {
+                "key": list(key),
+                "offset": offset,
+                "length": len(line),
+                "sha256": hashlib.sha256(line).hexdigest(),
+                "items": [[t, n] for t, n in item_counts(model, key)],
+            }
+        )
+        lines.append(line)
+        offset += len(line) + 1
+    return _dumps({**_model_fields_to_dict(model), "groups": entries}), lines
+
+
+def _mismatch(path: Path) -> ModelFileError:
+    return ModelFileError(
+        f"model file {path} is truncated or was modified after it was saved (checksum mismatch); "
+        "refusing to serve it. Refit with `costmap-learning fit`."
+    )
+
+
+def _read_single_payload(path: Path, body: bytes, header: dict[str, Any]) -> PlacementModel:
+    """The model of a single-payload (schema 1 layout) file's payload line, checked against the header."""
+    body = body.rstrip(b"\n")
+    if hashlib.sha256(body).hexdigest() != header.get("sha256"):
+        raise _mismatch(path)
+    try:
+        payload = json.loads(body)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise ModelFileError(f"model file {path}: payload is not valid JSON: {exc}") from exc
+    if not isinstance(payload, dict):
+        raise ModelFileError(f"model file {path} has no payload object")
+    try:
+        return model_from_dict(payload)
+    except ModelFileError as exc:
+        raise ModelFileError(f"model file {path}: {exc}") from exc
+
+
+def _read_indexed(path: Path, text: bytes, start: int, header: dict[str, Any]) -> PlacementModel:
+    """The model of an indexed file whose index line starts at ``start``; groups are decoded lazily.
+
+    The index is checked against the header's sha256, and every group line against the index's sha256 of
+    it, here, at load: a damaged or truncated file is refused before it serves anything. Only decoding
+    each group's JSON, and checking its arrays, waits for the group's first use.
+    """
+    end = text.find(b"\n", start)
+    if end < 0:
+        raise _mismatch(path)
+    index_line = text[start:end]
+    if hashlib.sha256(index_line).hexdigest() != header.get("sha256"):
+        raise _mismatch(path)
+    try:
+        index = json.loads(index_line)
+        if not isinstance(index, dict) or not isinstance(index["groups"], list):
+            raise TypeError("the index is not an object with a list of groups")
+        if index["groups"] == []:
+            raise ModelFileError(
+                "the model has no groups: it can answer no query. Refit it from demonstrations that have at "
+                "least minimum_sample_size rows of some object type"
+            )
+        keys: list[GroupKey] = []
+        counts: list[tuple[tuple[str, int], ...]] = []
+        spans: list[tuple[int, int]] = []
+        digests: list[str] = []
+        offset = end + 1
+        for entry in index["groups"]:
+            key = tuple(str(v) for v in entry["key"])
+            if len(key) != 4:
+                raise ModelFileError(f"group key {entry['key']!r}: expected (kitchen, human, table, context)")
+            where = "/".join(key)
+            length = entry["length"]
+            if entry["offset"] != offset - end - 1 or isinstance(length, bool) or not isinstance(length, int):
+                raise ModelFileError(f"group {where}: its offset or length does not follow the previous group's")
+            if entry["items"] == []:
+                raise ModelFileError(f"group {where} has no object types: it can answer no query; refit the model")
+            keys.append((key[0], key[1], key[2], key[3]))
+            counts.append(tuple((str(t), int(n)) for t, n in entry["items"]))
+            spans.append((offset, offset + length))
+            digests.append(str(entry["sha256"]))
+            offset += length + 1
+        if len(set(keys)) != len(keys):
+            repeated = next(k for k in keys if keys.count(k) > 1)
+            raise ModelFileError(f"group {'/'.join(repeated)} appears more than once")
+        fields = {k: v for k, v in index.items() if k != "groups"}
+    except ModelFileError as exc:
+        raise ModelFileError(f"model file {path}: {exc}") from exc
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise ModelFileError(f"model file {path}: index is not valid JSON: {exc}") from exc
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        raise ModelFileError(f"model file {path}: malformed index ({type(exc).__name__}: {exc})") from exc
+    if offset != len(text):
+        raise _mismatch(path)
+    view = memoryview(text)
+    for (a, b), digest in zip(spans, digests, strict=True):
+        if hashlib.sha256(view[a:b]).hexdigest() != digest:
+            raise _mismatch(path)
+
+    def line(i: int) -> bytes:
+        a, b = spans[i]
+        return text[a:b]
+
+    def decode(i: int, raw: bytes) -> Group:
+        where = "/".join(keys[i])
+        try:
+            group = _group_from_dict(json.loads(raw))
+        except ModelFileError as exc:
+            raise ModelFileError(f"model file {path}: {exc}") from exc
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+            raise ModelFileError(f"model file {path}: group {where} is not valid JSON: {exc}") from exc
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError, ConfigError) as exc:
+            raise ModelFileError(
+                f"model file {path}: group {where} is malformed ({type(exc).__name__}: {exc})"
+            ) from exc
+        if group.key != keys[i]:
+            raise ModelFileError(
+                f"model file {path}: group line {i + 1} holds group {'/'.join(group.key)}, not {where}"
+            )
+        return group
+
+    try:
+        return _model_from_fields(fields, LazyGroups(keys, counts, line, decode))
+    except (ModelFileError, KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:
+        raise ModelFileError(f"model file {path}: malformed index ({type(exc).__name__}: {exc})") from exc
 
 
 def save_model(
@@ -357,12 +607,13 @@ def save_model(
     """
     path = Path(path)
     secret = resolve_key(key)
-    payload = json.dumps(model_to_dict(model), separators=(",", ":"), allow_nan=False).encode()
+    index_line, group_lines = _indexed_document(model)
     header: dict[str, Any] = {
         "format": FORMAT,
         "schema_version": SCHEMA_VERSION,
+        "layout": INDEXED,
         "package_version": __version__,
-        "sha256": hashlib.sha256(payload).hexdigest(),
+        "sha256": hashlib.sha256(index_line).hexdigest(),
     }
     if load_summary is not None:
         header["load_summary"] = str(load_summary)
@@ -372,7 +623,10 @@ def save_model(
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(json.dumps(header).encode() + b"\n" + payload + b"\n")
+            f.write(json.dumps(header).encode() + b"\n" + index_line + b"\n")
+            for line in group_lines:
+                f.write(line)
+                f.write(b"\n")
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
@@ -418,10 +672,15 @@ def read_model(path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT) -> tuple[P
         raise ModelFileError(f"{path} is not a costmap_learning model file (bad header: {exc})") from exc
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise ModelFileError(f"{path} is not a costmap_learning model file")
-    if header.get("schema_version") != SCHEMA_VERSION:
+    if header.get("schema_version") not in _READABLE_SCHEMAS:
         raise ModelFileError(
             f"model file {path} has schema version {header.get('schema_version')!r}, this package reads "
-            f"version {SCHEMA_VERSION}; refit it with `costmap-learning fit`"
+            f"versions {list(_READABLE_SCHEMAS)}; refit it with `costmap-learning fit`"
+        )
+    layout = header.get("layout", SINGLE_PAYLOAD)
+    if layout not in (SINGLE_PAYLOAD, INDEXED) or (layout == INDEXED and header["schema_version"] < 2):
+        raise ModelFileError(
+            f"model file {path} has an unknown layout {layout!r}; refit it with `costmap-learning fit`"
         )
     signed = _SIGNATURE in header
     if secret is not None:
@@ -447,22 +706,10 @@ def read_model(path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT) -> tuple[P
             ENV_KEY,
             ENV_KEY_FILE,
         )
-    body = body.rstrip(b"\n")
-    if hashlib.sha256(body).hexdigest() != header.get("sha256"):
-        raise ModelFileError(
-            f"model file {path} is truncated or was modified after it was saved (checksum mismatch); "
-            "refusing to serve it. Refit with `costmap-learning fit`."
-        )
-    try:
-        payload = json.loads(body)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise ModelFileError(f"model file {path}: payload is not valid JSON: {exc}") from exc
-    if not isinstance(payload, dict):
-        raise ModelFileError(f"model file {path} has no payload object")
-    try:
-        model = model_from_dict(payload)
-    except ModelFileError as exc:
-        raise ModelFileError(f"model file {path}: {exc}") from exc
+    if layout == INDEXED:
+        model = _read_indexed(path, text, len(head) + 1, header)
+    else:
+        model = _read_single_payload(path, body, header)
     summary = header.get("load_summary")
     info = ModelFileInfo(
         package_version=str(header.get("package_version", "")),

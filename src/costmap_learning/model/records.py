@@ -18,8 +18,11 @@ if TYPE_CHECKING:
 
 __all__ = ["SCHEMA_VERSION", "CostmapParams", "Group", "Item", "PlacementModel"]
 
-SCHEMA_VERSION = 1
-"""Version of the saved-model schema; bump it when a record gains, loses or changes a field."""
+SCHEMA_VERSION = 2
+"""Version of the saved-model schema; bump it when a record gains, loses or changes a field.
+
+2: indexed files, one line per group, decoded lazily (:mod:`costmap_learning.model.persistence`); files of
+schema 1 still load."""
 
 
 @dataclass(frozen=True, eq=False)
