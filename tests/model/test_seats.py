@@ -10,7 +10,7 @@ import pytest
 from costmap_learning.config import TableRect
 from costmap_learning.demonstrations.generator import GeneratorConfig, generate_demonstrations
 from costmap_learning.errors import NotFittedError, QueryError
-from costmap_learning.model.seats import SIDES, SeatEstimator, SeatFrame, nearest_side
+from costmap_learning.model.seats import SIDES, SeatEstimator, SeatFrame, nearest_side, seat_table
 
 TABLE = TableRect()
 
@@ -184,3 +184,9 @@ def test_real_data_has_five_seats(real_data) -> None:  # type: ignore[no-untyped
     assert model is not None
     # SPEC 6: near long side (two seats), far long side (two) and the bottom short side.
     assert sorted(s.side for s in model.seats) == ["x_max", "x_max", "x_min", "x_min", "y_min"]
+
+
+def test_the_seat_table_is_islandarea_unless_placements_lie_off_it() -> None:
+    assert seat_table([[-0.9, 1.0], [-0.52, 3.0]]) == TABLE
+    other = seat_table([[1.0, 1.0], [2.0, 1.5]])
+    assert (other.x_min, other.x_max, other.y_min, other.y_max) == (1.0, 2.0, 1.0, 1.5)

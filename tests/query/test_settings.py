@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from costmap_learning.config import FitConfig, TableRect
+from costmap_learning.config import FitConfig
 from costmap_learning.demonstrations.csv_loader import load_demonstrations
 from costmap_learning.demonstrations.generator import (
     SETTING_TYPES,
@@ -19,32 +17,10 @@ from costmap_learning.demonstrations.generator import (
     expected_setting,
     generate_demonstrations,
 )
-from costmap_learning.demonstrations.records import Demonstrations
 from costmap_learning.errors import NoFreePlacementError, QueryError
 from costmap_learning.model.fitting import fit_model
-from costmap_learning.model.records import Group, PlacementModel
-from costmap_learning.model.relations import nearest_components
-from costmap_learning.model.seats import fit_place_settings
 from costmap_learning.query import Placements, Step
 from costmap_learning.query.table_setting import set_table
-
-
-def seated(model: PlacementModel, demos: Demonstrations) -> PlacementModel:
-    """``model`` with every group's seats learned by :func:`fit_place_settings` from its rows."""
-    groups = {}
-    for key, group in model.groups.items():
-        mask = (demos.kitchen == key[0]) & (demos.human == key[1]) & (demos.table == key[2]) & (demos.context == key[3])
-        items, seats = fit_place_settings(
-            demos.select(np.asarray(mask)), group.items, model.fit_config, table=TableRect()
-        )
-        relations = {
-            (a, b): nearest_components(items[a].destination.means, items[b].destination.means)
-            for a in items
-            for b in items
-            if a != b
-        }
-        groups[key] = Group(key=key, items=items, relations=relations, left_out=group.left_out, seats=seats)
-    return dataclasses.replace(model, groups=groups)
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +33,8 @@ def placements(generated: GeneratedDemonstrations, tmp_path_factory: pytest.Temp
     path = generated.write_csv(tmp_path_factory.mktemp("settings") / "demos.csv")
     demos, _ = load_demonstrations(path)
     model = fit_model(demos, FitConfig(method="place_settings", n_jobs=1))
-    return Placements(seated(model, demos))
+    assert all(group.seats is not None for group in model.groups.values())
+    return Placements(model)
 
 
 @pytest.fixture(scope="module")

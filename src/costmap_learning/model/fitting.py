@@ -34,6 +34,7 @@ from costmap_learning.model.costmap import CostmapEstimator
 from costmap_learning.model.methods import TABLE_PADDING, fit_destination
 from costmap_learning.model.records import Group, Item, PlacementModel
 from costmap_learning.model.relations import nearest_components
+from costmap_learning.model.seats import PLACE_SETTINGS, fit_place_settings, seat_table
 from costmap_learning.objects import ObjectCatalogue
 
 __all__ = ["fit_model", "group_rows", "most_frequent", "storage_locations", "take_rows"]
@@ -105,6 +106,10 @@ def _fit_group(
             ", ".join(f"{t} {n}" for t, n in sorted(left_out.items())),
         )
         return None
+    seats = None
+    if config.method == PLACE_SETTINGS:  # seats learned jointly from all setting items of the group
+        with threadpool_limits(limits=1):
+            items, seats = fit_place_settings(demos, items, config, catalogue=catalogue, table=seat_table(demos.to_xy))
     relations = {
         (a, b): nearest_components(items[a].destination.means, items[b].destination.means)
         for a in items
@@ -113,7 +118,7 @@ def _fit_group(
     }
     if left_out:
         logger.info("group %s: left out %s (fewer than %d rows)", key, left_out, config.minimum_sample_size)
-    return Group(key=key, items=items, relations=relations, left_out=left_out)
+    return Group(key=key, items=items, relations=relations, left_out=left_out, seats=seats)
 
 
 def _ignore_interrupts() -> None:

@@ -76,6 +76,7 @@ __all__ = [
     "seat_costmap",
     "seat_model_from_dict",
     "seat_model_to_dict",
+    "seat_table",
 ]
 
 SETTING_CLASSES: tuple[str, ...] = ("dishes", "cutlery", "drinkware")
@@ -909,3 +910,30 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
     except (KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:
         detail = f"missing field {exc}" if isinstance(exc, KeyError) else str(exc)
         raise ModelFileError(f"{what}: malformed seat model ({detail}); refit the model") from exc
+
+
+def seat_table(xy: npt.ArrayLike, default: TableRect | None = None, margin: float = 0.02) -> TableRect:
+    """The table whose edges hold a group's seats: ``default`` (IslandArea) when it holds every placement.
+
+    Parameters
+    ----------
+    xy : array-like, shape (n, 2)
+        The group's destinations.
+    default : TableRect, optional
+        The configured table; IslandArea (SPEC 6) when omitted.
+    margin : float
+        Metres a placement may lie beyond ``default``'s edges.
+
+    Returns
+    -------
+    TableRect
+        ``default``, or the rectangle of the placements when some lie off it (another table).
+    """
+    table = default or TableRect()
+    points = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if points.shape[0] == 0 or all(table.contains(float(x), float(y), margin) for x, y in points):
+        return table
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    return TableRect(
+        "placements", float(lo[0]), float(max(hi[0], lo[0] + 1e-3)), float(lo[1]), float(max(hi[1], lo[1] + 1e-3))
+    )
