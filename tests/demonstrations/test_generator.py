@@ -255,3 +255,95 @@ def test_narrow_table_without_room_for_apart_settings_raises() -> None:
     config = GeneratorConfig(table=TableRect(x_min=-1.2, x_max=-0.5, y_min=0.0, y_max=1.0))
     with pytest.raises(ConfigError, match="found no arrangement of 3 seats"):
         generate_demonstrations(config)
+
+
+# -- options for harder data: tables at other poses, people who skip items, seats used unevenly --------------
+
+
+def _small(**options: object) -> GeneratorConfig:
+    return GeneratorConfig(humans=("ALICE",), contexts=("BREAKFAST",), **options)  # type: ignore[arg-type]
+
+
+def test_a_table_at_another_pose_moves_every_destination_rigidly() -> None:
+    from costmap_learning.demonstrations.generator import table_to_map
+
+    pose = (2.0, -1.0, 0.7)
+    plain = generate_demonstrations(_small())
+    moved = generate_demonstrations(_small(table_pose=pose))
+    assert len(plain.rows) == len(moved.rows)
+    for a, b in zip(plain.rows, moved.rows, strict=True):
+        x, y, yaw = table_to_map(pose, a.to_x, a.to_y, a.to_yaw)
+        assert (b.to_x, b.to_y) == pytest.approx((x, y), abs=1e-12)
+        assert _circular_distance(b.to_yaw, yaw) < 1e-12
+        # Storage is in the kitchen, which did not move.
+        assert (b.from_x, b.from_y, b.from_yaw) == (a.from_x, a.from_y, a.from_yaw)
+    # Distances between destinations are kept.
+    first, second = moved.rows[0], moved.rows[1]
+    base_first, base_second = plain.rows[0], plain.rows[1]
+    assert math.hypot(first.to_x - second.to_x, first.to_y - second.to_y) == pytest.approx(
+        math.hypot(base_first.to_x - base_second.to_x, base_first.to_y - base_second.to_y)
+    )
+
+
+def test_people_who_skip_items() -> None:
+    full = generate_demonstrations(_small())
+    skipping = generate_demonstrations(_small(skip_probability=0.3, skipped_types=("GlassRound",)))
+    types = Counter(r.object_type for r in skipping.rows)
+    assert "GlassRound" not in types
+    n_settings = 3 * 12
+    for otype in SETTING_TYPES:
+        if otype != "GlassRound":
+            assert 0.5 * n_settings < types[otype] < n_settings
+    for otype in SHARED_TYPES:
+        assert types[otype] == 12
+    assert len(skipping.rows) < len(full.rows)
+    assert len(skipping.row_seats) == len(skipping.rows)
+
+
+def test_seats_used_unevenly() -> None:
+    demos = generate_demonstrations(_small(seat_use=(1.0, 0.25)))
+    per_seat = Counter(s for s in demos.row_seats if s >= 0)
+    per_setting = len(SETTING_TYPES)
+    assert per_seat[0] == 12 * per_setting
+    assert per_seat[2] == 12 * per_setting  # not listed: always set
+    assert 0 < per_seat[1] < 6 * per_setting
+    assert per_seat[1] % per_setting == 0
+    # Each row's seat is the one whose setting it is.
+    ((key, seats),) = demos.seats.items()
+    for row, s in zip(demos.rows, demos.row_seats, strict=True):
+        if s >= 0:
+            x, y, _ = expected_setting(seats[s], row.object_type)
+            assert math.hypot(row.to_x - x, row.to_y - y) < 0.15
+    assert all(k == 3 for (_, otype), k in demos.true_components().items() if otype in SETTING_TYPES)
+    assert key[1] == "ALICE"
+
+
+def test_true_components_count_only_seats_a_type_was_laid_at() -> None:
+    demos = generate_demonstrations(_small(seat_use=(1.0, 1.0, 0.05), seed=1))
+    used = {s for s in demos.row_seats if s >= 0}
+    truth = demos.true_components()
+    assert {k for (_, otype), k in truth.items() if otype in SETTING_TYPES} == {len(used)}
+    assert {k for (_, otype), k in truth.items() if otype in SHARED_TYPES} == {1}
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"table_pose": (0.0, 1.0)}, "table_pose must be a tuple"),
+        ({"table_pose": (0.0, 1.0, math.nan)}, "table_pose must be a tuple"),
+        ({"skip_probability": 1.0}, r"skip_probability must be a number in \[0, 1\)"),
+        ({"skipped_types": ("Teapot",)}, "skipped_types must be a tuple of setting types"),
+        ({"skipped_types": SETTING_TYPES}, "at least one setting type"),
+        ({"seat_use": (0.0,)}, r"seat_use must be a tuple of chances in \(0, 1\]"),
+        ({"seat_use": (1.0, 1.0, 1.0, 1.0)}, "seat_use has 4 entries for seats_per_group=3"),
+    ],
+)
+def test_bad_options_are_refused(options: dict[str, object], message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        _small(**options)
+
+
+def test_the_options_off_leave_the_default_output_unchanged() -> None:
+    default = generate_demonstrations(GeneratorConfig()).to_csv_text()
+    off = GeneratorConfig(table_pose=(0.0, 0.0, 0.0), skip_probability=0.0, skipped_types=(), seat_use=())
+    assert generate_demonstrations(off).to_csv_text() == default

@@ -18,8 +18,13 @@ and an item's map yaw is ``facing + relative_yaw``, wrapped. Cutlery has ``relat
 back towards the person, which gives a yaw near 0 on the near long side, near +-pi on the far long side and
 near -pi/2 at the bottom short side, as in the real data (SPEC 6).
 
+Options for harder data (all off by default, and then the output is unchanged): ``table_pose`` moves the
+whole table with everything on it to another pose in the map (the seats and the table rectangle are then in
+the table's own frame), ``skip_probability`` and ``skipped_types`` make people leave items out of a setting,
+and ``seat_use`` sets seats unevenly (each seat only in a share of the episodes).
+
 The same config always gives byte-identical CSV text: the only source of randomness is one
-``numpy.random.default_rng(config.seed)``, consumed in a fixed order.
+``numpy.random.default_rng(config.seed)``, consumed in a fixed order (an option that is off draws nothing).
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ __all__ = [
     "generate_demonstrations",
     "large_generator_config",
     "seat_capacity",
+    "table_to_map",
 ]
 
 logger = logging.getLogger(__name__)
@@ -304,6 +310,17 @@ class GeneratorConfig:
         most half of it, towards the person).
     allow_top : bool
         Whether seats beyond the first three may be placed on the top short side.
+    table_pose : tuple of float
+        ``(x, y, yaw)`` of the table in the map, metres and radians: every destination pose is generated in
+        the table's own frame (``table`` is its rectangle there) and moved by this rigid transform. The
+        default ``(0, 0, 0)`` leaves the table where ``table`` says.
+    skip_probability : float
+        Chance, in [0, 1), that a person leaves one setting item out of one setting.
+    skipped_types : tuple of str
+        Setting types nobody in this config uses (they are never laid).
+    seat_use : tuple of float
+        Per seat, in the order the seats are drawn, the chance in (0, 1] that it is set in an episode; empty
+        (the default): every seat in every episode. Shorter than the seats: the missing ones are always set.
     seed : int
         Seed of the one random generator.
 
@@ -327,6 +344,10 @@ class GeneratorConfig:
     yaw_sigma: float = 0.08
     human_shift: float = 0.04
     allow_top: bool = True
+    table_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    skip_probability: float = 0.0
+    skipped_types: tuple[str, ...] = ()
+    seat_use: tuple[float, ...] = ()
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -362,6 +383,30 @@ class GeneratorConfig:
             raise ConfigError(f"human_shift must be at most 0.1 m so settings stay apart, got {self.human_shift}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
+        pose = self.table_pose
+        if not (
+            isinstance(pose, tuple)
+            and len(pose) == 3
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in pose)
+        ):
+            raise ConfigError(f"table_pose must be a tuple (x, y, yaw) of finite numbers, got {pose!r}")
+        p = self.skip_probability
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p < 1.0:
+            raise ConfigError(f"skip_probability must be a number in [0, 1), got {p!r}")
+        if not isinstance(self.skipped_types, tuple) or any(t not in SETTING_OFFSETS for t in self.skipped_types):
+            raise ConfigError(
+                f"skipped_types must be a tuple of setting types {list(SETTING_OFFSETS)}, got {self.skipped_types!r}"
+            )
+        if len(set(self.skipped_types)) >= len(SETTING_OFFSETS):
+            raise ConfigError("skipped_types must leave at least one setting type in use")
+        if not isinstance(self.seat_use, tuple) or not all(
+            isinstance(u, (int, float)) and not isinstance(u, bool) and 0.0 < u <= 1.0 for u in self.seat_use
+        ):
+            raise ConfigError(f"seat_use must be a tuple of chances in (0, 1], got {self.seat_use!r}")
+        if len(self.seat_use) > self.seats_per_group:
+            raise ConfigError(
+                f"seat_use has {len(self.seat_use)} entries for seats_per_group={self.seats_per_group} seats"
+            )
         capacity = seat_capacity(self.table)
         if self.seats_per_group >= 3:
             missing = [side for side in ("near", "far", "bottom") if capacity[side] < 1]
@@ -401,14 +446,18 @@ class GeneratedDemonstrations:
     rows : tuple of DemonstrationRow
         Every row, in generation order.
     seats : Mapping of (kitchen, human, table_name, context) to tuple of Seat
-        The noise-free seats of each group.
+        The noise-free seats of each group, in the table's own frame (the map frame unless
+        ``config.table_pose`` moves the table).
     config : GeneratorConfig
         The config that made them.
+    row_seats : tuple of int
+        Per row, the index of its seat in its group's ``seats``; -1 for a shared item.
     """
 
     rows: tuple[DemonstrationRow, ...]
     seats: Mapping[SeatKey, tuple[Seat, ...]]
     config: GeneratorConfig
+    row_seats: tuple[int, ...] = ()
 
     def to_csv_text(self) -> str:
         """The rows as CSV text with the :data:`COLUMNS` header and ``\\n`` line ends."""
@@ -440,10 +489,11 @@ class GeneratedDemonstrations:
         A setting type has one mode per seat of its group, a shared type one (its spot near the centre).
         Only (group, type) pairs that occur in :attr:`rows` are listed.
         """
-        present = {((r.kitchen, r.human, r.table_name, r.context), r.object_type) for r in self.rows}
-        return {
-            (key, otype): (1 if otype in SHARED_TYPES else len(self.seats[key])) for key, otype in sorted(present)
-        }
+        used: dict[tuple[SeatKey, str], set[int]] = {}
+        for i, r in enumerate(self.rows):
+            seat = self.row_seats[i] if self.row_seats else -1
+            used.setdefault(((r.kitchen, r.human, r.table_name, r.context), r.object_type), set()).add(seat)
+        return {(key, otype): (1 if otype in SHARED_TYPES else len(used[(key, otype)])) for key, otype in sorted(used)}
 
 
 def expected_setting(seat: Seat, object_type: str) -> tuple[float, float, float]:
@@ -538,7 +588,9 @@ def generate_demonstrations(config: GeneratorConfig | None = None) -> GeneratedD
         for human in config.humans
     }
     rows: list[DemonstrationRow] = []
+    row_seats: list[int] = []
     seats: dict[SeatKey, tuple[Seat, ...]] = {}
+    setting_types = [t for t in SETTING_TYPES if t not in config.skipped_types]
     for kitchen, human, context in config.groups:
         group_seats = _draw_seats(config, rng, shifts[human])
         seats[(kitchen, human, config.table_name, context)] = group_seats
@@ -547,15 +599,23 @@ def generate_demonstrations(config: GeneratorConfig | None = None) -> GeneratedD
             if len(config.kitchens) > 1:
                 label = f"{kitchen}-{label}"
             header = (kitchen, human, context, label)
-            for seat in group_seats:
-                for object_type in SETTING_TYPES:
+            for index, seat in enumerate(group_seats):
+                if index < len(config.seat_use) and rng.random() >= config.seat_use[index]:
+                    continue
+                for object_type in setting_types:
+                    if config.skip_probability > 0.0 and rng.random() < config.skip_probability:
+                        continue
                     pose = expected_setting(seat, object_type)
                     rows.append(_row(config, rng, header, object_type, pose, config.position_sigma))
+                    row_seats.append(index)
             for object_type in SHARED_TYPES:
                 pose = expected_shared(config.table, object_type)
                 rows.append(_row(config, rng, header, object_type, pose, config.shared_position_sigma))
+                row_seats.append(-1)
     logger.debug("generated %d rows in %d groups", len(rows), len(seats))
-    return GeneratedDemonstrations(rows=tuple(rows), seats=MappingProxyType(seats), config=config)
+    return GeneratedDemonstrations(
+        rows=tuple(rows), seats=MappingProxyType(seats), config=config, row_seats=tuple(row_seats)
+    )
 
 
 def large_generator_config(n_groups: int, seed: int = 0) -> GeneratorConfig:
@@ -679,6 +739,8 @@ def _row(
     to_yaw = pose[2] + float(rng.normal(0.0, config.yaw_sigma))
     to_x = float(np.clip(to_xy[0], table.x_min + margin, table.x_max - margin))
     to_y = float(np.clip(to_xy[1], table.y_min + margin, table.y_max - margin))
+    if config.table_pose != (0.0, 0.0, 0.0):
+        to_x, to_y, to_yaw = table_to_map(config.table_pose, to_x, to_y, to_yaw)
     arm = "LEFT" if rng.random() < 0.5 else "RIGHT"
     return DemonstrationRow(
         kitchen=kitchen,
@@ -697,6 +759,13 @@ def _row(
         table_name=config.table_name,
         episode=episode,
     )
+
+
+def table_to_map(pose: tuple[float, float, float], x: float, y: float, yaw: float) -> tuple[float, float, float]:
+    """A pose in the frame of a table at ``pose`` = (x, y, yaw) in the map, as a map pose (yaw wrapped)."""
+    tx, ty, tyaw = pose
+    c, s = math.cos(tyaw), math.sin(tyaw)
+    return tx + c * x - s * y, ty + s * x + c * y, _wrap(yaw + tyaw)
 
 
 def _wrap(angle: float) -> float:
