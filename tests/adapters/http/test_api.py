@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import io
 import json
 import struct
 import threading
@@ -246,6 +247,19 @@ def test_png_is_a_png_of_the_rasters_size(client: TestClient, placements: Placem
     x, y = (float(v) for v in response.headers["x-raster-bottom-left"].split(","))
     assert (x, y) == raster.bottom_left
     assert float(response.headers["x-raster-resolution"]) == 0.02
+
+
+def test_png_top_row_is_the_largest_y_and_zero_is_transparent() -> None:
+    from matplotlib.image import imread
+
+    from costmap_learning.adapters.http.app import _png
+
+    values = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.0]])  # row 0 is the lowest y
+    image = imread(io.BytesIO(_png(values)), format="png")
+    assert image.shape == (2, 3, 4)
+    assert image[0, :, 3].tolist() == [1.0, 1.0, 0.0]  # the top image row is raster row 1
+    assert image[1, :, 3].tolist() == [0.0, 0.0, 0.0]
+    assert not np.array_equal(image[0, 0, :3], image[0, 1, :3])  # 1.0 and 0.5 get different colours
 
 
 def test_samples_equal_the_answers_samples(client: TestClient, placements: Placements) -> None:
