@@ -10,7 +10,6 @@ the first time a method is asked for; with a store it serves each method through
 from __future__ import annotations
 
 import dataclasses
-import logging
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -28,8 +27,6 @@ if TYPE_CHECKING:
     from costmap_learning.model.live import LiveModel
 
 __all__ = ["ModelSource", "known_methods"]
-
-_log = logging.getLogger(__name__)
 
 Fitter = Callable[[Config, "Progress | None"], PlacementModel]
 LiveFactory = Callable[[Config, "Progress | None", Callable[[PlacementModel], Placements]], "LiveModel[Placements]"]
