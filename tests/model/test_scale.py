@@ -4,6 +4,9 @@ gives what the row-by-row loader gives."""
 
 from __future__ import annotations
 
+import hashlib
+import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -17,10 +20,14 @@ from costmap_learning.demonstrations.csv_loader import load_demonstrations
 from costmap_learning.demonstrations.fast_csv import parse_fast
 from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
-from costmap_learning.errors import DataFileError
+from costmap_learning.errors import DataFileError, ModelFileError, UnknownNameError
 from costmap_learning.model import fitting
 from costmap_learning.model.fitting import fit_model, group_rows, storage_locations
+from costmap_learning.model.persistence import FORMAT, LazyGroups, item_counts, load_model, model_to_dict, save_model
 from costmap_learning.model.records import Group, PlacementModel
+from costmap_learning.query import Placements
+from costmap_learning.query import placements as placements_module
+from costmap_learning.query.group_index import GroupNameIndex
 
 REAL_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "vr_table_setting_thomas.csv"
 
@@ -224,3 +231,211 @@ def test_fast_csv_path_agrees_with_the_loader_on_any_plain_file(cells: list[list
         return
     if fast is not None:  # None is always allowed: the loader then reads the file itself
         _assert_same(fast, slow)
+
+
+# -- model files that scale: an index, groups decoded on first use --------------------------------------
+
+
+@pytest.fixture(scope="module")
+def four_group_model(four_groups: Demonstrations) -> PlacementModel:
+    return fit_model(four_groups, FitConfig(n_jobs=1), data_sha256="0" * 64, source="g4.csv")
+
+
+def test_a_saved_model_loads_its_index_and_decodes_groups_on_first_use(
+    four_group_model: PlacementModel, tmp_path: Path
+) -> None:
+    path = save_model(four_group_model, tmp_path / "m.json")
+    loaded = load_model(path)
+    groups = loaded.groups
+    assert isinstance(groups, LazyGroups)
+    assert list(groups) == list(four_group_model.groups) and len(groups) == 4
+    assert groups.n_decoded == 0
+    key = list(groups)[2]
+    assert key in groups and ("no", "such", "group", "here") not in groups
+    assert item_counts(loaded, key) == item_counts(four_group_model, key)
+    assert groups.n_decoded == 0
+    assert groups[key].same_as(four_group_model.groups[key])
+    assert groups.n_decoded == 1
+    assert groups[key] is groups[key]  # decoded once, then kept
+    placements = Placements(loaded)
+    placements.costmap(next(iter(groups[key].items)), kitchen=key[0], human=key[1], table=key[2], context=key[3])
+    assert groups.n_decoded == 1  # Placements prepares the groups it is asked about only
+    assert loaded.same_as(four_group_model)
+
+
+def test_saving_a_lazily_loaded_model_decodes_nothing_and_writes_the_same_bytes(
+    four_group_model: PlacementModel, tmp_path: Path
+) -> None:
+    first = save_model(four_group_model, tmp_path / "a.json", key=None)
+    loaded = load_model(first, key=None)
+    second = save_model(loaded, tmp_path / "b.json", key=None)
+    assert isinstance(loaded.groups, LazyGroups) and loaded.groups.n_decoded == 0
+    assert first.read_bytes() == second.read_bytes()
+
+
+def _lines(path: Path) -> list[bytes]:
+    return path.read_bytes().split(b"\n")
+
+
+def test_a_changed_byte_in_any_group_is_refused_at_load(four_group_model: PlacementModel, tmp_path: Path) -> None:
+    path = save_model(four_group_model, tmp_path / "m.json")
+    lines = _lines(path)
+    for i in range(2, 6):  # every group line
+        damaged = list(lines)
+        damaged[i] = damaged[i].replace(b'"converged":true', b'"converged":false', 1)
+        assert damaged[i] != lines[i]
+        path.write_bytes(b"\n".join(damaged))
+        with pytest.raises(ModelFileError, match=r"checksum mismatch\); refusing to serve it"):
+            load_model(path)
+
+
+@pytest.mark.parametrize("cut", [1, 100, 5000])
+def test_a_truncated_indexed_file_is_refused_at_load(
+    four_group_model: PlacementModel, tmp_path: Path, cut: int
+) -> None:
+    path = save_model(four_group_model, tmp_path / "m.json")
+    raw = path.read_bytes()
+    path.write_bytes(raw[: len(raw) - cut])
+    with pytest.raises(ModelFileError, match="truncated"):
+        load_model(path)
+
+
+def _rehash(lines: list[bytes]) -> bytes:
+    """The file of these header, index and group lines with every checksum recomputed (a deliberate edit)."""
+    header, index = json.loads(lines[0]), json.loads(lines[1])
+    groups = [g for g in lines[2:] if g]
+    offset = 0
+    for entry, line in zip(index["groups"], groups, strict=True):
+        entry.update(offset=offset, length=len(line), sha256=hashlib.sha256(line).hexdigest())
+        offset += len(line) + 1
+    index_line = json.dumps(index).encode()
+    header["sha256"] = hashlib.sha256(index_line).hexdigest()
+    return b"\n".join([json.dumps(header).encode(), index_line, *groups]) + b"\n"
+
+
+def test_a_malformed_group_fails_on_first_use_naming_it_and_the_others_still_serve(
+    four_group_model: PlacementModel, tmp_path: Path
+) -> None:
+    path = save_model(four_group_model, tmp_path / "m.json", key=None)
+    lines = _lines(path)
+    group = json.loads(lines[3])
+    group["items"][0]["destination"]["weights"] = [2.0] * len(group["items"][0]["destination"]["weights"])
+    lines[3] = json.dumps(group).encode()
+    path.write_bytes(_rehash(lines))
+    loaded = load_model(path, key=None)  # every checksum matches: the damage shows when the group is decoded
+    good, bad = list(loaded.groups)[:2]
+    with pytest.raises(ModelFileError, match=rf"{re.escape(str(path))}: {re.escape('/'.join(bad))}/.*weights"):
+        loaded.groups[bad]
+    assert loaded.groups[good].same_as(four_group_model.groups[good])
+
+
+def test_index_damage_is_refused_at_load(four_group_model: PlacementModel, tmp_path: Path) -> None:
+    path = save_model(four_group_model, tmp_path / "m.json", key=None)
+    lines = _lines(path)
+    index = json.loads(lines[1])
+    index["groups"][1]["items"] = []
+    lines[1] = json.dumps(index).encode()
+    path.write_bytes(_rehash(lines))
+    with pytest.raises(ModelFileError, match="has no object types"):
+        load_model(path, key=None)
+    index["groups"][1]["key"] = index["groups"][0]["key"]
+    index["groups"][1]["items"] = index["groups"][0]["items"]
+    lines[1] = json.dumps(index).encode()
+    path.write_bytes(_rehash(lines))
+    with pytest.raises(ModelFileError, match="appears more than once"):
+        load_model(path, key=None)
+    index_line = b'{"groups": 3}'
+    header = {**json.loads(lines[0]), "sha256": hashlib.sha256(index_line).hexdigest()}
+    path.write_bytes(json.dumps(header).encode() + b"\n" + index_line + b"\n")
+    with pytest.raises(ModelFileError, match="malformed index"):
+        load_model(path, key=None)
+
+
+def test_a_schema_1_file_still_loads(four_group_model: PlacementModel, tmp_path: Path) -> None:
+    payload = json.dumps(model_to_dict(four_group_model), separators=(",", ":")).encode()
+    header = {"format": FORMAT, "schema_version": 1, "package_version": "0.1", "sha256": ""}
+    header["sha256"] = hashlib.sha256(payload).hexdigest()
+    path = tmp_path / "old.json"
+    path.write_bytes(json.dumps(header).encode() + b"\n" + payload + b"\n")
+    loaded = load_model(path, key=None)
+    assert not isinstance(loaded.groups, LazyGroups)
+    assert loaded.same_as(four_group_model)
+
+
+def test_file_size_per_group_is_constant(tmp_path: Path) -> None:
+    """Bytes per group do not grow with the number of groups (only the group keys' lengths vary)."""
+    demos, _ = load_demonstrations(csv_loader.DEFAULT_DATA)
+    model = fit_model(demos, FitConfig(n_jobs=1, method="thesis"))
+    one = PlacementModel(
+        groups=dict(list(model.groups.items())[:1]), fit_config=model.fit_config, data_sha256="", source=""
+    )
+    size_one = save_model(one, tmp_path / "one.json").stat().st_size
+    size_all = save_model(model, tmp_path / "all.json").stat().st_size
+    header_and_index = len(b"\n".join(_lines(tmp_path / "one.json")[:2]))
+    per_group_one = size_one - header_and_index
+    per_group_all = (size_all - len(b"\n".join(_lines(tmp_path / "all.json")[:2]))) / len(model.groups)
+    assert 0.5 < per_group_all / per_group_one < 2.0
+
+
+# -- resolving group names through the index -------------------------------------------------------------
+
+
+def _scan_resolve(keys: list[GroupKey], asked: tuple[str, str, str, str], lenient: bool) -> GroupKey | str:
+    """The seed's resolution: scan every group, level by level (the reference the index must agree with)."""
+    chosen: list[str] = []
+    remaining = list(keys)
+    try:
+        for level, (name, label) in enumerate(zip(asked, ("kitchen", "human", "table", "context"), strict=True)):
+            value, _ = placements_module._level(name, (k[level] for k in remaining), label, lenient)
+            chosen.append(value)
+            remaining = [k for k in remaining if k[level] == value]
+    except UnknownNameError as exc:
+        return f"error: {exc}"
+    return (chosen[0], chosen[1], chosen[2], chosen[3])
+
+
+_NAMES = st.sampled_from(["A", "a", "B", "b2", "Ä", "ä", "SS", "ß"])
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(st.tuples(_NAMES, _NAMES, _NAMES, _NAMES), min_size=1, max_size=8, unique=True),
+    st.lists(st.tuples(*(st.one_of(st.just(""), _NAMES, st.just("zz")) for _ in range(4))), min_size=1, max_size=6),
+    st.booleans(),
+)
+def test_name_index_resolves_as_the_scan_of_every_group(
+    keys: list[tuple[str, str, str, str]], requests: list[tuple[str, str, str, str]], lenient: bool
+) -> None:
+    groups = {key: object() for key in sorted(keys)}
+    index = GroupNameIndex(groups)
+    stub = Placements.__new__(Placements)
+    stub._names = index
+    stub.lenient_names = lenient
+    stub._warned = set()
+    for asked in requests:
+        expected = _scan_resolve(sorted(keys), asked, lenient)
+        try:
+            got: GroupKey | str = stub._resolve(asked)
+        except UnknownNameError as exc:
+            got = f"error: {exc}"
+        assert got == expected, asked
+
+
+def test_resolution_past_the_memo_takes_the_index(
+    monkeypatch: pytest.MonkeyPatch, four_group_model: PlacementModel
+) -> None:
+    placements = Placements(four_group_model)
+    scans: list[int] = []
+    real = placements_module._level
+    monkeypatch.setattr(placements_module, "_level", lambda *a: scans.append(1) or real(*a))
+    key = next(iter(four_group_model.groups))
+    letters = "".join(key)
+    for spelling in range(5000):  # 5,000 distinct spellings of one group's names: more than the memo holds
+        text = "".join(c.upper() if spelling >> (i % 13) & 1 else c.lower() for i, c in enumerate(letters))
+        parts, start = [], 0
+        for name in key:
+            parts.append(text[start : start + len(name)])
+            start += len(name)
+        assert placements.resolve_group(kitchen=parts[0], human=parts[1], table=parts[2], context=parts[3]) == key
+    assert len(placements._resolved) >= 4096
+    assert scans == []  # full names: one lookup each, never a level-by-level scan

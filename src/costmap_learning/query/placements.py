@@ -48,6 +48,7 @@ from costmap_learning.query.answer import (
     Relation,
     Step,
 )
+from costmap_learning.query.group_index import GroupNameIndex, LazyPrepared
 from costmap_learning.query.settings import PlacedInSeat, PreparedSeats, settings_answer, shared_answer
 from costmap_learning.query.vocabulary import Vocabulary
 
@@ -377,7 +378,10 @@ class Placements:
         self.lenient_names: bool = bool(lenient_names)
         self.max_abs_coordinate: float = float(max_abs_coordinate)
         self._warned: set[tuple[str, str]] = set()
-        self._groups: dict[GroupKey, _PreparedGroup] = {key: _prepare(group) for key, group in model.groups.items()}
+        # Groups are prepared on first use, and names resolved through an index of the keys: a model of
+        # thousands of (lazily decoded) groups is ready at once, and a query pays for its own group only.
+        self._groups: Mapping[GroupKey, _PreparedGroup] = LazyPrepared(model.groups, _prepare)
+        self._names: GroupNameIndex = GroupNameIndex(model.groups)
         self._resolved: dict[tuple[str, str, str, str], GroupKey] = {}
         # Keyed by the id of a prepared component tuple, which lives as long as this object.
         self._reweighted_memo: dict[tuple[int, tuple[int, ...], bool], tuple[Component, ...]] = {}
@@ -422,14 +426,18 @@ class Placements:
         return hit
 
     def _resolve(self, asked: Sequence[str]) -> GroupKey:
-        keys = list(self._groups)
+        hit = self._names.exact(asked)
+        if hit is not None:
+            return hit
         chosen: list[str] = []
-        for level, (name, label) in enumerate(zip(asked, _LEVELS, strict=True)):
-            value, lenient = _level(name, (k[level] for k in keys), label, self.lenient_names)
-            if lenient:
-                self._warn_unknown(label, name, value)
+        for name, label in zip(asked, _LEVELS, strict=True):
+            node = self._names.node(chosen)
+            value = node.folded.get(name.casefold()) if name else None
+            if value is None:
+                value, lenient = _level(name, node.members, label, self.lenient_names)
+                if lenient:
+                    self._warn_unknown(label, name, value)
             chosen.append(value)
-            keys = [k for k in keys if k[level] == value]
         return (chosen[0], chosen[1], chosen[2], chosen[3])
 
     def _warn_unknown(self, level: str, name: str, taken: str) -> None:
