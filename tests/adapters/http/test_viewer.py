@@ -355,11 +355,24 @@ def test_screenshot_is_not_blank_and_shows_the_table(page: Any, api: httpx.Clien
     assert hot > 200, f"no heat map: {hot} hot pixels"
 
 
+def assert_seats_drawn(page: Any, seats: list[dict[str, Any]]) -> None:
+    """Each seat's disc is drawn in the seat blue, away from its number and its frame's axes."""
+    for seat in seats:
+        f = float(seat["facing"])
+        away = (-(math.cos(f) - math.sin(f)), -(math.sin(f) + math.cos(f)))  # opposite to +x and +y of the seat
+        o, tip = (page.evaluate("([x, y]) => viewer.worldToCanvas(x, y)", p) for p in ([0, 0], list(away)))
+        dx, dy = (tip[0] - o[0], tip[1] - o[1])
+        dx, dy = (7.5 * v / math.hypot(dx, dy) for v in (dx, dy))
+        assert close_to(canvas_pixel(page, seat["x"], seat["y"], dx=dx, dy=dy), SEAT_RGB, tol=45), seat
+        assert not close_to(canvas_pixel(page, seat["x"], seat["y"], dx=4 * dx, dy=4 * dy), SEAT_RGB, tol=45)
+
+
 def test_seats_from_the_model_are_drawn(
     browser: Any, live_server: Any, api: httpx.Client, group: dict[str, str]
 ) -> None:
+    """Seats in the shape /api/model gives them, injected into the answer so the drawing is tested alone."""
     t = api.get("/api/groups").json()["table"]
-    seat = {"name": "S", "x": (t["x_min"] + t["x_max"]) / 2, "y": (t["y_min"] + t["y_max"]) / 2, "yaw": 0.0}
+    seat = {"name": "S", "x": (t["x_min"] + t["x_max"]) / 2, "y": (t["y_min"] + t["y_max"]) / 2, "facing": 0.5}
 
     def with_seat(route: Any) -> None:
         response = route.fetch()
@@ -370,15 +383,22 @@ def test_seats_from_the_model_are_drawn(
     context, page, errors = _open(browser, live_server, before=lambda p: p.route("**/api/model?*", with_seat))
     try:
         assert page.evaluate("viewer.state.model.seats") == [seat]
-        # In the seat's disc, away from its label and its frame's axes: the seat's blue over the table.
-        o, ex, ey = (page.evaluate("([x, y]) => viewer.worldToCanvas(x, y)", p) for p in ([0, 0], [1, 0], [0, 1]))
-        away = (o[0] - ex[0] + o[0] - ey[0], o[1] - ex[1] + o[1] - ey[1])
-        dx, dy = (7.5 * v / math.hypot(*away) for v in away)
-        assert close_to(canvas_pixel(page, seat["x"], seat["y"], dx=dx, dy=dy), SEAT_RGB, tol=45)
-        assert not close_to(canvas_pixel(page, seat["x"], seat["y"], dx=4 * dx, dy=4 * dy), SEAT_RGB, tol=45)
+        assert_seats_drawn(page, [seat])
     finally:
         context.close()
     assert errors == []
+
+
+def test_learned_seats_are_drawn(page: Any, api: httpx.Client, group: dict[str, str]) -> None:
+    methods = page.eval_on_selector_all("#method option", "os => os.map(o => o.value)")
+    if "place_settings" not in methods:
+        pytest.skip(f"the server offers no place_settings method (methods: {methods})")
+    seats = api.get("/api/model", params={**group, "method": "place_settings"}).json()["seats"]
+    assert seats, "place_settings learned no seats on the bundled data"
+    page.select_option("#method", "place_settings")
+    settle(page)
+    assert page.evaluate("viewer.state.model.seats") == seats
+    assert_seats_drawn(page, seats)
 
 
 def test_set_the_table_places_the_apis_demo_object_by_object(

@@ -337,7 +337,11 @@
     worldTransform(ctx);
   }
 
+  // Centred text with a light halo, kept inside the canvas.
   function label(ctx, text, x, y) {
+    const half = ctx.measureText(text).width / 2 + 2;
+    const width = $("canvas").clientWidth;
+    x = Math.min(Math.max(x, half), Math.max(half, width - half));
     ctx.lineWidth = 3;
     ctx.strokeStyle = "rgba(255,255,255,0.85)";
     ctx.strokeText(text, x, y);
@@ -375,13 +379,20 @@
           ctx.stroke();
         }
       }
+      // Its number in the disc; its name and settings behind it (outside the table, where the person sits).
       pixelTransform(ctx);
       const [cx, cy] = worldToCanvas(p.x, p.y);
       ctx.font = "bold 10px system-ui, sans-serif";
       ctx.textAlign = "center";
       ctx.textBaseline = "middle";
       ctx.fillStyle = "#fff";
-      ctx.fillText(String(p.name !== undefined ? p.name : i), cx, cy);
+      ctx.fillText(String(i + 1), cx, cy);
+      const back = p.yaw === null ? Math.PI / 2 : p.yaw + Math.PI;
+      let [lx, ly] = worldToCanvas(p.x + 22 * px * Math.cos(back), p.y + 22 * px * Math.sin(back));
+      if (Math.abs(lx - cx) > Math.abs(ly - cy)) [lx, ly] = [cx, cy + 20];   // sideways: below the disc instead
+      const settings = seat.n_settings !== undefined ? ` (${seat.n_settings} settings)` : "";
+      ctx.font = "11px system-ui, sans-serif";
+      label(ctx, `seat ${i + 1}${p.name !== undefined ? `: ${p.name}` : ""}${settings}`, lx, ly);
       worldTransform(ctx);
     });
   }
