@@ -172,6 +172,10 @@ class FitConfig:
         Seed of every k-means and Gaussian mixture fit; the same seed gives the same model.
     n_jobs : int
         Worker processes used when there are several groups.
+    scheduler : str
+        Address of a Dask distributed scheduler (``tcp://host:8786``) to send the group fits to; empty (the
+        default) fits in local worker processes. Where a model is fitted changes nothing in it: not compared,
+        not in the fingerprint, not saved.
     """
 
     minimum_sample_size: int = 10
@@ -181,8 +185,13 @@ class FitConfig:
     random_state: int = 0
     n_jobs: int = 2
     method: str = "regularised"
+    scheduler: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.scheduler, str):
+            raise ConfigError(
+                f"scheduler must be a Dask scheduler address such as 'tcp://host:8786', got {clip(self.scheduler)}"
+            )
         if self.method not in FIT_METHODS:
             raise ConfigError(f"method must be one of {list(FIT_METHODS)}, got {clip(self.method)}")
         for name in ("minimum_sample_size", "k_min", "k_max", "storage_components", "random_state", "n_jobs"):
@@ -204,9 +213,10 @@ class FitConfig:
             raise ConfigError(f"n_jobs must be >= 1, got {self.n_jobs}")
 
     def fingerprint(self) -> str:
-        """A hash of every parameter that changes the fitted model (``n_jobs`` does not)."""
+        """A hash of every parameter that changes the fitted model (``n_jobs`` and ``scheduler`` do not)."""
         params = dataclasses.asdict(self)
         params.pop("n_jobs")
+        params.pop("scheduler")
         return hashlib.sha256(json.dumps(params, sort_keys=True).encode()).hexdigest()
 
 

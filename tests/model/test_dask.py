@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from costmap_learning.config import FitConfig
+from costmap_learning.config import FitConfig, load_config
 from costmap_learning.demonstrations.csv_loader import load_demonstrations
 from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
 from costmap_learning.demonstrations.records import Demonstrations
-from costmap_learning.errors import SchedulerError
+from costmap_learning.errors import ConfigError, SchedulerError
 from costmap_learning.model import cluster
 from costmap_learning.model.fitting import fit_model
 
@@ -37,7 +37,9 @@ def four_groups(tmp_path_factory: pytest.TempPathFactory) -> Demonstrations:
 
 
 @pytest.mark.parametrize("method", ["thesis", "regularised"])
-def test_dask_model_equals_the_multiprocessing_one(local_cluster: str, four_groups: Demonstrations, method: str) -> None:
+def test_dask_model_equals_the_multiprocessing_one(
+    local_cluster: str, four_groups: Demonstrations, method: str
+) -> None:
     config = FitConfig(n_jobs=2, method=method)
     seen: list[tuple[int, int]] = []
     on_cluster = fit_model(
@@ -73,5 +75,18 @@ def _divide(x: int) -> float:
     return 1 / x
 
 
-def test_dask_scheduler_unused_without_an_address(four_groups: Demonstrations, tmp_path: Path) -> None:
-    assert getattr(FitConfig(), "scheduler", "") == ""
+def test_the_config_names_the_scheduler(local_cluster: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    config_file = tmp_path / "c.toml"
+    config_file.write_text(f'[fit]\nscheduler = "{local_cluster}"\n', encoding="utf-8")
+    config = load_config(config_file)
+    assert config.fit.scheduler == local_cluster
+    assert config.fit == FitConfig() and config.fit.fingerprint() == FitConfig().fingerprint()  # not in the cache key
+    used: list[str] = []
+    real = cluster.fit_on_cluster
+    monkeypatch.setattr(cluster, "fit_on_cluster", lambda address, *a: used.append(address) or real(address, *a))
+    demos, _ = load_demonstrations(None)
+    fit_model(demos, config.fit)
+    assert used == [local_cluster]
+    with pytest.raises(ConfigError, match=r"\[fit\]\.scheduler: expected str"):
+        config_file.write_text("[fit]\nscheduler = 8786\n", encoding="utf-8")
+        load_config(config_file)

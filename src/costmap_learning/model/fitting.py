@@ -260,7 +260,7 @@ def fit_model(
     config = config or FitConfig()
     if demos.n_rows == 0:
         raise DataFileError(f"{source or 'the data'} has no usable rows (all were dropped); nothing to fit")
-    address = scheduler if scheduler is not None else str(getattr(config, "scheduler", "") or "")
+    address = config.scheduler if scheduler is None else scheduler
     storage = storage_locations(demos)
     keys, rows = group_rows(demos)
     jobs = ((key, take_rows(demos, r), storage, config) for key, r in zip(keys, rows, strict=True))
