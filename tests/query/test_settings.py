@@ -187,3 +187,12 @@ def test_answers_are_the_same_after_save_and_load(placements: Placements, tmp_pa
     again = Placements(loaded)
     placed = [("PLATE", -0.65, 2.2), ("KNIFE", -0.64, 2.35)]
     assert again.costmap("CUP", placed=placed) == placements.costmap("CUP", placed=placed)
+
+
+def test_inspect_shows_the_seats(placements: Placements) -> None:
+    from costmap_learning.adapters.text import inspect_lines
+
+    lines = inspect_lines(placements.model)
+    seat_lines = [line for line in lines if line.strip().startswith("seat ")]
+    assert len(seat_lines) == 3
+    assert any("edge x_max" in line and "facing +3.142 rad" in line for line in seat_lines)

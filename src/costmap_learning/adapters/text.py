@@ -52,4 +52,13 @@ def inspect_lines(model: PlacementModel) -> list[str]:
                 )
         for otype, n in group.left_out.items():
             lines.append(f"{otype:<32}{n:>8}   -  left out: fewer than {model.fit_config.minimum_sample_size} rows")
+        if group.seats is not None:
+            lines.append(
+                f"seats (place_settings; component #s of a setting type is seat s; anchor {group.seats.anchor}):"
+            )
+            for s, seat in enumerate(group.seats.seats):
+                lines.append(
+                    f"    seat {s}  origin ({seat.x:+.3f}, {seat.y:+.3f})  edge {seat.side:<5}  facing "
+                    f"{seat.facing:+.3f} rad  settings {seat.n_settings}  weight {seat.weight:.3f}"
+                )
     return lines
