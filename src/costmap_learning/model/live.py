@@ -153,6 +153,26 @@ def fit_groups(demos: Demonstrations, config: FitConfig) -> dict[GroupKey, Group
     return dict(fitted.groups)
 
 
+def _exit_with(parent: int, period: float = 0.5) -> None:
+    """Worker initializer: end this worker soon after the process ``parent`` is gone (even after a kill -9).
+
+    The worker is a child of the forkserver, not of ``parent``, and holds both ends of its task queue, so it
+    would never see the queue close: it would wait forever for work from a dead process.
+    """
+
+    def watch() -> None:
+        while True:
+            time.sleep(period)
+            try:
+                os.kill(parent, 0)
+            except ProcessLookupError:
+                os._exit(0)
+            except PermissionError:  # the PID was reused by someone else's process
+                os._exit(0)
+
+    threading.Thread(target=watch, name="costmap-learning-parent-watch", daemon=True).start()
+
+
 def _with_storage(group: Group, storage: Mapping[tuple[str, str], str]) -> Group:
     """``group`` with each item's storage location taken from ``storage`` (by kitchen and type)."""
     items: dict[str, Item] = {}
@@ -410,7 +430,9 @@ class LiveModel(Generic[T]):
             context = multiprocessing.get_context(
                 "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
             )
-            self._executor = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=context)
+            self._executor = concurrent.futures.ProcessPoolExecutor(
+                max_workers=1, mp_context=context, initializer=_exit_with, initargs=(os.getpid(),)
+            )
         self._thread = threading.Thread(target=self._run, name="costmap-learning-refit", daemon=True)
         self._thread.start()
         if self.store.revision() > self.current().revision:

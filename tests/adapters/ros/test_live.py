@@ -253,7 +253,7 @@ def started(
     nodes: list[Node] = []
 
     def start(data: Data, name: str = "live_node") -> Node:
-        node = Node(data, roscore, name, tmp_path / f"{name}.log")
+        node = Node(data, roscore, name, tmp_path / f"{name}-{len(nodes)}.log")  # a log per process
         nodes.append(node)
         node.wait_ready()
         return node
