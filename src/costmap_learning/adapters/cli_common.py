@@ -18,7 +18,7 @@ import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn, TextIO
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO, TypedDict
 
 from costmap_learning.config import FIT_METHODS, Config, load_config
 from costmap_learning.demonstrations.records import Demonstrations, LoadReport
@@ -42,6 +42,7 @@ __all__ = [
     "HelpFormatter",
     "add_group",
     "add_source",
+    "announce_large_input",
     "bounded_float",
     "bounded_int",
     "config_from_args",
@@ -250,6 +251,13 @@ def add_method_option(p: argparse.ArgumentParser) -> None:
         help="fitting method: 'thesis' is the seed procedure, 'regularised' the quality fixes of issue 10 "
         "(default: the config's [fit] method, else regularised)",
     )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="fit the groups on the Dask cluster of this scheduler, e.g. tcp://10.0.0.5:8786 "
+        "(default: the config's [fit] scheduler, else local worker processes)",
+    )
 
 
 def add_store_option(p: argparse.ArgumentParser, what: str = "instead of --data", *, required: bool = False) -> None:
@@ -350,6 +358,9 @@ def config_from_args(args: argparse.Namespace) -> Config:
     method = getattr(args, "method", None)
     if isinstance(method, str):  # `evaluate --method` is a list of methods to compare, not the fit's
         config = replace(config, fit=replace(config.fit, method=method))
+    scheduler = getattr(args, "scheduler", None)
+    if scheduler is not None:
+        config = replace(config, fit=replace(config.fit, scheduler=scheduler))
     return config
 
 
@@ -362,10 +373,25 @@ def is_model_file(path: Path) -> bool:
         raise DataFileError(f"cannot read {path}: {exc.strerror or exc}") from exc
 
 
+LARGE_INPUT_BYTES = 4_000_000
+"""A CSV at least this large is announced on stderr before it is read (its parse takes a second or more)."""
+
+
+def announce_large_input(args: argparse.Namespace, path: Path | None) -> None:
+    """One stderr line before a large CSV is read, so that a long load never starts in silence."""
+    try:
+        size = path.stat().st_size if path is not None else 0
+    except OSError:
+        return  # the loader reports it
+    if size >= LARGE_INPUT_BYTES:
+        _info(args, f"reading {path} ({size / 1e6:.0f} MB) ...")
+
+
 def load_csv_model(args: argparse.Namespace, path: Path | None, config: Config) -> PlacementModel:
     """The model of a CSV through the cache, with fit progress and the one-line load summary on stderr."""
     from costmap_learning.model.cache import load_or_fit
 
+    announce_large_input(args, path)
     with fit_progress(args) as progress:
         model, info = load_or_fit(path, config, use_cache=not getattr(args, "no_cache", False), progress=progress)
     if info.load_summary:
@@ -496,6 +522,15 @@ def print_json(data: Any, out: TextIO, *, compact: bool = False) -> None:
     out.write("\n")
 
 
-def group_args(args: argparse.Namespace) -> dict[str, str]:
+class GroupArgs(TypedDict):
+    """The names of a group, as keyword arguments of a query."""
+
+    kitchen: str
+    human: str
+    table: str
+    context: str
+
+
+def group_args(args: argparse.Namespace) -> GroupArgs:
     """The ``--kitchen/--human/--table/--context`` options as keyword arguments of a query."""
     return {"kitchen": args.kitchen, "human": args.human, "table": args.table, "context": args.context}
