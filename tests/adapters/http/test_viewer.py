@@ -473,3 +473,57 @@ def test_method_and_requested_type_selectors_change_the_question(
     settle(page)
     answer = assert_page_equals_api(page, api, group)
     assert answer["object_type"] == "Cup"
+
+
+def test_heat_map_is_drawn_where_the_raster_says(page: Any) -> None:
+    """Cells of the raster the page got are drawn at their map position: rows along +y, columns along +x."""
+    page.uncheck("#all-types")
+    page.fill("#n-samples", "0")
+    page.dispatch_event("#n-samples", "change")
+    settle(page)
+    assert page.evaluate("viewer.state.lastAnswer.components.length") > 1  # several peaks: a flip would show
+    counts = page.evaluate(
+        """() => {
+            const r = viewer.state.lastRaster, t = viewer.state.table;
+            const ctx = document.getElementById('canvas').getContext('2d');
+            const dpr = window.devicePixelRatio || 1;
+            const table = [222, 196, 150];
+            const out = {hot: 0, hotDrawn: 0, zero: 0, zeroBare: 0};
+            for (let row = 0; row < r.rows; row += 1) {
+                for (let col = 0; col < r.columns; col += 1) {
+                    const v = r.values[row * r.columns + col];
+                    const x = r.bottom_left[0] + (col + 0.5) * r.resolution;
+                    const y = r.bottom_left[1] + (row + 0.5) * r.resolution;
+                    if (x < t.x_min || x > t.x_max || y < t.y_min || y > t.y_max) continue;
+                    const [px, py] = viewer.worldToCanvas(x, y);
+                    const d = ctx.getImageData(Math.floor(px * dpr), Math.floor(py * dpr), 1, 1).data;
+                    const bare = Math.max(...table.map((c, i) => Math.abs(c - d[i]))) <= 2;
+                    if (v > 0.5) { out.hot += 1; if (!bare) out.hotDrawn += 1; }
+                    if (v === 0) { out.zero += 1; if (bare) out.zeroBare += 1; }
+                }
+            }
+            return out;
+        }"""
+    )
+    assert counts["hot"] > 10 and counts["zero"] > 100, counts
+    assert counts["hotDrawn"] >= 0.95 * counts["hot"], counts
+    assert counts["zeroBare"] >= 0.8 * counts["zero"], counts
+
+
+def test_bad_input_shows_the_servers_message_and_the_page_recovers(
+    page: Any, api: httpx.Client, group: dict[str, str]
+) -> None:
+    page.fill("#n-samples", "20000")  # over the API's cap of samples per request
+    page.dispatch_event("#n-samples", "change")
+    settle(page)
+    body = {**request_body(page, group, placed_objects(page)), "n": 20000, "seed": 0}
+    direct = api.post("/api/samples", json=body)
+    assert direct.status_code == 422
+    assert page.get_attribute("#status", "data-outcome") == "error"
+    assert direct.json()["detail"] in page.text_content("#error")
+    page.fill("#n-samples", "30")
+    page.dispatch_event("#n-samples", "change")
+    settle(page)
+    assert page.get_attribute("#status", "data-outcome") == "answer"
+    assert page.text_content("#error") == ""
+    assert_page_equals_api(page, api, group)
