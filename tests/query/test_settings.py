@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from costmap_learning.config import FitConfig
@@ -20,6 +21,7 @@ from costmap_learning.demonstrations.generator import (
 from costmap_learning.errors import NoFreePlacementError, QueryError
 from costmap_learning.model.fitting import fit_model
 from costmap_learning.query import Placements, Step
+from costmap_learning.query.settings import SHIFT_PRIOR, SHIFT_REACH
 from costmap_learning.query.table_setting import set_table
 
 
@@ -116,13 +118,20 @@ def test_an_empty_seat_only_when_no_started_setting_lacks_the_type(
 def test_the_started_setting_moves_with_its_placed_items(placements: Placements, seats: tuple[Seat, ...]) -> None:
     seat = seats[0]
     plain = _top(placements.costmap("SPOON", placed=[_at(seat, "PlateClassic28")]))
-    # The person put the plate 4 cm off along +y: the spoon follows by half of it (one item, SHIFT_PRIOR = 1).
+    # The person put the plate 4 cm off along +y: the spoon follows by w / (w + SHIFT_PRIOR) of it.
     otype, x, y = _at(seat, "PlateClassic28")
     moved = _top(placements.costmap("SPOON", placed=[(otype, x, y + 0.04)]))
     assert moved.index == plain.index
     assert moved.mean[0] == pytest.approx(plain.mean[0], abs=1e-9)
-    assert moved.mean[1] - plain.mean[1] == pytest.approx(0.02, abs=1e-9)
-    assert moved.box.y - plain.box.y == pytest.approx(0.02, abs=1e-9)
+    (group,) = placements.model.groups.values()
+    assert group.seats is not None
+    px, py = group.seats.mean("PlateClassic28", moved.index)
+    sx, sy = group.seats.mean("SpoonSoup", moved.index)
+    w = math.exp(-((px - sx) ** 2 + (py - sy) ** 2) / (2 * SHIFT_REACH**2))
+    expected = w * 0.04 / (w + SHIFT_PRIOR)
+    assert 0.0 < expected < 0.02
+    assert moved.mean[1] - plain.mean[1] == pytest.approx(expected, abs=1e-9)
+    assert moved.box.y - plain.box.y == pytest.approx(expected, abs=1e-9)
 
 
 def test_a_seat_can_be_asked_for(placements: Placements, seats: tuple[Seat, ...]) -> None:
@@ -196,3 +205,23 @@ def test_inspect_shows_the_seats(placements: Placements) -> None:
     seat_lines = [line for line in lines if line.strip().startswith("seat ")]
     assert len(seat_lines) == 3
     assert any("edge x_max" in line and "facing +3.142 rad" in line for line in seat_lines)
+
+
+def test_a_shared_item_moves_towards_its_demonstrations_beside_the_placed_objects() -> None:
+    from costmap_learning.query.answer import Box, Component, Orientation
+    from costmap_learning.query.settings import LOCAL_REACH, PlacedInSeat, shared_answer
+
+    component = Component(0, (0.0, 0.0), ((0.01, 0.0), (0.0, 0.01)), 1.0, Box(-0.3, -0.3, 0.6, 0.6), Orientation(0, 1))
+    points = np.array([[0.1, 0.0], [-0.1, 0.0]])
+    labels = np.array([0, 0])
+    placed = [PlacedInSeat("Cup", 0, 0.15, 0.0)]
+    answer = shared_answer("Milk", [component], set(), placed, [0], points=points, labels=labels)
+    (moved,) = answer.components
+    w = np.exp(-0.5 * np.array([0.05, 0.25]) ** 2 / LOCAL_REACH**2)
+    local = (w[0] * 0.1 - w[1] * 0.1) / w.sum()
+    assert moved.mean == pytest.approx((local * w.sum() / (w.sum() + 1.0), 0.0))
+    assert answer.step is Step.RELATIONAL
+    assert shared_answer("Milk", [component], set(), [], [], points=points, labels=labels).components[0].mean == (
+        0.0,
+        0.0,
+    )

@@ -692,6 +692,8 @@ class Placements:
                     [p for p, _ in others],
                     [c for _, c in others],
                     equal_weights=equal_weights,
+                    points=target.item.destination.points,
+                    labels=target.item.destination.labels,
                 )
             return CostmapAnswer(
                 object_type=o,

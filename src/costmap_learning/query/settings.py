@@ -16,8 +16,9 @@ seat ``s``. Given the objects already placed, the answer for a setting type ``o`
    (``Step.ALL``). No seat left: :class:`~costmap_learning.errors.NoFreePlacementError`.
 
 Within a started setting, the component's mean follows the placed items: the person's setting is shifted
-as a whole, so each placed item's residual (where it stands less where its type goes at that seat) moves the
-answer by ``sum(residuals) / (n + SHIFT_PRIOR)``; the covariance and yaw are the seat's.
+as a whole, so each placed item's residual ``r_i`` (where it stands less where its type goes at that seat)
+moves the answer by ``sum(w_i r_i) / (sum(w_i) + SHIFT_PRIOR)``, where ``w_i`` says how near item ``i`` goes
+to the requested one (:data:`SHIFT_REACH`); the covariance and yaw are the seat's.
 
 Every position is in the frame of the model's rows (the map frame), metres.
 """
@@ -29,13 +30,18 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
+import numpy.typing as npt
+
 from costmap_learning.errors import NoFreePlacementError, QueryError
 from costmap_learning.model.seats import SeatModel
 from costmap_learning.query.answer import Box, Component, Relation, Step
 
 __all__ = [
+    "LOCAL_REACH",
     "SHARED_REACH",
     "SHIFT_PRIOR",
+    "SHIFT_REACH",
     "PlacedInSeat",
     "PreparedSeats",
     "SettingsAnswer",
@@ -43,11 +49,16 @@ __all__ = [
     "shared_answer",
 ]
 
-SHIFT_PRIOR = 1.0
+SHIFT_PRIOR = 0.5
 """Pseudo-items at no shift: how much evidence the placed items of a setting need to move its next object.
 
-It is the ratio of a single placement's noise variance to the variance of a whole setting's shift; 1 says
-they are about equal."""
+It is the ratio of a single placement's noise variance to the variance of a whole setting's shift. Chosen on
+the real data's next-object error (0.25, 0.5 and 1 tried; 0.5 best)."""
+
+SHIFT_REACH = 0.1
+"""Length scale, metres, of how much a placed item's residual counts for the next object: by
+``exp(-d^2 / (2 SHIFT_REACH^2))``, ``d`` the distance between where the two types go at the seat, so the
+items placed next to it count most (0.1, 0.15 and no limit tried; 0.1 best)."""
 
 
 class PlacedInSeat(NamedTuple):
@@ -113,6 +124,7 @@ def settings_answer(
     seat: int | None = None,
     equal_weights: bool = False,
     shift_prior: float = SHIFT_PRIOR,
+    shift_reach: float = SHIFT_REACH,
 ) -> SettingsAnswer:
     """The answer for setting type ``object_type`` given the placed objects (see the module docstring).
 
@@ -132,6 +144,8 @@ def settings_answer(
         Give the returned components equal weights.
     shift_prior : float
         See :data:`SHIFT_PRIOR`.
+    shift_reach : float
+        See :data:`SHIFT_REACH`; ``math.inf`` weighs every placed item alike.
 
     Raises
     ------
@@ -158,12 +172,19 @@ def settings_answer(
         chosen: list[Component] = []
         relations: list[Relation] = []
         for s in open_started:
-            dx = dy = 0.0
+            dx = dy = evidence = 0.0
+            ox, oy = prepared.means[object_type][s]
             for p in started[s]:
                 mx, my = prepared.means[p.object_type][s]
-                dx += p.x - mx
-                dy += p.y - my
-            scale = 1.0 / (len(started[s]) + shift_prior)
+                w = (
+                    1.0
+                    if shift_reach == math.inf
+                    else math.exp(-((mx - ox) ** 2 + (my - oy) ** 2) / (2 * shift_reach**2))
+                )
+                dx += w * (p.x - mx)
+                dy += w * (p.y - my)
+                evidence += w
+            scale = 1.0 / (evidence + shift_prior)
             weight = 1.0 / len(open_started) if equal_weights else counts[s] / total
             chosen.append(_shifted(components[s], dx * scale, dy * scale, weight))
             relations.extend(Relation(t, s, object_type, s) for t in sorted({p.object_type for p in started[s]}))
@@ -195,6 +216,9 @@ def settings_answer(
 SHARED_REACH = 0.25
 """Length scale, metres, over which placed objects draw a shared item's answer towards them."""
 
+LOCAL_REACH = 0.1
+"""Length scale, metres, of the demonstrations of a shared item that count as "beside" a placed object."""
+
 
 def shared_answer(
     object_type: str,
@@ -205,6 +229,9 @@ def shared_answer(
     *,
     equal_weights: bool = False,
     reach: float = SHARED_REACH,
+    points: npt.NDArray[np.float64] | None = None,
+    labels: npt.NDArray[np.int64] | None = None,
+    local_reach: float = LOCAL_REACH,
 ) -> SettingsAnswer:
     """The answer for a shared type (cereal, milk, juice) of a group with seats, given placed objects.
 
@@ -213,6 +240,12 @@ def shared_answer(
     objects of other types, ``sum_i exp(-|x_i - mean_j|^2 / (2 reach^2))``, so the highest-weight component
     is the one beside the objects already on the table (``Step.RELATIONAL``; the relations say which placed
     objects' components drew it). With no other placed object it is the cut (``Step.CUT``).
+
+    Where a shared item stands depends on what it stands beside, so, given the training rows (``points`` and
+    their components ``labels``), each returned component's mean moves towards the demonstrations of it
+    that stood beside the placed objects: to their mean weighted by ``w_n = sum_i exp(-|x_i - p_n|^2 / (2
+    local_reach^2))``, by the share ``W / (W + 1)`` with ``W = sum_n w_n`` (one pseudo-demonstration at the
+    component's mean).
 
     Parameters
     ----------
@@ -252,8 +285,23 @@ def shared_answer(
             scores.append(components[j].weight * (near + 1e-12))
         step = Step.RELATIONAL
     total = sum(scores)
+    shifts = {j: (0.0, 0.0) for j in free}
+    if placed and points is not None and labels is not None and len(points):
+        xy = np.array([(p.x, p.y) for p in placed])
+        d2 = ((points[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
+        near_rows = np.exp(-0.5 * d2 / (local_reach * local_reach)).sum(axis=1)
+        for j in free:
+            w = near_rows * (labels == j)
+            evidence = float(w.sum())
+            if evidence > 1e-9:
+                local = (w[:, None] * points).sum(axis=0) / evidence
+                share = evidence / (evidence + 1.0)
+                shifts[j] = (
+                    float(local[0] - components[j].mean[0]) * share,
+                    float(local[1] - components[j].mean[1]) * share,
+                )
     chosen = tuple(
-        _shifted(components[j], 0.0, 0.0, 1.0 / len(free) if equal_weights else score / total)
+        _shifted(components[j], *shifts[j], 1.0 / len(free) if equal_weights else score / total)
         for j, score in zip(free, scores, strict=True)
     )
     relations: tuple[Relation, ...] = ()
