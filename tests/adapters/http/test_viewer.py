@@ -151,6 +151,9 @@ def request_body(page: Any, group: dict[str, str], placed: list[dict[str, Any]])
     method = page.input_value("#method")
     if method:
         body["method"] = method
+    seat = page.input_value("#seat")
+    if seat:
+        body["seat"] = int(seat)
     body["placed"] = [{"object_type": p["type"], "x": p["x"], "y": p["y"]} for p in placed]
     return body
 
@@ -399,6 +402,16 @@ def test_learned_seats_are_drawn(page: Any, api: httpx.Client, group: dict[str, 
     settle(page)
     assert page.evaluate("viewer.state.model.seats") == seats
     assert_seats_drawn(page, seats)
+    # Asking for one seat: the request names it, and the answer is the API's for that seat.
+    options = page.eval_on_selector_all("#seat option", "os => os.map(o => o.value)")
+    assert options == ["", *(str(i) for i in range(len(seats)))]
+    answers = []
+    for i in range(len(seats)):
+        page.select_option("#seat", str(i))
+        settle(page)
+        assert page.evaluate("viewer.state.lastRequest.seat") == i
+        answers.append(assert_page_equals_api(page, api, group))
+    assert len({json.dumps(a["components"]) for a in answers}) == len(seats), "every seat gets its own answer"
 
 
 def test_set_the_table_places_the_apis_demo_object_by_object(

@@ -369,6 +369,13 @@
       ctx.beginPath();
       ctx.arc(p.x, p.y, 10 * px, 0, 2 * Math.PI);
       ctx.fill();
+      if ($("seat").value === String(i)) {   // the seat the answer is asked for
+        ctx.strokeStyle = "#1f5fa8";
+        ctx.lineWidth = 2 * px;
+        ctx.beginPath();
+        ctx.arc(p.x, p.y, 15 * px, 0, 2 * Math.PI);
+        ctx.stroke();
+      }
       if (p.yaw !== null) {   // the seat frame: +x into the table (red), +y to its left (green)
         ctx.lineWidth = 2.5 * px;
         for (const [angle, colour] of [[p.yaw, "#c0392b"], [p.yaw + Math.PI / 2, "#27ae60"]]) {
@@ -586,6 +593,8 @@
     const body = { object_type: $("requested").value, ...selectedGroup() };
     const method = methodParam();
     if (method) body.method = method;
+    const seat = $("seat").value;
+    if (seat !== "") body.seat = Number(seat);
     body.placed = state.placed.map((o) => ({ object_type: o.object_type, x: o.x, y: o.y }));
     return body;
   }
@@ -672,16 +681,29 @@
     busy();
     try {
       state.model = await api(`/api/model${query(params)}`);
+      fillSeats();
       if (state.model.table) {
         state.table = state.model.table;
         layout();
       }
     } catch (e) {
       state.model = null;
+      fillSeats();
       $("error").textContent = `cannot load the model: ${e.message}`;
     } finally {
       state.loading -= 1;
     }
+  }
+
+  // The seat selector: "any", or one of the model's seats (an index into /api/model "seats").
+  function fillSeats() {
+    const select = $("seat");
+    const old = select.value;
+    const seats = (state.model && state.model.seats) || [];
+    select.replaceChildren(new Option("any", ""), ...seats.map((seat, i) =>
+      new Option(`${i + 1}${seat.name !== undefined ? `: ${seat.name}` : ""}`, String(i))));
+    select.value = old !== "" && Number(old) < seats.length ? old : "";
+    select.disabled = !seats.length;
   }
 
   async function groupChanged(level) {
@@ -990,7 +1012,7 @@
 
     for (const level of LEVELS) $(level).addEventListener("change", () => groupChanged(level));
     $("method").addEventListener("change", async () => { await loadModel(); changed(); });
-    for (const id of ["requested", "resolution", "n-samples", "seed"]) $(id).addEventListener("change", changed);
+    for (const id of ["seat", "requested", "resolution", "n-samples", "seed"]) $(id).addEventListener("change", changed);
     $("all-types").addEventListener("change", draw);
     $("clear").addEventListener("click", () => { stopDemo(); state.placed = []; changed(); });
     $("set-table").addEventListener("click", setTable);
