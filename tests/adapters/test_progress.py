@@ -108,5 +108,5 @@ def test_a_real_fit_reports_every_group(tmp_path: Path, caplog: pytest.LogCaptur
             progress(key, done, total)
 
         fit_and_cache(None, cache_dir=tmp_path, progress=both)
-    assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    assert seen == [(0, 4), (1, 4), (2, 4), (3, 4), (4, 4)]  # (0, 4): announced before the workers start
     assert caplog.records[-1].getMessage().startswith("fitted 4 of 4 group(s) in ")

@@ -439,3 +439,51 @@ def test_resolution_past_the_memo_takes_the_index(
         assert placements.resolve_group(kitchen=parts[0], human=parts[1], table=parts[2], context=parts[3]) == key
     assert len(placements._resolved) >= 4096
     assert scans == []  # full names: one lookup each, never a level-by-level scan
+
+
+# -- progress from the first second ----------------------------------------------------------------------
+
+
+def test_a_large_csv_is_announced_before_it_is_read(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import argparse
+
+    from costmap_learning.adapters.cli_common import LARGE_INPUT_BYTES, announce_large_input
+
+    big, small = tmp_path / "big.csv", tmp_path / "small.csv"
+    with big.open("wb") as f:
+        f.truncate(LARGE_INPUT_BYTES)
+    small.write_bytes(b"x")
+    announce_large_input(argparse.Namespace(quiet=False), big)
+    announce_large_input(argparse.Namespace(quiet=False), small)
+    announce_large_input(argparse.Namespace(quiet=True), big)
+    announce_large_input(argparse.Namespace(quiet=False), tmp_path / "missing.csv")
+    assert capsys.readouterr().err.splitlines() == [f"costmap-learning: reading {big} (4 MB) ..."]
+
+
+def test_a_parallel_fit_is_announced_at_once(caplog: pytest.LogCaptureFixture) -> None:
+    import io
+    import logging
+
+    from costmap_learning.adapters.progress import fit_progress
+
+    now = [100.0]
+    logger = logging.getLogger("test.progress")
+    with caplog.at_level(logging.INFO, logger="test.progress"):
+        with fit_progress(io.StringIO(), logger=logger, clock=lambda: now[0]) as progress:
+            progress(("k", "h", "t", "c"), 0, 1000)  # at once, not after the interval
+            now[0] += 1.0
+            progress(("k", "h", "t", "c"), 1, 1000)  # within the interval: no line
+    assert [r.getMessage() for r in caplog.records] == ["fitting 1000 group(s) ..."]
+
+
+def test_fit_scheduler_option_reaches_the_fit(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from costmap_learning.adapters.cli import main
+    from costmap_learning.model import cluster
+
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 0.5)
+    code = main(["fit", "--no-cache", "--scheduler", "tcp://127.0.0.1:9", "-q"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'" in err and "Traceback" not in err

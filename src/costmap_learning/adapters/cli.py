@@ -30,6 +30,7 @@ from costmap_learning.adapters.cli_common import (
     add_method_option,
     add_source,
     add_store_option,
+    announce_large_input,
     bounded_float,
     bounded_int,
     config_from_args,
@@ -74,6 +75,7 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
     if args.csv is not None and args.store is not None:
         raise QueryError("give either a CSV or --store, not both")
     path = args.csv or DEFAULT_DATA
+    announce_large_input(args, path)
     with fit_progress(args) as progress:
         if args.csv is None and store_url_from_args(args, config):
             with open_store_from_args(args, config) as store:

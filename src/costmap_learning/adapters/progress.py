@@ -102,6 +102,9 @@ def fit_progress(
     def log_line(key: GroupKey, done: int, total: int) -> None:
         nonlocal last_line
         now = clock()
+        if done == 0:  # a parallel fit announces itself before its workers start
+            log.info("fitting %d group(s) ...", total)
+            return
         if done < total and now - last_line < interval:
             return
         last_line = now
