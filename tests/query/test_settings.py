@@ -225,3 +225,13 @@ def test_a_shared_item_moves_towards_its_demonstrations_beside_the_placed_object
         0.0,
         0.0,
     )
+
+
+def test_the_demo_lays_every_setting_type_the_seats_know(placements: Placements) -> None:
+    from costmap_learning.query.vocabulary import Vocabulary
+
+    # A vocabulary without CUP: the demo's setting order no longer names cups, the seats still do.
+    only = Vocabulary({"PLATE": ("PlateClassic28",), "MILK": ("BaerenMarkeFrischeAlpenmilch38",)})
+    setting = set_table(Placements(placements.model, only), seed=2)
+    assert sum(1 for s in setting.steps if s.object_type == "Cup") == 3
+    assert sum(1 for s in setting.steps if s.object_type == "BaerenMarkeFrischeAlpenmilch38") == 1

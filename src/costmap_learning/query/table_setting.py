@@ -2,7 +2,9 @@
 
 Each object asks for a costmap given what is already placed, samples a pose from it and "places" the object
 there. Setting items (dishes, then cutlery, then cups) are placed until every place learned for them is taken,
-which ends their turn: that is how the demo knows the table is complete, not a failure. Shared items (cereal,
+which ends their turn: that is how the demo knows the table is complete, not a failure. With a model fitted by
+``place_settings`` every place is a seat, so every seat gets one complete setting of the types the person used
+(any type the seats know counts as a setting type). Shared items (cereal,
 milk, juice) are placed once each. :attr:`TableSetting.stopped` says, per type, why it stopped.
 """
 
@@ -120,6 +122,10 @@ def _ordered_types(placements: Placements, key: GroupKey) -> tuple[list[str], li
     setting = expand(SETTING_ORDER)
     shared = expand(SHARED_ORDER)
     shared += [t for t in known if t not in used]
+    seats = placements.model.groups[key].seats
+    if seats is not None:  # place_settings: every setting type is laid once per seat, whatever its name
+        setting += [t for t in shared if t in seats.offsets]
+        shared = [t for t in shared if t not in seats.offsets]
     return setting, shared
 
 
