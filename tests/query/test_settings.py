@@ -235,3 +235,11 @@ def test_the_demo_lays_every_setting_type_the_seats_know(placements: Placements)
     setting = set_table(Placements(placements.model, only), seed=2)
     assert sum(1 for s in setting.steps if s.object_type == "Cup") == 3
     assert sum(1 for s in setting.steps if s.object_type == "BaerenMarkeFrischeAlpenmilch38") == 1
+
+
+def test_the_table_plot_shows_the_seats(placements: Placements) -> None:
+    from costmap_learning.plots.learned import plot_table
+
+    fig = plot_table(placements)
+    gids = {a.get_gid() for ax in fig.axes for a in ax.get_children() if a.get_gid()}
+    assert {f"seat:Cup:{s}" for s in range(3)} <= gids

@@ -304,7 +304,9 @@ def plot_table(
 
     A panel (gid ``table:<type>``) shows the type's training points, the 2-sigma ellipse, mean and mean yaw
     of each destination component in the component's colour, and each component's weight ``w`` next to its
-    mean. All panels share their limits, so positions compare across types.
+    mean. A group with seats (``place_settings``) also shows each seat: a square at its origin on the table
+    edge and an arrow along its forward axis (gid ``seat:<type>:<seat>``). All panels share their limits,
+    so positions compare across types.
 
     Returns
     -------
@@ -330,6 +332,18 @@ def plot_table(
     for ax, (otype, item) in zip(axes, items, strict=False):
         ax.set_gid(f"table:{otype}")
         draw_table(ax, rect, labelled=False)
+        if group.seats is not None:  # place_settings: each seat's origin and forward axis
+            for s, seat in enumerate(group.seats.seats):
+                tip = (seat.x + 0.15 * math.cos(seat.facing), seat.y + 0.15 * math.sin(seat.facing))
+                arrow = ax.annotate(
+                    "",
+                    xy=tip,
+                    xytext=(seat.x, seat.y),
+                    arrowprops={"arrowstyle": "->", "color": "dimgray", "lw": 0.8},
+                    zorder=4,
+                )
+                arrow.set_gid(f"seat:{otype}:{s}")
+                ax.plot([seat.x], [seat.y], marker="s", color="dimgray", markersize=3, zorder=4)
         d = item.destination
         for j in range(d.n_components):
             colour = component_colour(j)
