@@ -72,7 +72,7 @@ def test_fields_and_their_order_are_those_of_spec_5_1() -> None:
 
 
 def test_grid_service_extends_the_costmap_request() -> None:
-    assert srv.GetCostmapGridRequest.__slots__ == [*GET_COSTMAP_REQUEST, "resolution"]
+    assert srv.GetCostmapGridRequest.__slots__ == [*GET_COSTMAP_REQUEST, "resolution", "seat"]
     assert srv.GetCostmapGridResponse.__slots__ == [
         "resolution",
         "bottom_left",

@@ -62,6 +62,7 @@ __all__ = [
     "costmap_response",
     "grid_cells",
     "grid_response",
+    "grid_seat",
     "guarded",
     "rows_from_table",
     "wire_box",
@@ -125,6 +126,22 @@ def costmap_response(answer: CostmapAnswer) -> GetCostmapResponse:
     response.heights = list(sides)
     response.angles = angles
     return response
+
+
+def grid_seat(text: Any) -> int | None:
+    """GetCostmapGrid's ``seat`` field: empty for no seat, else a seat index.
+
+    Raises
+    ------
+    QueryError
+        If it is neither empty nor a non-negative integer.
+    """
+    value = str(text).strip()
+    if not value:
+        return None
+    if not (value.isascii() and value.isdigit()):
+        raise QueryError(f"seat must be empty or a seat number 0, 1, ..., got {clip(value)}")
+    return int(value)
 
 
 def grid_cells(answer: CostmapAnswer, resolution: float) -> int:
@@ -191,7 +208,7 @@ class PlacementServices:
         self._grid_slots = threading.BoundedSemaphore(max_concurrent_grids)
         self._warned_ignored: set[str] = set()
 
-    def _answer(self, request: Any) -> CostmapAnswer:
+    def _answer(self, request: Any, seat: int | None = None) -> CostmapAnswer:
         answer = self.placements.costmap(
             request.object_type,
             context=request.context,
@@ -203,6 +220,7 @@ class PlacementServices:
                 request.placed_object_types, request.placed_x_object_positions, request.placed_y_object_positions
             ),
             equal_weights=self.equal_weights,
+            seat=seat,
         )
         if answer.ignored:
             self._warn_ignored(answer)
@@ -241,7 +259,7 @@ class PlacementServices:
             When the raster would exceed ``max_grid_cells``, or no slot frees within ``grid_wait``.
         """
         resolution = request.resolution if request.resolution != 0.0 else DEFAULT_RESOLUTION
-        answer = self._answer(request)
+        answer = self._answer(request, seat=grid_seat(getattr(request, "seat", "")))
         if isinstance(resolution, float) and math.isfinite(resolution) and resolution > 0:
             cells = grid_cells(answer, resolution)
             if cells > self.max_grid_cells:
