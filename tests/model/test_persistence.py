@@ -168,7 +168,7 @@ def test_tampered_mean_is_refused(saved: Path) -> None:
         json.loads(line)  # still valid JSON
     saved.write_text(tampered, encoding="utf-8")
     with pytest.raises(ModelFileError, match=r"checksum mismatch\); refusing to serve it\. Refit"):
-        load_model(saved)
+        dict(load_model(saved).groups)  # each group's checksum is checked when the group is first read
 
 
 def test_changed_payload_without_rehash_is_refused(saved: Path) -> None:

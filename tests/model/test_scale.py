@@ -4,6 +4,7 @@ gives what the row-by-row loader gives."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import re
@@ -23,7 +24,15 @@ from costmap_learning.demonstrations.records import Demonstrations, GroupKey, Lo
 from costmap_learning.errors import DataFileError, ModelFileError, UnknownNameError
 from costmap_learning.model import fitting
 from costmap_learning.model.fitting import fit_model, group_rows, storage_locations
-from costmap_learning.model.persistence import FORMAT, LazyGroups, item_counts, load_model, model_to_dict, save_model
+from costmap_learning.model.persistence import (
+    FORMAT,
+    LazyGroups,
+    item_counts,
+    load_model,
+    model_to_dict,
+    read_model,
+    save_model,
+)
 from costmap_learning.model.records import Group, PlacementModel
 from costmap_learning.query import Placements
 from costmap_learning.query import placements as placements_module
@@ -277,7 +286,7 @@ def _lines(path: Path) -> list[bytes]:
     return path.read_bytes().split(b"\n")
 
 
-def test_a_changed_byte_in_any_group_is_refused_at_load(four_group_model: PlacementModel, tmp_path: Path) -> None:
+def test_a_changed_byte_in_any_group_is_refused(four_group_model: PlacementModel, tmp_path: Path) -> None:
     path = save_model(four_group_model, tmp_path / "m.json")
     lines = _lines(path)
     for i in range(2, 6):  # every group line
@@ -286,7 +295,9 @@ def test_a_changed_byte_in_any_group_is_refused_at_load(four_group_model: Placem
         assert damaged[i] != lines[i]
         path.write_bytes(b"\n".join(damaged))
         with pytest.raises(ModelFileError, match=r"checksum mismatch\); refusing to serve it"):
-            load_model(path)
+            load_model(path).groups[list(four_group_model.groups)[i - 2]]  # found when the group is read
+        with pytest.raises(ModelFileError, match=r"checksum mismatch\); refusing to serve it"):
+            read_model(path, verify_all=True)  # or at load, on request (the cache asks)
 
 
 @pytest.mark.parametrize("cut", [1, 100, 5000])
@@ -487,3 +498,27 @@ def test_fit_scheduler_option_reaches_the_fit(
     assert code == 2
     err = capsys.readouterr().err
     assert "cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'" in err and "Traceback" not in err
+
+
+def test_a_loaded_model_reads_from_the_file_it_opened(four_group_model: PlacementModel, tmp_path: Path) -> None:
+    import pickle
+
+    path = save_model(four_group_model, tmp_path / "m.json", key=None)
+    loaded = load_model(path, key=None)
+    other = dataclasses.replace(four_group_model, groups=dict(list(four_group_model.groups.items())[:1]))
+    save_model(other, path, key=None)  # replaced atomically, as every save does
+    assert loaded.same_as(four_group_model)  # still the groups of the file it opened
+    # Sent to another process, a lazy model goes as plain decoded groups (never an open file).
+    assert type(pickle.loads(pickle.dumps(load_model(path, key=None).groups))) is dict
+
+
+def test_a_damaged_cache_entry_is_refitted(tmp_path: Path) -> None:
+    from costmap_learning.model.cache import load_or_fit
+
+    _, info = load_or_fit(None, cache_dir=tmp_path)
+    assert info.path is not None
+    lines = info.path.read_bytes().split(b"\n")
+    lines[3] = lines[3].replace(b'"converged":true', b'"converged":false', 1)
+    info.path.write_bytes(b"\n".join(lines))
+    _, again = load_or_fit(None, cache_dir=tmp_path)
+    assert not again.hit

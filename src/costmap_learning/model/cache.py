@@ -208,7 +208,7 @@ def load_or_fit(
     reason = "no cache entry"
     if entry.exists():
         try:
-            model, header = read_model(entry, key=secret)
+            model, header = read_model(entry, key=secret, verify_all=True)  # a damaged entry is refitted
             if header.load_summary is None:
                 reason = "cache entry has no load summary"
             elif model.data_sha256 == digest and model.fit_config.fingerprint() == config.fit.fingerprint():
@@ -296,7 +296,7 @@ def load_or_fit_store(
     reason = "no cache entry"
     if entry.exists():
         try:
-            model, header = read_model(entry, key=secret)
+            model, header = read_model(entry, key=secret, verify_all=True)  # a damaged entry is refitted
             if header.load_summary is None:
                 reason = "cache entry has no load summary"
             elif model.data_sha256 == version and model.fit_config.fingerprint() == config.fit.fingerprint():

@@ -33,10 +33,11 @@ import math
 import os
 import tempfile
 import threading
+import weakref
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -421,6 +422,10 @@ class LazyGroups(Mapping[GroupKey, Group]):
     def __contains__(self, key: object) -> bool:
         return key in self._position
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickled (e.g. sent to a worker process) as a plain dict: every group decoded, no open file."""
+        return (dict, (dict(self.items()),))
+
     @property
     def n_decoded(self) -> int:
         """How many groups have been decoded so far."""
@@ -496,17 +501,22 @@ def _read_single_payload(path: Path, body: bytes, header: dict[str, Any]) -> Pla
         raise ModelFileError(f"model file {path}: {exc}") from exc
 
 
-def _read_indexed(path: Path, text: bytes, start: int, header: dict[str, Any]) -> PlacementModel:
-    """The model of an indexed file whose index line starts at ``start``; groups are decoded lazily.
+def _read_indexed(path: Path, file: BinaryIO, header: dict[str, Any], verify_all: bool) -> PlacementModel:
+    """The model of an indexed file positioned after its header; groups are read and decoded lazily.
 
-    The index is checked against the header's sha256, and every group line against the index's sha256 of
-    it, here, at load: a damaged or truncated file is refused before it serves anything. Only decoding
-    each group's JSON, and checking its arrays, waits for the group's first use.
+    The index is checked against the header's sha256 and the file's length against the index, here: a
+    truncated or extended file is refused at once. Each group line is checked against the index's sha256
+    of it when it is read, on first use (or here, with ``verify_all``).
     """
-    end = text.find(b"\n", start)
-    if end < 0:
+    try:
+        index_line = file.readline()
+        body_start = file.tell()
+        size = os.fstat(file.fileno()).st_size
+    except OSError as exc:
+        raise ModelFileError(f"cannot read model file {path}: {exc.strerror or exc}") from exc
+    if not index_line.endswith(b"\n"):
         raise _mismatch(path)
-    index_line = text[start:end]
+    index_line = index_line[:-1]
     if hashlib.sha256(index_line).hexdigest() != header.get("sha256"):
         raise _mismatch(path)
     try:
@@ -522,20 +532,20 @@ def _read_indexed(path: Path, text: bytes, start: int, header: dict[str, Any]) -
         counts: list[tuple[tuple[str, int], ...]] = []
         spans: list[tuple[int, int]] = []
         digests: list[str] = []
-        offset = end + 1
+        offset = 0
         for entry in index["groups"]:
             key = tuple(str(v) for v in entry["key"])
             if len(key) != 4:
                 raise ModelFileError(f"group key {entry['key']!r}: expected (kitchen, human, table, context)")
             where = "/".join(key)
             length = entry["length"]
-            if entry["offset"] != offset - end - 1 or isinstance(length, bool) or not isinstance(length, int):
+            if entry["offset"] != offset or isinstance(length, bool) or not isinstance(length, int) or length < 0:
                 raise ModelFileError(f"group {where}: its offset or length does not follow the previous group's")
             if entry["items"] == []:
                 raise ModelFileError(f"group {where} has no object types: it can answer no query; refit the model")
             keys.append((key[0], key[1], key[2], key[3]))
             counts.append(tuple((str(t), int(n)) for t, n in entry["items"]))
-            spans.append((offset, offset + length))
+            spans.append((body_start + offset, body_start + offset + length))
             digests.append(str(entry["sha256"]))
             offset += length + 1
         if len(set(keys)) != len(keys):
@@ -548,16 +558,19 @@ def _read_indexed(path: Path, text: bytes, start: int, header: dict[str, Any]) -
         raise ModelFileError(f"model file {path}: index is not valid JSON: {exc}") from exc
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
         raise ModelFileError(f"model file {path}: malformed index ({type(exc).__name__}: {exc})") from exc
-    if offset != len(text):
+    if body_start + offset != size:
         raise _mismatch(path)
-    view = memoryview(text)
-    for (a, b), digest in zip(spans, digests, strict=True):
-        if hashlib.sha256(view[a:b]).hexdigest() != digest:
-            raise _mismatch(path)
+    fd = file.fileno()
 
     def line(i: int) -> bytes:
         a, b = spans[i]
-        return text[a:b]
+        try:
+            raw = os.pread(fd, b - a, a)
+        except OSError as exc:
+            raise ModelFileError(f"cannot read model file {path}: {exc.strerror or exc}") from exc
+        if len(raw) != b - a or hashlib.sha256(raw).hexdigest() != digests[i]:
+            raise _mismatch(path)
+        return raw
 
     def decode(i: int, raw: bytes) -> Group:
         where = "/".join(keys[i])
@@ -572,13 +585,17 @@ def _read_indexed(path: Path, text: bytes, start: int, header: dict[str, Any]) -
                 f"model file {path}: group {where} is malformed ({type(exc).__name__}: {exc})"
             ) from exc
         if group.key != keys[i]:
-            raise ModelFileError(
-                f"model file {path}: group line {i + 1} holds group {'/'.join(group.key)}, not {where}"
-            )
+            held = "/".join(group.key)
+            raise ModelFileError(f"model file {path}: group line {i + 1} holds group {held}, not {where}")
         return group
 
+    if verify_all:
+        for i in range(len(keys)):
+            line(i)
+    groups = LazyGroups(keys, counts, line, decode)
+    weakref.finalize(groups, file.close)
     try:
-        return _model_from_fields(fields, LazyGroups(keys, counts, line, decode))
+        return _model_from_fields(fields, groups)
     except (ModelFileError, KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:
         raise ModelFileError(f"model file {path}: malformed index ({type(exc).__name__}: {exc})") from exc
 
@@ -640,8 +657,14 @@ def load_model(path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT) -> Placeme
     return read_model(path, key=key)[0]
 
 
-def read_model(path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT) -> tuple[PlacementModel, ModelFileInfo]:
+def read_model(
+    path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT, verify_all: bool = False
+) -> tuple[PlacementModel, ModelFileInfo]:
     """Load a model saved by :func:`save_model`, with what its header says.
+
+    An indexed file's header and index are read and checked at once; each group is read, checked against
+    its sha256 and decoded when it is first used (:class:`LazyGroups`), from the file as it was when it was
+    opened (the model keeps it open; a file replaced by a later save does not change a loaded model).
 
     Parameters
     ----------
@@ -649,6 +672,9 @@ def read_model(path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT) -> tuple[P
     key : bytes, None or FROM_ENVIRONMENT
         The key to check the signature with; by default the configured one. With a key, a file that is not
         signed, or whose signature does not match, is refused.
+    verify_all : bool
+        Also check every group's sha256 now, so that a damaged group is refused at load rather than at its
+        first use (the model cache does, so that a damaged entry is refitted).
 
     Raises
     ------
@@ -662,10 +688,27 @@ def read_model(path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT) -> tuple[P
     path = Path(path)
     secret = resolve_key(key)
     try:
-        text = path.read_bytes()
+        file = path.open("rb")
     except OSError as exc:
         raise ModelFileError(f"cannot read model file {path}: {exc.strerror or exc}") from exc
-    head, _, body = text.partition(b"\n")
+    try:
+        model, info = _read_open_file(path, file, secret, verify_all)
+    except BaseException:
+        file.close()
+        raise
+    if not isinstance(model.groups, LazyGroups):
+        file.close()
+    return model, info
+
+
+def _read_open_file(
+    path: Path, file: BinaryIO, secret: bytes | None, verify_all: bool
+) -> tuple[PlacementModel, ModelFileInfo]:
+    """:func:`read_model` of an open file; an indexed model keeps the file (closed when the model goes)."""
+    try:
+        head = file.readline()
+    except OSError as exc:
+        raise ModelFileError(f"cannot read model file {path}: {exc.strerror or exc}") from exc
     try:
         header = json.loads(head)
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
@@ -707,8 +750,12 @@ def read_model(path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT) -> tuple[P
             ENV_KEY_FILE,
         )
     if layout == INDEXED:
-        model = _read_indexed(path, text, len(head) + 1, header)
+        model = _read_indexed(path, file, header, verify_all)
     else:
+        try:
+            body = file.read()
+        except OSError as exc:
+            raise ModelFileError(f"cannot read model file {path}: {exc.strerror or exc}") from exc
         model = _read_single_payload(path, body, header)
     summary = header.get("load_summary")
     info = ModelFileInfo(
