@@ -190,3 +190,29 @@ def test_the_seat_table_is_islandarea_unless_placements_lie_off_it() -> None:
     assert seat_table([[-0.9, 1.0], [-0.52, 3.0]]) == TABLE
     other = seat_table([[1.0, 1.0], [2.0, 1.5]])
     assert (other.x_min, other.x_max, other.y_min, other.y_max) == (1.0, 2.0, 1.0, 1.5)
+
+
+def test_a_seat_whose_own_offset_is_uncertain_gets_a_wider_spread() -> None:
+    xy, _yaw, types = _hand_made()
+    # A third seat's knives sit 6 cm to the left of the pool, and there are only two of them.
+    third = SeatFrame(-0.515, 2.2, SIDES["x_max"], "x_max", 0, 0.0)
+    extra = np.array([third.to_map(0.14, 0.0), third.to_map(0.12, -0.08), third.to_map(0.12, -0.08)])
+    est = SeatEstimator(class_pseudo_count=0.0, min_spread=0.001).fit(
+        np.vstack([xy, extra]),
+        np.zeros(len(xy) + 3),
+        [*types, "PlateClassic28", "KnifeTable", "KnifeTable"],
+        table=TABLE,
+    )
+    model = est.model()
+    assert model is not None and model.n_seats == 3
+    knife = model.offsets["KnifeTable"]
+    assert knife.seat_covariances is not None
+    n = knife.seat_counts
+    for s in range(3):
+        floor = knife.covariance * (1 + 1 / (n[s] + 3.0))
+        assert np.all(np.linalg.eigvalsh(knife.seat_covariances[s] - floor) >= -1e-15)
+    sparse = int(np.argmin(n))
+    dense = int(np.argmax(n))
+    assert knife.seat_covariances[sparse][1, 1] > knife.seat_covariances[dense][1, 1]
+    # The map-frame covariance of a component is the seat's, rotated.
+    assert np.allclose(model.covariance("KnifeTable", sparse), knife.seat_covariances[sparse])  # facing pi: R C R^T = C

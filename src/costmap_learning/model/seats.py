@@ -182,6 +182,11 @@ class SeatOffset:
         The offset at each seat: the pool moved towards the seat's own items (see the module docstring).
     seat_counts : ndarray of int, shape (k,)
         Training items of this type per seat.
+    seat_covariances : ndarray, shape (k, 2, 2), or None
+        The spread to expect at each seat, seat frame: ``covariance`` widened by how uncertain the seat's own
+        offset is, ``covariance * (1 + 1 / (n + kappa)) + between * kappa / (n + kappa)``, ``between`` the
+        spread of the seats' own offsets about the pool beyond what their noise explains. None: ``covariance``
+        at every seat.
     """
 
     object_type: str
@@ -193,10 +198,12 @@ class SeatOffset:
     yaw_variance: float
     per_seat: npt.NDArray[np.float64]
     seat_counts: npt.NDArray[np.int64]
+    seat_covariances: npt.NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
-        for value in (self.covariance, self.per_seat, self.seat_counts):
-            value.setflags(write=False)
+        for value in (self.covariance, self.per_seat, self.seat_counts, self.seat_covariances):
+            if value is not None:
+                value.setflags(write=False)
 
     @property
     def n_samples(self) -> int:
@@ -211,6 +218,12 @@ class SeatOffset:
             and np.array_equal(self.covariance, other.covariance)
             and np.array_equal(self.per_seat, other.per_seat)
             and np.array_equal(self.seat_counts, other.seat_counts)
+            and (self.seat_covariances is None) == (other.seat_covariances is None)
+            and (
+                self.seat_covariances is None
+                or other.seat_covariances is None
+                or np.array_equal(self.seat_covariances, other.seat_covariances)
+            )
         )
 
 
@@ -251,7 +264,9 @@ class SeatModel:
     def covariance(self, object_type: str, seat: int) -> npt.NDArray[np.float64]:
         """The spread of ``object_type`` at ``seat``, shape (2, 2), rows' frame."""
         r = _rotation(self.seats[seat].facing)
-        return np.asarray(r @ self.offsets[object_type].covariance @ r.T)
+        offset = self.offsets[object_type]
+        own = offset.covariance if offset.seat_covariances is None else offset.seat_covariances[seat]
+        return np.asarray(r @ own @ r.T)
 
     def yaw(self, object_type: str, seat: int) -> tuple[float, float]:
         """Mean yaw (rows' frame) and variance of ``object_type`` at ``seat``."""
@@ -609,12 +624,34 @@ class SeatEstimator:
                 yaw_variance=float(max(yaw_var, MIN_YAW_VARIANCE)),
                 per_seat=np.array(state.per_seat[t][order]),
                 seat_counts=np.array(state.counts[t][order], dtype=np.int64),
+                seat_covariances=self._seat_covariances(state, t)[order],
             )
         self.seats_ = seats
         self.offsets_ = offsets
         full = np.full(setting.shape[0], -1, dtype=np.int64)
         full[setting] = labels
         self.labels_ = full
+
+    def _seat_covariances(self, state: _State, t: int) -> npt.NDArray[np.float64]:
+        """Per seat, type ``t``'s spread widened by the uncertainty of the seat's own offset, (k, 2, 2)."""
+        kappa = self.pseudo_count
+        counts = state.counts[t].astype(np.float64)
+        within = state.covariances[t]
+        seen = counts > 0
+        between = np.zeros((2, 2))
+        if seen.sum() >= 2:
+            raw = (state.per_seat[t] * (counts + kappa)[:, None] - kappa * state.means[t]) / np.maximum(counts, 1)[
+                :, None
+            ]
+            d = raw[seen] - state.means[t]
+            scatter = np.einsum("s,si,sj->ij", counts[seen], d, d) / counts[seen].sum()
+            noise = within * (seen.sum() / counts[seen].sum())  # what the seats' noise alone would scatter
+            values, vectors = np.linalg.eigh(0.5 * (scatter - noise + (scatter - noise).T))
+            between = (vectors * np.maximum(values, 0.0)) @ vectors.T
+        share = kappa / (counts + kappa)
+        return np.asarray(
+            within[None, :, :] * (1.0 + 1.0 / (counts + kappa))[:, None, None] + between[None] * share[:, None, None]
+        )
 
     # -- fitted state -----------------------------------------------------------------------------------
 
@@ -846,6 +883,7 @@ def seat_model_to_dict(seats: SeatModel) -> dict[str, Any]:
                 "yaw_variance": o.yaw_variance,
                 "per_seat": o.per_seat.tolist(),
                 "seat_counts": o.seat_counts.tolist(),
+                **({} if o.seat_covariances is None else {"seat_covariances": o.seat_covariances.tolist()}),
             }
             for t, o in seats.offsets.items()
         },
@@ -889,6 +927,13 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
                 raise ValueError(f"offset {t!r} holds a value that is not finite")
             if np.linalg.eigvalsh(covariance).min() <= 0.0:
                 raise ValueError(f"offset {t!r} has a covariance that is not positive definite")
+            seat_covariances = None
+            if o.get("seat_covariances") is not None:
+                seat_covariances = np.array(o["seat_covariances"], dtype=np.float64)
+                if seat_covariances.shape != (len(frames), 2, 2) or not np.isfinite(seat_covariances).all():
+                    raise ValueError(f"offset {t!r} does not have one finite 2x2 covariance per seat")
+                if np.linalg.eigvalsh(seat_covariances).min() <= 0.0:
+                    raise ValueError(f"offset {t!r} has a seat covariance that is not positive definite")
             offsets[str(t)] = SeatOffset(
                 object_type=str(t),
                 object_class=str(o["object_class"]),
@@ -899,6 +944,7 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
                 yaw_variance=float(o["yaw_variance"]),
                 per_seat=per_seat,
                 seat_counts=counts,
+                seat_covariances=seat_covariances,
             )
         return SeatModel(
             seats=frames,
