@@ -277,8 +277,13 @@ def test_orientation_density_is_wrapped_so_pi_is_one_mode(real_model: PlacementM
         assert sum(h * w for h, w in zip(heights, widths, strict=True)) == pytest.approx(1.0)
 
 
-def test_silhouette_marks_the_chosen_k(bundled_placements: Placements, real_model: PlacementModel) -> None:
-    for source, group in ((bundled_placements.model, GROUP), (real_model, {})):
+def test_silhouette_marks_the_chosen_k(real_data: Path) -> None:
+    from costmap_learning.config import Config, FitConfig
+    from costmap_learning.model.cache import fit_from_file
+
+    thesis = Config(fit=FitConfig(method="thesis"))  # the silhouette search is the thesis method's
+    models = (fit_from_file(None, thesis)[0], fit_from_file(real_data, thesis)[0])
+    for source, group in zip(models, (GROUP, {}), strict=True):
         placements = Placements(source)
         item = source.groups[placements.resolve_group(**group)].items["Cup"]
         ax = plot_silhouette(source, "CUP", **group).axes[0]

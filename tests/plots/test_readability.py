@@ -356,7 +356,7 @@ def test_table_is_small_multiples_with_the_weights(real_placements: Placements) 
     fig = plot_table(real_placements)
     panels = {ax.get_gid(): ax for ax in fig.axes if (ax.get_gid() or "").startswith("table:")}
     assert set(panels) == {f"table:{t}" for t in group.items}
-    assert sum(it.destination.n_components for it in group.items.values()) == 34  # the real data
+    assert sum(it.destination.n_components for it in group.items.values()) == 36  # the real data, regularised
     limits = {(ax.get_xlim(), ax.get_ylim()) for ax in panels.values()}
     assert len(limits) == 1  # shared, so positions compare across panels
     renderer = drawn(fig)

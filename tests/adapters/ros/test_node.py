@@ -578,7 +578,9 @@ def test_the_last_answer_is_published_for_rviz(
         assert info["origin"]["position"]["x"] <= table.x_min and info["origin"]["position"]["y"] <= table.y_min
         assert info["width"] * 0.01 >= table.x_max - table.x_min
         assert list(message["data"]) == grid.costs.ravel().tolist()
-        assert min(message["data"]) == 0 and max(message["data"]) == 100
+        # The best cell is 0 and the worst on the table 100; cells off the table (a wide component's 3 sigma box
+        # may reach past its edge) are -1.
+        assert 0 in message["data"] and max(message["data"]) == 100 and min(message["data"]) >= -1
 
 
 def test_parameters_and_ready_are_logged(nodes: dict[str, Node]) -> None:
