@@ -410,3 +410,43 @@ def test_a_failed_refit_keeps_serving_the_previous_model_and_retries(
 def test_current_before_start_is_a_clear_error(bundled_rows: Demonstrations) -> None:
     with pytest.raises(CostmapLearningError, match="has not been started"):
         live_model(FakeStore(bundled_rows), None).current()
+
+
+def test_with_an_opener_the_worker_process_reads_the_store_itself(tmp_path: Path) -> None:
+    import csv
+    import functools
+
+    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
+    from costmap_learning.store import open_store
+
+    with DEFAULT_DATA.open(newline="", encoding="utf-8") as f:
+        rows = [
+            r
+            for r in csv.DictReader(f)
+            if (r["human_name"], r["context"]) in {("ALICE", "BREAKFAST"), ("BOB", "BRUNCH")}
+        ]
+    path = tmp_path / "store.sqlite"
+    with open_store(path) as store:
+        store.add_rows(rows[:-40], source="test")
+        live = LiveModel(
+            store,
+            Placements,
+            config=CONFIG,
+            store_id=str(path),
+            state_dir=tmp_path / "state",
+            opener=functools.partial(open_store, path),
+        )
+        live.start()
+        loads: list[object] = []
+        real_load = store.load
+        store.load = lambda groups=None: loads.append(groups) or real_load(groups)  # type: ignore[method-assign]
+        try:
+            revision = store.add_rows(rows[-40:], source="test").revision
+            live.notify()
+            snapshot = live.wait_for_revision(revision, timeout=120.0)
+        finally:
+            live.close()
+        assert loads == []  # the serving process read no rows for the refit
+        assert (snapshot.version, snapshot.revision) == (2, revision)
+        expected = fit_model(real_load(), CONFIG, data_sha256=store.content_version())
+        assert snapshot.model.same_as(dataclasses.replace(expected, version=2))

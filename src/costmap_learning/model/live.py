@@ -62,8 +62,10 @@ __all__ = [
     "DemonstrationSource",
     "LiveModel",
     "Snapshot",
+    "fit_changed",
     "fit_groups",
     "kitchen_groups",
+    "merge",
     "refit",
     "state_key",
 ]
@@ -186,6 +188,48 @@ def _with_storage(group: Group, storage: Mapping[tuple[str, str], str]) -> Group
     return dataclasses.replace(group, items=items) if changed else group
 
 
+def fit_changed(
+    demos: Demonstrations,
+    changed: Collection[GroupKey],
+    config: FitConfig,
+    fit: Callable[[Demonstrations, FitConfig], Mapping[GroupKey, Group]] = fit_groups,
+) -> tuple[dict[GroupKey, Group], dict[tuple[str, str], str]]:
+    """Fit the ``changed`` groups' rows of ``demos``; also the storage locations of every kitchen in ``demos``."""
+    from costmap_learning.model.fitting import storage_locations
+
+    changed = set(changed)
+    keys = np.array(["\x1f".join(k) for k in zip(demos.kitchen, demos.human, demos.table, demos.context, strict=True)])
+    wanted = np.isin(keys, ["\x1f".join(k) for k in changed]) if keys.size else np.zeros(0, dtype=bool)
+    fitted = dict(fit(demos.select(wanted), config)) if changed else {}
+    return fitted, (storage_locations(demos) if demos.n_rows else {})
+
+
+def merge(
+    model: PlacementModel,
+    fitted: Mapping[GroupKey, Group],
+    storage: Mapping[tuple[str, str], str],
+    changed: Collection[GroupKey],
+    *,
+    version: int,
+    data_sha256: str | None = None,
+    source: str | None = None,
+) -> PlacementModel:
+    """``model`` with the ``changed`` groups replaced by ``fitted`` and their kitchens' storage locations updated."""
+    changed = set(changed)
+    kitchens = {key[0] for key in changed}
+    groups: dict[GroupKey, Group] = {}
+    for key in sorted(set(model.groups) - changed | set(fitted)):
+        group = fitted[key] if key in fitted else model.groups[key]
+        groups[key] = _with_storage(group, storage) if key[0] in kitchens else group
+    return PlacementModel(
+        groups=groups,
+        fit_config=model.fit_config,
+        data_sha256=model.data_sha256 if data_sha256 is None else data_sha256,
+        source=model.source if source is None else source,
+        version=version,
+    )
+
+
 def refit(
     model: PlacementModel,
     demos: Demonstrations,
@@ -197,6 +241,8 @@ def refit(
     fit: Callable[[Demonstrations, FitConfig], Mapping[GroupKey, Group]] = fit_groups,
 ) -> PlacementModel:
     """The model after refitting the ``changed`` groups from ``demos``; the other groups are kept.
+
+    :func:`fit_changed` then :func:`merge`.
 
     Parameters
     ----------
@@ -219,25 +265,26 @@ def refit(
     PlacementModel
         Equal (``same_as``) to a fit of all the rows, when ``model`` was one of the rows it had.
     """
-    from costmap_learning.model.fitting import storage_locations
+    fitted, storage = fit_changed(demos, changed, model.fit_config, fit)
+    return merge(model, fitted, storage, changed, version=version, data_sha256=data_sha256, source=source)
 
-    changed = set(changed)
-    keys = np.array(["\x1f".join(k) for k in zip(demos.kitchen, demos.human, demos.table, demos.context, strict=True)])
-    wanted = np.isin(keys, ["\x1f".join(k) for k in changed]) if keys.size else np.zeros(0, dtype=bool)
-    fitted = fit(demos.select(wanted), model.fit_config) if changed else {}
-    storage = storage_locations(demos) if demos.n_rows else {}
-    kitchens = {key[0] for key in changed}
-    groups: dict[GroupKey, Group] = {}
-    for key in sorted(set(model.groups) - changed | set(fitted)):
-        group = fitted[key] if key in fitted else model.groups[key]
-        groups[key] = _with_storage(group, storage) if key[0] in kitchens else group
-    return PlacementModel(
-        groups=groups,
-        fit_config=model.fit_config,
-        data_sha256=model.data_sha256 if data_sha256 is None else data_sha256,
-        source=model.source if source is None else source,
-        version=version,
-    )
+
+_WORKER_STORE: list[DemonstrationSource] = []
+"""The store a refit worker process opened (once) with the live model's ``opener``."""
+
+
+def _gather_and_fit(
+    opener: Callable[[], DemonstrationSource],
+    changed: Collection[GroupKey],
+    model_keys: Collection[GroupKey],
+    config: FitConfig,
+) -> tuple[dict[GroupKey, Group], dict[tuple[str, str], str]]:
+    """In the worker process: read the kitchens' rows from the worker's own store connection, fit, return."""
+    if not _WORKER_STORE:
+        _WORKER_STORE.append(opener())
+    store = _WORKER_STORE[0]
+    demos = store.load(kitchen_groups(store.groups_changed_since(0) | set(model_keys), changed))
+    return fit_changed(demos, changed, config)
 
 
 def state_key(store_id: str, config: FitConfig) -> str:
@@ -332,6 +379,10 @@ class LiveModel(Generic[T]):
         Called with each new snapshot right after it is swapped in (in the refit thread).
     key : bytes, None or FROM_ENVIRONMENT
         Signing key of the saved models.
+    opener : callable, optional
+        A picklable ``opener() -> store`` (e.g. ``functools.partial(open_store, url)``). With it, the worker
+        process reads the rows itself, so the serving process spends no time loading them; without it the
+        rows are read here and sent to the worker.
     """
 
     def __init__(
@@ -347,8 +398,10 @@ class LiveModel(Generic[T]):
         processes: bool = True,
         on_swap: Callable[[Snapshot[T]], None] | None = None,
         key: ModelKey = FROM_ENVIRONMENT,
+        opener: Callable[[], DemonstrationSource] | None = None,
     ) -> None:
         self.store = store
+        self.opener = opener
         self.build = build
         self.config = config
         self.store_id = store_id
@@ -535,8 +588,7 @@ class LiveModel(Generic[T]):
         if revision <= current.revision:
             return None
         start = time.perf_counter()
-        changed = self.store.groups_changed_since(current.revision)
-        demos = self.store.load(kitchen_groups(self.store.groups_changed_since(0) | set(current.model.groups), changed))
+        changed = self.store.groups_changed_since(current.revision)  # only the new rows: cheap
         content = self.store.content_version()
         version = current.version + 1
         logger.info(
@@ -545,9 +597,13 @@ class LiveModel(Generic[T]):
             revision,
             ", ".join("/".join(k) for k in sorted(changed)),
         )
-        model = refit(
-            current.model, demos, changed, version=version, data_sha256=content, source=self.source, fit=self._fit
-        )
+        if self._executor is not None and self.opener is not None:
+            job = (self.opener, changed, tuple(current.model.groups), current.model.fit_config)
+            fitted, storage = self._executor.submit(_gather_and_fit, *job).result()
+        else:
+            groups = kitchen_groups(self.store.groups_changed_since(0) | set(current.model.groups), changed)
+            fitted, storage = fit_changed(self.store.load(groups), changed, current.model.fit_config, self._fit)
+        model = merge(current.model, fitted, storage, changed, version=version, data_sha256=content, source=self.source)
         snapshot = Snapshot(
             model, self.build(model), version, revision, tuple(sorted(changed)), time.perf_counter() - start
         )

@@ -16,7 +16,8 @@ import time
 
 _STARTED = time.monotonic()
 
-import logging  # noqa: E402 - the start time is taken before the slow imports
+import functools  # noqa: E402 - the start time is taken before the slow imports
+import logging  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
@@ -136,6 +137,7 @@ def start_live(params: NodeParams, config: Config, url: str) -> tuple[LiveModel[
         state_dir=cache_root / "live" / state_key(store_id, config.fit),
         source=store.url,
         poll_period=params.refit_period,
+        opener=functools.partial(open_store, url, loader=config.loader),  # the worker reads the rows itself
     )
     with fit_progress(logger=logger) as progress:
         snapshot = live.start(background=False, progress=progress)
