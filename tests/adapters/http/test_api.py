@@ -714,3 +714,20 @@ def test_live_server_with_a_store_learns_from_both_writers(tmp_path: Path, live_
                 other.add_rows(_rows(1), source="test", episode="e-other")
             assert _wait_for_version(c, 3) == 3
             assert costmap(c, object_type="SPOON", **ALICE).json()["model_version"] == 3
+
+
+def test_a_place_settings_model_lists_its_seats_and_answers_for_a_seat() -> None:
+    from costmap_learning.model.fitting import fit_model
+
+    demos = _demos()
+    one_group = demos.select((demos.human == "ALICE") & (demos.context == "BREAKFAST"))
+    fit = dataclasses.replace(Config().fit, method="place_settings", n_jobs=1)
+    source = ModelSource.from_model(fit_model(one_group, fit))
+    placements = Placements(source.placements().model)
+    with TestClient(create_app(source)) as c:
+        seats = c.get("/api/model", params=ALICE).json()["seats"]
+        group = source.placements().model.groups[("KITCHEN", "ALICE", "rectangular_table", "BREAKFAST")]
+        assert group.seats is not None
+        assert [(s["x"], s["y"], s["facing"]) for s in seats] == [(f.x, f.y, f.facing) for f in group.seats.seats]
+        data = costmap(c, object_type="SPOON", seat=1, **ALICE).json()
+        assert data == {"requested_type": "SPOON", **placements.costmap("SPOON", seat=1, **ALICE).to_dict()}
