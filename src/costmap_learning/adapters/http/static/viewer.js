@@ -110,7 +110,7 @@
   }
 
   // Each level offers the names that exist given the levels before it, so every choice is a real group.
-  function fillGroupSelectors(changed) {
+  function fillGroupSelectors() {
     const wanted = selectedGroup();
     for (let i = 0; i < LEVELS.length; i++) {
       const before = LEVELS.slice(0, i);
@@ -119,7 +119,6 @@
       fillSelect($(LEVELS[i]), names, wanted[LEVELS[i]]);
       wanted[LEVELS[i]] = $(LEVELS[i]).value;
     }
-    return changed;
   }
 
   function currentGroupEntry() {
@@ -706,10 +705,10 @@
     select.disabled = !seats.length;
   }
 
-  async function groupChanged(level) {
+  async function groupChanged() {
     busy();
     stopDemo();
-    fillGroupSelectors(level);
+    fillGroupSelectors();
     fillTypeSelectors();
     await loadModel();
     changed();
@@ -1010,7 +1009,7 @@
     layout();
     await loadModel();
 
-    for (const level of LEVELS) $(level).addEventListener("change", () => groupChanged(level));
+    for (const level of LEVELS) $(level).addEventListener("change", groupChanged);
     $("method").addEventListener("change", async () => { await loadModel(); changed(); });
     for (const id of ["seat", "requested", "resolution", "n-samples", "seed"]) $(id).addEventListener("change", changed);
     $("all-types").addEventListener("change", draw);
