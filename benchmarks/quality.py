@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -66,7 +67,9 @@ def _real_targets(report: EvaluationReport, default: str, fit_seconds: float) ->
                 f"{100 * a.within[0.10]:.1f}% vs {100 * b.within[0.10]:.1f}%"
             )
             out.append(_check(f"{default}: next-object error no worse than thesis", ok, detail))
-    out.append(_check(f"{default}: fitting the real data < 1 s", fit_seconds < 1.0, f"{fit_seconds:.3f} s"))
+    out.append(
+        _check(f"{default}: fitting the real data < 1 s", fit_seconds < 1.0, f"{fit_seconds:.3f} s CPU (best of 3)")
+    )
     for m in report.methods:
         n = m.next_object
         ok = n.within[0.10] >= 0.85 and n.median <= 0.04
@@ -155,16 +158,17 @@ def main(argv: list[str] | None = None) -> int:
         print(report.table())
         if args.markdown:
             print(_markdown(report))
-        fit_times = []
+        fit_times, fit_cpu = [], []
         for _ in range(3):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             fit_model(demos, config.fit)
             fit_times.append(time.perf_counter() - start)
-        fit_seconds = min(fit_times)
+            fit_cpu.append(time.process_time() - cpu)
+        fit_seconds = min(fit_cpu)  # CPU time: on a shared machine the wall time measures the others' load
         print(
-            f"evaluation took {seconds:.1f} s ({len(methods)} methods, {args.folds} folds); "
-            f"a fit of the real data with {default}: {', '.join(f'{t:.3f}' for t in fit_times)} s "
-            f"(best {fit_seconds:.3f})"
+            f"evaluation took {seconds:.1f} s ({len(methods)} methods, {args.folds} folds); a fit of the real data "
+            f"with {default}: wall {', '.join(f'{t:.3f}' for t in fit_times)} s, CPU "
+            f"{', '.join(f'{t:.3f}' for t in fit_cpu)} s (load average {os.getloadavg()[0]:.1f})"
         )
         print("targets on the real data (issue 10 §3):")
         results += _real_targets(report, default, fit_seconds)
