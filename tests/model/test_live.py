@@ -450,3 +450,26 @@ def test_with_an_opener_the_worker_process_reads_the_store_itself(tmp_path: Path
         assert (snapshot.version, snapshot.revision) == (2, revision)
         expected = fit_model(real_load(), CONFIG, data_sha256=store.content_version())
         assert snapshot.model.same_as(dataclasses.replace(expected, version=2))
+
+
+def test_a_dead_worker_process_is_replaced_and_the_refit_retried(
+    bundled_rows: Demonstrations, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    earlier, later = split(bundled_rows, ALICE_BREAKFAST, 40)
+    store = FakeStore(earlier)
+    live = live_model(store, tmp_path, processes=True)
+    live.start()
+    try:
+        revision = store.add(later.select(np.arange(later.n_rows) < 20))
+        live.notify()
+        assert live.wait_for_revision(revision, timeout=120.0).version == 2
+        for worker in list(live._executor._processes.values()):  # type: ignore[union-attr]
+            worker.kill()  # as the kernel's OOM killer would
+        revision = store.add(later.select(np.arange(later.n_rows) >= 20))
+        live.notify()
+        snapshot = live.wait_for_revision(revision, timeout=120.0)
+    finally:
+        live.close()
+    assert snapshot.version == 3
+    assert snapshot.model.same_as(full_fit(store, 3))
+    assert "the refit worker process died; starting a new one" in caplog.text

@@ -33,6 +33,7 @@ to keep (it returns from an add only after the commit); nothing here holds rows 
 from __future__ import annotations
 
 import concurrent.futures
+import concurrent.futures.process
 import dataclasses
 import hashlib
 import json
@@ -480,16 +481,33 @@ class LiveModel(Generic[T]):
         if self._thread is not None:
             return
         if self.processes:
-            context = multiprocessing.get_context(
-                "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-            )
-            self._executor = concurrent.futures.ProcessPoolExecutor(
-                max_workers=1, mp_context=context, initializer=_exit_with, initargs=(os.getpid(),)
-            )
+            self._executor = self._new_executor()
         self._thread = threading.Thread(target=self._run, name="costmap-learning-refit", daemon=True)
         self._thread.start()
         if self.store.revision() > self.current().revision:
             self.notify()
+
+    @staticmethod
+    def _new_executor() -> concurrent.futures.ProcessPoolExecutor:
+        context = multiprocessing.get_context(
+            "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        )
+        return concurrent.futures.ProcessPoolExecutor(
+            max_workers=1, mp_context=context, initializer=_exit_with, initargs=(os.getpid(),)
+        )
+
+    def _in_worker(self, function: Callable[..., Any], *args: Any) -> Any:
+        """``function(*args)`` in the worker process; a worker that died (e.g. killed for memory) is replaced."""
+        assert self._executor is not None
+        try:
+            return self._executor.submit(function, *args).result()
+        except concurrent.futures.process.BrokenProcessPool:
+            if self._stop.is_set():
+                raise
+            logger.warning("the refit worker process died; starting a new one for the next refit")
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._executor = self._new_executor()
+            raise
 
     def close(self) -> None:
         """Stop the refit thread and its worker; a refit under way is abandoned (the served model stays)."""
@@ -599,7 +617,7 @@ class LiveModel(Generic[T]):
         )
         if self._executor is not None and self.opener is not None:
             job = (self.opener, changed, tuple(current.model.groups), current.model.fit_config)
-            fitted, storage = self._executor.submit(_gather_and_fit, *job).result()
+            fitted, storage = self._in_worker(_gather_and_fit, *job)
         else:
             groups = kitchen_groups(self.store.groups_changed_since(0) | set(current.model.groups), changed)
             fitted, storage = fit_changed(self.store.load(groups), changed, current.model.fit_config, self._fit)
@@ -623,7 +641,8 @@ class LiveModel(Generic[T]):
     def _fit(self, demos: Demonstrations, config: FitConfig) -> Mapping[GroupKey, Group]:
         if self._executor is None:
             return fit_groups(demos, config)
-        return self._executor.submit(fit_groups, demos, config).result()
+        result: Mapping[GroupKey, Group] = self._in_worker(fit_groups, demos, config)
+        return result
 
     def _run(self) -> None:
         while not self._stop.is_set():
