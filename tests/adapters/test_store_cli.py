@@ -159,9 +159,13 @@ def test_store_mistakes_are_one_line_errors(
     cases = [
         (
             ["query", "location", "SPOON", "--store", store_path, "--data", small_csv],
-            "give one of --data, --model and --store, not --data and --store",
+            "give either --data or --store, not both",
         ),
         (["fit", small_csv, "--store", store_path], "give either a CSV or --store, not both"),
+        (
+            ["demo", "--store", store_path, "--data", small_csv, "--model", small_csv],
+            "give one of --data, --model and --store, not all three",
+        ),
         (["demo", "--store", small_csv], "file is not a database; is it a CSV?"),
         (["demo", "--store", tmp_path / "no" / "x.db"], "does not exist; create it first"),
         (["demo", "--store", "mysql://u:secret@h/db"], "unsupported kind 'mysql'"),

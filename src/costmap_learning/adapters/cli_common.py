@@ -405,8 +405,10 @@ def model_from_args(args: argparse.Namespace) -> PlacementModel:
     from costmap_learning.model.persistence import load_model
 
     given = [f"--{name}" for name in ("data", "model", "store") if getattr(args, name, None) is not None]
-    if len(given) > 1:
-        raise QueryError(f"give one of --data, --model and --store, not {' and '.join(given)}")
+    if len(given) == 2:
+        raise QueryError(f"give either {given[0]} or {given[1]}, not both")
+    if len(given) > 2:
+        raise QueryError("give one of --data, --model and --store, not all three")
     if getattr(args, "model", None) is not None:
         return load_model(args.model)
     config = config_from_args(args)
