@@ -6,7 +6,8 @@ Usage::
     .venv/bin/python benchmarks/store.py --groups 1000 --start-postgres   # also a throw-away PostgreSQL server
     .venv/bin/python benchmarks/store.py --postgres postgresql://user@host/db   # an existing (empty) database
 
-Prints one line per figure. The export of every store is checked against the generated file, byte for byte.
+Prints one line per figure (wall and CPU time of this process; the database server's CPU is not in it). The
+export of every store is checked against the generated file, byte for byte.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib.util
+import os
 import sys
 import tempfile
 import time
@@ -58,9 +60,10 @@ def throwaway_postgres() -> Iterator[str]:
 
 
 def seconds(label: str, fn: object) -> object:
-    start = time.perf_counter()
+    """Run ``fn`` once; print its wall time and this process's CPU time (steadier on a shared machine)."""
+    start, cpu = time.perf_counter(), time.process_time()
     result = fn()  # type: ignore[operator]
-    print(f"{label:<52} {time.perf_counter() - start:9.3f} s")
+    print(f"{label:<52} {time.perf_counter() - start:9.3f} s wall {time.process_time() - cpu:9.3f} s CPU")
     return result
 
 
@@ -101,7 +104,7 @@ def main() -> int:
         generated = generate_demonstrations(large_generator_config(args.groups, seed=0))
         generated.write_csv(csv_path)
         rows = len(generated.rows)
-        print(f"{rows} generated rows in {len(generated.seats)} groups")
+        print(f"{rows} generated rows in {len(generated.seats)} groups; load average {os.getloadavg()[0]:.1f}")
         bench(str(tmp / "bench.db"), csv_path, rows, tmp, args.calls)
         if args.postgres:
             bench(args.postgres, csv_path, rows, tmp, args.calls)
