@@ -1,67 +1,236 @@
-"""Fit and load times.
+"""Fitting at scale: wall time, peak memory, first progress line, and how they grow with the groups.
 
-Prints: the time to fit the real data (median and spread over 5 runs), the time to fit a generated dataset
-of 100 (kitchen, human, context) groups with both cores, and the time to load a saved model.
+Prints, one line per figure:
 
-Run: ``.venv/bin/python benchmarks/fit.py``
+- the time to fit the real data in-process (median and spread over 5 runs; target < 1 s);
+- for each size N of generated groups (``generate --groups N``), ``costmap-learning fit CSV --no-cache``
+  run as a user runs it: its wall time, the delay of its first stderr line (the progress, target <= 1 s),
+  its CPU seconds (command and workers; the wall time on 2 idle cores is about half), and the peak memory
+  of the command and its worker processes together, sampled every 50 ms, as RSS (shared pages counted in
+  every process) and PSS (shared pages split: the memory really held); targets at 1,000 groups: <= 60 s
+  and <= 500 MB;
+- the log-log slopes of wall time and peak memory against N between the smallest and largest size
+  (1.0 is linear).
+
+With ``--dask`` the fits run on a local Dask cluster (2 worker processes of one thread each, started by this
+script) through ``fit --scheduler``, by default at 1,000 and 10,000 groups; the workers' memory is printed
+apart.
+
+Run: ``.venv/bin/python benchmarks/fit.py [--sizes 100 300 1000 3000] [--method regularised] [--dask]``.
+Timings on a shared machine are pessimistic: the script prints the load average next to them.
 """
 
 from __future__ import annotations
 
+import argparse
+import math
+import os
 import statistics
+import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
+from typing import NamedTuple
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# The script's directory goes last on the path, not first: benchmarks/http.py would otherwise shadow the
+# standard library's http here and in every worker process (which inherit the path), and workers that die
+# on import leave a process pool waiting for ever.
+sys.path.append(sys.path.pop(0))
 
 from _common import REAL_DATA
 
 from costmap_learning.config import Config, FitConfig
 from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
 from costmap_learning.model.cache import fit_from_file
-from costmap_learning.model.persistence import load_model, save_model
+
+CLI = Path(sys.executable).with_name("costmap-learning")
+
+
+def tree_memory(pid: int, cpu: dict[int, float]) -> tuple[int, int]:
+    """(RSS, PSS) bytes of a process and all its descendants; records each one's CPU seconds in ``cpu``.
+
+    RSS counts pages shared by the forked workers once per process; PSS splits them among the processes
+    that share them, so its sum is the memory the fit really holds.
+    """
+    import psutil
+
+    try:
+        root = psutil.Process(pid)
+        procs = [root, *root.children(recursive=True)]
+    except psutil.NoSuchProcess:
+        return 0, 0
+    rss = pss = 0
+    for p in procs:
+        try:
+            info = p.memory_full_info()
+            times = p.cpu_times()
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+        rss += info.rss
+        pss += getattr(info, "pss", info.rss)
+        cpu[p.pid] = times.user + times.system
+    return rss, pss
+
+
+class PeakSampler:
+    """Samples the memory of some process trees every ``interval`` seconds in a thread; keeps the peaks.
+
+    Also keeps the last CPU seconds seen of every process of the trees (workers that are gone keep theirs).
+    """
+
+    def __init__(self, pids: list[int], interval: float = 0.05) -> None:
+        self.pids = pids
+        self.interval = interval
+        self.peak = 0
+        self.peak_pss = 0
+        self.cpu: dict[int, float] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            sizes = [tree_memory(p, self.cpu) for p in self.pids]
+            self.peak = max(self.peak, sum(r for r, _ in sizes))
+            self.peak_pss = max(self.peak_pss, sum(q for _, q in sizes))
+            self._stop.wait(self.interval)
+
+    @property
+    def cpu_seconds(self) -> float:
+        return sum(self.cpu.values())
+
+    def __enter__(self) -> PeakSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+class FitRun(NamedTuple):
+    """What one ``fit`` command took: seconds, its first stderr line and when, peak bytes, CPU seconds."""
+
+    wall: float
+    first: float
+    line: str
+    rss: int
+    pss: int
+    cpu: float
+
+
+def run_fit_cli(csv: Path, method: str, cache: Path, scheduler: str | None = None) -> FitRun:
+    """Run ``costmap-learning fit CSV --no-cache`` as a user would, and what it took."""
+    argv = [str(CLI), "fit", str(csv), "--no-cache", "--method", method]
+    if scheduler:
+        argv += ["--scheduler", scheduler]
+    env = {**os.environ, "COSTMAP_LEARNING_CACHE": str(cache)}
+    start = time.perf_counter()
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True)
+    first_at = math.nan
+    first_line = ""
+    with PeakSampler([proc.pid]) as sampler:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if not first_line:
+                first_at = time.perf_counter() - start
+                first_line = line.strip()
+        code = proc.wait()
+    wall = time.perf_counter() - start
+    if code != 0:
+        raise SystemExit(f"fit of {csv} failed with exit code {code}")
+    return FitRun(wall, first_at, first_line, sampler.peak, sampler.peak_pss, sampler.cpu_seconds)
+
+
+def slope(xs: list[float], ys: list[float]) -> float:
+    """The log-log slope between the first and the last point."""
+    return (math.log(ys[-1]) - math.log(ys[0])) / (math.log(xs[-1]) - math.log(xs[0]))
+
+
+def load_average() -> str:
+    try:
+        one, five, _ = os.getloadavg()
+    except OSError:
+        return "load average unknown"
+    return f"load average {one:.1f} / {five:.1f} (1 / 5 min) on {os.cpu_count()} cores"
+
+
+def fit_real_data() -> None:
+    fit_from_file(None)  # warm imports and caches once, untimed
+    if not REAL_DATA.is_file():
+        print(f"fit real data: skipped, {REAL_DATA} not found")
+        return
+    for method in ("regularised", "thesis"):
+        runs = []
+        for _ in range(5):
+            start = time.perf_counter()
+            fit_from_file(REAL_DATA, Config(fit=FitConfig(method=method)))
+            runs.append(time.perf_counter() - start)
+        print(
+            f"fit real data ({REAL_DATA.name}, {method}, in-process): median {statistics.median(runs):.3f} s, "
+            f"min {min(runs):.3f} s, max {max(runs):.3f} s over 5 runs"
+        )
 
 
 def main() -> None:
-    """Run the three measurements and print them."""
-    fit_from_file(None)  # warm imports and caches once, untimed
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--sizes", type=int, nargs="+", help="group counts (default 100 300 1000 3000; --dask: 1000 10000)"
+    )
+    parser.add_argument("--method", default="regularised", help="fitting method (default regularised)")
+    parser.add_argument("--dask", action="store_true", help="fit on a local Dask cluster through fit --scheduler")
+    parser.add_argument("--skip-real", action="store_true", help="do not time the real data")
+    args = parser.parse_args()
+    sizes = args.sizes or ([1000, 10000] if args.dask else [100, 300, 1000, 3000])
+    print(load_average())
+    if not args.skip_real:
+        fit_real_data()
+
+    cluster = None
+    if args.dask:
+        from distributed import LocalCluster
+
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+        print(f"local Dask cluster at {cluster.scheduler_address}: 2 worker processes x 1 thread")
+    walls: list[float] = []
+    peaks: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
-        if REAL_DATA.is_file():
-            runs = []
-            for _ in range(5):
-                start = time.perf_counter()
-                model, _ = fit_from_file(REAL_DATA)
-                runs.append(time.perf_counter() - start)
-            print(
-                f"fit real data ({REAL_DATA.name}): median {statistics.median(runs):.3f} s, "
-                f"min {min(runs):.3f} s, max {max(runs):.3f} s over 5 runs"
+        for n in sizes:
+            csv = Path(tmp) / f"groups{n}.csv"
+            generated = generate_demonstrations(large_generator_config(n, seed=0))
+            generated.write_csv(csv)
+            groups, rows = len(generated.seats), len(generated.rows)
+            del generated
+            address = cluster.scheduler_address if cluster is not None else None
+            worker_pids = [w.process.pid for w in cluster.workers.values()] if cluster is not None else []
+            with PeakSampler(worker_pids) as workers:
+                r = run_fit_cli(csv, args.method, Path(tmp) / "cache", address)
+            wall, cpu = r.wall, r.cpu + workers.cpu_seconds
+            walls.append(wall)
+            peaks.append(float(r.pss))
+            extra = (
+                f"; Dask workers: peak RSS {workers.peak / 2**20:.0f} MiB, PSS {workers.peak_pss / 2**20:.0f} MiB"
+                if cluster is not None
+                else ""
             )
-        else:
-            print(f"fit real data: skipped, {REAL_DATA} not found")
-            model, _ = fit_from_file(None)
-
-        big = Path(tmp) / "groups100.csv"
-        generated = generate_demonstrations(large_generator_config(100, seed=0))
-        generated.write_csv(big)
-        for n_jobs in (2, 1):
-            start = time.perf_counter()
-            big_model, _ = fit_from_file(big, Config(fit=FitConfig(n_jobs=n_jobs)))
-            seconds = time.perf_counter() - start
-            print(f"fit {len(big_model.groups)} groups ({len(generated.rows)} rows), n_jobs={n_jobs}: {seconds:.2f} s")
-
-        for name, m in (("real-data", model), ("100-group", big_model)):
-            path = save_model(m, Path(tmp) / f"{name}.model.json")
-            loads = []
-            for _ in range(5):
-                start = time.perf_counter()
-                load_model(path)
-                loads.append(time.perf_counter() - start)
             print(
-                f"load saved {name} model ({path.stat().st_size / 1e6:.2f} MB): "
-                f"median {statistics.median(loads) * 1e3:.1f} ms over 5 loads"
+                f"fit {groups} groups ({rows} rows, {csv.stat().st_size / 1e6:.0f} MB CSV, {args.method}"
+                f"{', on Dask' if cluster else ', 2 local workers'}): wall {wall:.1f} s "
+                f"({wall / groups * 1e3:.0f} ms per group), CPU {cpu:.1f} s ({cpu / groups * 1e3:.0f} ms per group, "
+                f"{cpu / 2:.1f} s on 2 idle cores); first stderr line after {r.first:.2f} s "
+                f"({r.line[:50]!r}); peak memory of the command and its workers: "
+                f"RSS {r.rss / 2**20:.0f} MiB, PSS {r.pss / 2**20:.0f} MiB{extra}"
             )
+            csv.unlink()
+    if len(sizes) >= 2:
+        print(
+            f"growth from {sizes[0]} to {sizes[-1]} groups (log-log slope, 1.0 = linear): "
+            f"wall {slope(sizes, walls):.2f}, peak PSS {slope(sizes, peaks):.2f}"
+        )
+    print(load_average())
+    if cluster is not None:
+        cluster.close()
 
 
 if __name__ == "__main__":
