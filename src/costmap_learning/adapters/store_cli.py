@@ -16,9 +16,7 @@ from costmap_learning.adapters.cli_common import EXIT_OK, add_store_option, conf
 
 __all__ = ["add_store_parsers", "cmd_add", "cmd_export", "cmd_import"]
 
-_STORE_EPILOG = (
-    "The store is --store URL, else the --config file's [store] url. A SQLite file is created on first use."
-)
+_STORE_EPILOG = "The store is --store URL, else the --config file's [store] url. A SQLite file is created on first use."
 
 
 def cmd_import(args: argparse.Namespace, out: TextIO) -> int:
