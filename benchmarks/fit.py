@@ -3,7 +3,8 @@
 Prints, one line per figure:
 
 - the time to fit the real data in-process (median and spread over 5 runs; target < 1 s);
-- for each size N of generated groups (``generate --groups N``), ``costmap-learning fit CSV --no-cache``
+- for each size N of generated groups (``generate --groups N``), the CPU time to parse the CSV, and
+  ``costmap-learning fit CSV --no-cache``
   run as a user runs it: its wall time, the delay of its first stderr line (the progress, target <= 1 s),
   its CPU seconds (command and workers; the wall time on 2 idle cores is about half), and the peak memory
   of the command and its worker processes together, sampled every 50 ms, as RSS (shared pages counted in
@@ -143,6 +144,23 @@ def run_fit_cli(csv: Path, method: str, cache: Path, scheduler: str | None = Non
     return FitRun(wall, first_at, first_line, sampler.peak, sampler.peak_pss, sampler.cpu_seconds)
 
 
+def parse_line(csv: Path) -> str:
+    """CPU seconds to parse the CSV in-process: the column-wise fast path, and the row-by-row loader."""
+    from costmap_learning.config import LoaderConfig
+    from costmap_learning.demonstrations import csv_loader
+    from costmap_learning.demonstrations.fast_csv import parse_fast
+
+    raw, config = csv.read_bytes(), LoaderConfig()
+    start = time.process_time()
+    assert parse_fast(raw, csv.name, config) is not None
+    fast = time.process_time() - start
+    start = time.process_time()
+    header, cells = csv_loader.read_csv_cells(raw, csv.name, config)
+    csv_loader.demonstrations_from_cells(cells, csv.name, config, episode=config.columns.episode in header)
+    slow = time.process_time() - start
+    return f"parse {csv.stat().st_size / 1e6:.0f} MB CSV: {fast:.2f} s CPU (column-wise), {slow:.2f} s (row by row)"
+
+
 def slope(xs: list[float], ys: list[float]) -> float:
     """The log-log slope between the first and the last point."""
     return (math.log(ys[-1]) - math.log(ys[0])) / (math.log(xs[-1]) - math.log(xs[0]))
@@ -202,6 +220,7 @@ def main() -> None:
             generated.write_csv(csv)
             groups, rows = len(generated.seats), len(generated.rows)
             del generated
+            print(parse_line(csv))
             address = cluster.scheduler_address if cluster is not None else None
             worker_pids = [w.process.pid for w in cluster.workers.values()] if cluster is not None else []
             with PeakSampler(worker_pids) as workers:
