@@ -235,6 +235,11 @@ def test_ctrl_c_during_a_parallel_fit_exits_quietly(tmp_path: Path, delay: float
     assert proc.returncode == 130, text
     assert "Traceback" not in text, text
     assert text.strip().endswith("costmap-learning: interrupted"), text
+    # The forkserver leaves when it sees its parent gone, which on a loaded machine can take seconds (it may
+    # still be importing scikit-learn); a worker left behind would stay for good.
+    deadline = time.monotonic() + 20
+    while _group_alive(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
     assert not _group_alive(proc.pid), _group_members(proc.pid)
 
 
