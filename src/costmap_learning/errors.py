@@ -115,7 +115,8 @@ class EvaluationError(CostmapLearningError, ValueError):
 
 
 class SchedulerError(CostmapLearningError, RuntimeError):
-    """A Dask scheduler given to fit on cannot be reached, or a group's fit failed on its cluster."""
+    """A fit's workers failed: a Dask scheduler cannot be reached, a group's fit failed on its cluster, or a
+    local worker process died."""
 
 
 class NotFittedError(CostmapLearningError, AttributeError):

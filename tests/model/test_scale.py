@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import re
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from costmap_learning.demonstrations.csv_loader import load_demonstrations
 from costmap_learning.demonstrations.fast_csv import parse_fast
 from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
-from costmap_learning.errors import DataFileError, ModelFileError, UnknownNameError
+from costmap_learning.errors import DataFileError, ModelFileError, SchedulerError, UnknownNameError
 from costmap_learning.model import fitting
 from costmap_learning.model.fitting import fit_model, group_rows, storage_locations
 from costmap_learning.model.persistence import (
@@ -522,3 +523,41 @@ def test_a_damaged_cache_entry_is_refitted(tmp_path: Path) -> None:
     info.path.write_bytes(b"\n".join(lines))
     _, again = load_or_fit(None, cache_dir=tmp_path)
     assert not again.hit
+
+
+def test_a_worker_that_dies_fails_the_fit_instead_of_hanging(four_groups: Demonstrations) -> None:
+    import signal
+    import threading
+
+    import psutil
+
+    killed: list[int] = []
+
+    def kill_a_worker(key: GroupKey, done: int, total: int) -> None:
+        if done != 1 or killed:
+            return
+        servers = [c for c in psutil.Process().children() if "forkserver" in " ".join(c.cmdline())]
+        workers = [w for s in servers for w in s.children()]
+        if workers:
+            killed.append(workers[0].pid)
+            os.kill(workers[0].pid, signal.SIGKILL)
+
+    outcome: list[object] = []
+
+    def run() -> None:
+        try:
+            outcome.append(fit_model(four_groups, FitConfig(n_jobs=2, method="thesis"), progress=kill_a_worker))
+        except SchedulerError as exc:
+            outcome.append(exc)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(timeout=300)
+    assert killed, "no worker process found to kill"
+    assert not thread.is_alive(), "the fit hung after a worker process died"
+    # Killed while fitting a group: a clear error; killed between two groups: the pool replaced it, no loss.
+    result = outcome[0]
+    if isinstance(result, SchedulerError):
+        assert "a worker process of the parallel fit died" in str(result)
+    else:
+        assert isinstance(result, PlacementModel) and len(result.groups) == 4

@@ -29,7 +29,7 @@ from threadpoolctl import threadpool_limits
 
 from costmap_learning.config import FitConfig, TableRect
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey
-from costmap_learning.errors import DataFileError
+from costmap_learning.errors import DataFileError, SchedulerError
 from costmap_learning.model.costmap import CostmapEstimator
 from costmap_learning.model.methods import TABLE_PADDING, fit_destination
 from costmap_learning.model.records import Group, Item, PlacementModel
@@ -161,6 +161,32 @@ def _worker_pool(n_jobs: int) -> Iterator[multiprocessing.pool.Pool]:
         pool.terminate()
 
 
+_WATCH_INTERVAL_S = 1.0
+"""How often a parallel fit checks that none of its worker processes died while it waits for a result."""
+
+
+def _watched(pool: multiprocessing.pool.Pool, results: Iterator[Group | None]) -> Iterator[Group | None]:
+    """The pool's results, raising :class:`SchedulerError` if a worker process dies (killed, out of memory).
+
+    A pool replaces a worker that dies, but the group it was fitting never comes back, and the fit would
+    wait for ever. The workers never exit on their own, so a worker that is not one of the first ones
+    means that one died.
+    """
+    first = {p.pid for p in getattr(pool, "_pool", [])}
+    while True:
+        try:
+            yield results.next(timeout=_WATCH_INTERVAL_S)  # type: ignore[attr-defined]
+        except StopIteration:
+            return
+        except multiprocessing.TimeoutError:
+            now = {p.pid for p in getattr(pool, "_pool", [])}
+            if now != first:
+                raise SchedulerError(
+                    "a worker process of the parallel fit died (killed, or out of memory?); its group was never "
+                    "fitted. Fit again, with fewer workers ([fit] n_jobs) if memory is short."
+                ) from None
+
+
 def _fit_job(job: tuple[GroupKey, Demonstrations, dict[tuple[str, str], str], FitConfig]) -> Group | None:
     """:func:`_fit_group` of one (key, rows, storage locations, config) job, as a worker runs it.
 
@@ -255,7 +281,8 @@ def fit_model(
     DataFileError
         If there are no rows, or no group has any object type with enough rows.
     SchedulerError
-        If the Dask scheduler cannot be reached, or a group's fit fails on the cluster.
+        If the Dask scheduler cannot be reached, a group's fit fails on the cluster, or a local worker
+        process dies.
     """
     config = config or FitConfig()
     if demos.n_rows == 0:
@@ -285,7 +312,7 @@ def fit_model(
         # Leaving the block terminates the workers, also on KeyboardInterrupt; imap keeps the group order and
         # draws the jobs lazily, so only a few groups' rows are copied at a time.
         with _worker_pool(n_jobs) as pool:
-            collect(pool.imap(_fit_job, jobs))
+            collect(_watched(pool, pool.imap(_fit_job, jobs)))
     else:
         collect(_fit_job(job) for job in jobs)
     if not groups:
