@@ -1,20 +1,31 @@
-"""Save and load fitted models as plain JSON with a schema version and a checksum. Nothing is pickled.
+"""Save and load fitted models as JSON lines with a schema version and checksums. Nothing is pickled.
 
-The file has two lines of JSON: a header, then the payload::
+Since schema 2 a file is *indexed*: a header line, an index line, then one line per group::
 
-    {"format": "costmap_learning.model", "schema_version": 1, "package_version": "...", "sha256": "..."}
-    {"groups": [...], "fit_config": {...}, ...}
+    {"format": "costmap_learning.model", "schema_version": 2, "layout": "indexed", "sha256": "<of the index>", ...}
+    {"fit_config": {...}, "data_sha256": "...", "source": "...", "version": 0,
+     "groups": [{"key": [...], "items": [[type, rows], ...], "offset": 0, "length": 38123, "sha256": "..."}, ...]}
+    {"key": [...], "items": [...], "relations": [...], "left_out": {...}}
+    ...
 
-``sha256`` is the hash of the payload line's bytes, so a check needs no re-serialisation. Parameters are JSON
-numbers written with Python's shortest round-trip repr; the training rows kept for plots and inspection are
-base64 of little-endian float64/int64 bytes (:func:`encode_array`). Both load back bit-identical. A file whose
-payload does not match its ``sha256``, whose schema version differs, that is truncated, whose arrays have
-the wrong shapes, or that holds no group or a group without object types is refused with
+``offset`` counts from the first group line. :func:`read_model` reads the header and the index, checks the
+index against the header's sha256 and the file's length against the index, and returns a model whose
+``groups`` is a :class:`LazyGroups`: each group is read (``os.pread`` on the file the model keeps open),
+checked against its sha256 and decoded the first time it is used, so a model of thousands of groups loads
+in milliseconds and a damaged group is refused before it serves anything. ``verify_all=True`` checks every
+group at load instead. Files of the single-payload layout (schema 1: the header, then one payload line
+holding every group, :func:`model_to_dict`) still load, eagerly.
+
+Parameters are JSON numbers written with Python's shortest round-trip repr; the training rows kept for
+plots and inspection are base64 of little-endian float64/int64 bytes (:func:`encode_array`). Both load back
+bit-identical. A file whose checksums do not match, whose schema version differs, that is truncated, whose
+arrays have the wrong shapes, or that holds no group or a group without object types is refused with
 :class:`~costmap_learning.errors.ModelFileError`.
 
 The sha256 protects against accidents only: whoever edits the payload can recompute it. Authenticity needs a
 key (:mod:`costmap_learning.model.signing`). With a key, the header also holds ``hmac_sha256``, the HMAC of
-the header's other fields in canonical JSON (which include the payload's sha256, so it covers the payload).
+the header's other fields in canonical JSON (which include the sha256 of the index or payload, and the index
+holds every group line's sha256, so it covers the whole file).
 When a key is configured, a file without a valid signature is refused. A signed file loaded without a key is
 accepted, as an unsigned one would be, and a warning says its authenticity was not checked.
 
@@ -384,7 +395,8 @@ class LazyGroups(Mapping[GroupKey, Group]):
     item_counts : sequence of tuple of (str, int)
         Per group, its object types and their training rows, from the index.
     line : callable
-        ``line(i)``: the JSON line of group ``i``, its checksum already verified.
+        ``line(i)``: the JSON line of group ``i``, read and checked against its sha256 (or
+        :class:`ModelFileError`).
     decode : callable
         ``decode(i, line)``: the group, or :class:`ModelFileError`.
     """
