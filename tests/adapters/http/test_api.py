@@ -170,7 +170,9 @@ def _compare(
     if "properties" not in theirs:
         return
     wanted = {k for k in theirs["properties"] if k not in ("raster", "samples")}  # the CLI's --raster/--samples
-    assert set(ours.get("properties", {})) == wanted, where
+    # Every field of the JSON Schema is described; an optional field may come first in the API (it is
+    # passed through from to_dict() before the JSON Schema names it).
+    assert wanted <= set(ours.get("properties", {})), where
     assert set(ours.get("required", [])) == set(theirs.get("required", [])) & wanted, where
     for name in wanted:
         _compare(openapi, ours["properties"][name], defs, theirs["properties"][name], f"{where}.{name}")

@@ -468,7 +468,12 @@ def create_app(
             "location": item.storage_location if request.storage else item.destination_location,
         }
 
-    @app.post("/api/costmap", response_model=schemas.CostmapAnswer, responses=_ERROR_RESPONSES)
+    @app.post(
+        "/api/costmap",
+        response_model=schemas.CostmapAnswer,
+        response_model_exclude_unset=True,  # exactly the fields to_dict() gives
+        responses=_ERROR_RESPONSES,
+    )
     def costmap(request: schemas.CostmapRequest) -> dict[str, Any]:
         """The costmap of an object type given the objects already placed (``Placements.costmap``)."""
         answer = _costmap(source.placements(request.method), request)

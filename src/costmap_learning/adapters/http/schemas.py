@@ -23,6 +23,7 @@ __all__ = [
     "DemoAnswer",
     "DemonstrationsAnswer",
     "DemonstrationsRequest",
+    "DroppedComponent",
     "Error",
     "GroupInfo",
     "GroupNames",
@@ -290,11 +291,21 @@ class IgnoredObject(BaseModel):
     reason: str
 
 
+class DroppedComponent(BaseModel):
+    """A component the algorithm chose but left out, because its whole 3-sigma core is blocked, and why."""
+
+    index: int
+    reason: str
+
+
 class CostmapAnswer(BaseModel):
     """``POST /api/costmap``: the answer of ``Placements.costmap(...).to_dict()``, with ``requested_type``.
 
-    Its JSON Schema is ``costmap_answer`` of ``docs/query.schema.json``.
+    Its JSON Schema is ``costmap_answer`` of ``docs/query.schema.json``. Fields the core adds later are
+    passed through (``extra="allow"``), so the answer always equals ``to_dict()``.
     """
+
+    model_config = ConfigDict(extra="allow")
 
     requested_type: str = Field(description="The object type exactly as requested.")
     object_type: str = Field(description="The VR type the request was resolved to.")
@@ -304,6 +315,9 @@ class CostmapAnswer(BaseModel):
     relations: list[AnswerRelation]
     ignored: list[IgnoredObject]
     model_version: int = Field(description="Version of the model that answered (0: a model file without one).")
+    dropped: list[DroppedComponent] = Field(
+        default_factory=list, description="Components left out because a placed object or the table edge blocks them."
+    )
 
 
 class RasterAnswer(BaseModel):
