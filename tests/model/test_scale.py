@@ -561,3 +561,49 @@ def test_a_worker_that_dies_fails_the_fit_instead_of_hanging(four_groups: Demons
         assert "a worker process of the parallel fit died" in str(result)
     else:
         assert isinstance(result, PlacementModel) and len(result.groups) == 4
+
+
+_FIT_AND_WAIT = """
+import sys
+from costmap_learning.config import FitConfig
+from costmap_learning.demonstrations.csv_loader import load_demonstrations
+from costmap_learning.model.fitting import fit_model
+
+def started(key, done, total):
+    if done == 1:
+        print("fitting", flush=True)
+
+if __name__ == "__main__":
+    demos, _ = load_demonstrations(sys.argv[1])
+    fit_model(demos, FitConfig(n_jobs=2, method="thesis"), progress=started)
+"""
+
+
+def test_workers_end_when_the_fitting_process_is_killed(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import psutil
+
+    csv = tmp_path / "g8.csv"
+    generate_demonstrations(large_generator_config(8, seed=1)).write_csv(csv)
+    script = tmp_path / "fit_and_wait.py"
+    script.write_text(_FIT_AND_WAIT, encoding="utf-8")
+    proc = subprocess.Popen([sys.executable, str(script), str(csv)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "fitting"
+        servers = [c for c in psutil.Process(proc.pid).children() if "forkserver" in " ".join(c.cmdline())]
+        workers = [w for s in servers for w in s.children()]
+        assert workers, "no worker processes found"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and any(w.is_running() and w.status() != "zombie" for w in workers):
+            time.sleep(0.2)
+        alive = [w.pid for w in workers if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]
+        assert not alive, f"worker processes {alive} outlived the killed fit"
+    finally:
+        if proc.poll() is None:
+            proc.kill()

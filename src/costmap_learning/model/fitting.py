@@ -16,8 +16,10 @@ import logging
 import multiprocessing
 import multiprocessing.forkserver
 import multiprocessing.pool
+import os
 import signal
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
@@ -121,9 +123,29 @@ def _fit_group(
     return Group(key=key, items=items, relations=relations, left_out=left_out, seats=seats)
 
 
-def _ignore_interrupts() -> None:
-    """Worker initializer: SIGINT (Ctrl-C reaches the whole process group) is the parent's to handle."""
+_PARENT_WATCH_S = 0.5
+"""How often a worker checks that the process that started the fit is still there."""
+
+
+def _ignore_interrupts(parent: int | None = None) -> None:
+    """Worker initializer: SIGINT (Ctrl-C reaches the whole process group) is the parent's to handle.
+
+    With ``parent``, the worker also ends soon after that process is gone, even after a kill -9: it is a
+    child of the forkserver, not of the parent, and would otherwise wait for work for ever.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent is None:
+        return
+
+    def watch() -> None:
+        while True:
+            time.sleep(_PARENT_WATCH_S)
+            try:
+                os.kill(parent, 0)
+            except (ProcessLookupError, PermissionError):  # gone, or its PID reused by another user's process
+                os._exit(0)
+
+    threading.Thread(target=watch, name="costmap-learning-fit-parent-watch", daemon=True).start()
 
 
 @contextmanager
@@ -149,7 +171,7 @@ def _worker_pool(n_jobs: int) -> Iterator[multiprocessing.pool.Pool]:
     interrupted: list[int] = []
     handler = signal.signal(signal.SIGINT, lambda signum, _: interrupted.append(signum)) if main_thread else None
     try:
-        pool = context.Pool(n_jobs, initializer=_ignore_interrupts)
+        pool = context.Pool(n_jobs, initializer=_ignore_interrupts, initargs=(os.getpid(),))
     finally:
         if main_thread:
             signal.signal(signal.SIGINT, handler)
