@@ -90,3 +90,10 @@ def test_the_config_names_the_scheduler(local_cluster: str, tmp_path: Path, monk
     with pytest.raises(ConfigError, match=r"\[fit\]\.scheduler: expected str"):
         config_file.write_text("[fit]\nscheduler = 8786\n", encoding="utf-8")
         load_config(config_file)
+
+
+def test_a_cluster_without_workers_fails_the_fit(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(cluster, "NO_WORKERS_TIMEOUT_S", 2.0)
+    with distributed.LocalCluster(n_workers=0, dashboard_address=None, host="127.0.0.1") as empty:
+        with pytest.raises(SchedulerError, match=r"has had no worker for 2 s; start workers with `dask worker"):
+            list(cluster.fit_on_cluster(str(empty.scheduler_address), abs, [-1]))

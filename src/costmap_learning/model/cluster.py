@@ -20,7 +20,7 @@ from typing import Any, TypeVar
 
 from costmap_learning.errors import CostmapLearningError, SchedulerError
 
-__all__ = ["CONNECT_TIMEOUT_S", "fit_on_cluster"]
+__all__ = ["CONNECT_TIMEOUT_S", "NO_WORKERS_TIMEOUT_S", "fit_on_cluster"]
 
 logger = logging.getLogger(__name__)
 
@@ -32,6 +32,32 @@ _JOBS_PER_THREAD = 4
 
 J = TypeVar("J")
 R = TypeVar("R")
+
+
+NO_WORKERS_TIMEOUT_S = 60.0
+"""A cluster without a single worker for this long fails the fit (instead of waiting for ever)."""
+
+_POLL_S = 1.0
+
+
+def _wait(client: Any, future: Any, address: str) -> Any:
+    """The future's result; :class:`SchedulerError` once the cluster has had no worker for a while."""
+    from distributed import TimeoutError as DaskTimeoutError
+
+    without_workers = 0.0
+    while True:
+        try:
+            return future.result(timeout=_POLL_S)
+        except (DaskTimeoutError, TimeoutError):
+            if client.nthreads():
+                without_workers = 0.0
+                continue
+            without_workers += _POLL_S
+            if without_workers >= NO_WORKERS_TIMEOUT_S:
+                raise SchedulerError(
+                    f"the Dask cluster at {address!r} has had no worker for {NO_WORKERS_TIMEOUT_S:.0f} s; start "
+                    "workers with `dask worker ADDRESS`, or fit without --scheduler"
+                ) from None
 
 
 def fit_on_cluster(address: str, fit: Callable[[J], R], jobs: Iterable[J]) -> Iterator[R]:
@@ -87,7 +113,7 @@ def fit_on_cluster(address: str, fit: Callable[[J], R], jobs: Iterable[J]) -> It
                 return
             future = pending.popleft()
             try:
-                result: R = future.result()
+                result: R = _wait(client, future, address)
             except CostmapLearningError:
                 raise
             except Exception as exc:
