@@ -213,6 +213,8 @@ def main() -> None:
         print(f"local Dask cluster at {cluster.scheduler_address}: 2 worker processes x 1 thread")
     walls: list[float] = []
     peaks: list[float] = []
+    cpus: list[float] = []
+    counts: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
             csv = Path(tmp) / f"groups{n}.csv"
@@ -228,6 +230,8 @@ def main() -> None:
             wall, cpu = r.wall, r.cpu + workers.cpu_seconds
             walls.append(wall)
             peaks.append(float(r.pss))
+            cpus.append(cpu)
+            counts.append(float(groups))
             extra = (
                 f"; Dask workers: peak RSS {workers.peak / 2**20:.0f} MiB, PSS {workers.peak_pss / 2**20:.0f} MiB"
                 if cluster is not None
@@ -242,10 +246,10 @@ def main() -> None:
                 f"RSS {r.rss / 2**20:.0f} MiB, PSS {r.pss / 2**20:.0f} MiB{extra}"
             )
             csv.unlink()
-    if len(sizes) >= 2:
+    if len(counts) >= 2:
         print(
-            f"growth from {sizes[0]} to {sizes[-1]} groups (log-log slope, 1.0 = linear): "
-            f"wall {slope(sizes, walls):.2f}, peak PSS {slope(sizes, peaks):.2f}"
+            f"growth from {counts[0]:.0f} to {counts[-1]:.0f} groups (log-log slope, 1.0 = linear): "
+            f"wall {slope(counts, walls):.2f}, CPU {slope(counts, cpus):.2f}, peak PSS {slope(counts, peaks):.2f}"
         )
     print(load_average())
     if cluster is not None:
