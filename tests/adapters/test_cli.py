@@ -385,7 +385,12 @@ BAD_INPUT = [
         r"unknown context 'DINNER'.*\['BREAKFAST', 'BRUNCH'\]",
         id="demo-context",
     ),
-    pytest.param(["query", "location", "SPOON", "--model", "{TAMPERED}"], "checksum", id="tampered-model"),
+    # Groups are decoded (and their checksums checked) on first use: the query must reach the tampered group.
+    pytest.param(
+        ["query", "location", "SPOON", "--human", "ALICE", "--context", "BREAKFAST", "--model", "{TAMPERED}"],
+        "checksum",
+        id="tampered-model",
+    ),
     pytest.param(["inspect", "{TAMPERED}"], "checksum", id="inspect-tampered-model"),
     pytest.param(
         ["query", "location", "SPOON", "--data", "{REAL}", "--model", "{TAMPERED}"],
