@@ -254,7 +254,9 @@ def _fit(
     demos: Demonstrations, config: Config, method: str, catalogue: ObjectCatalogue, *, minimum: int | None = None
 ) -> PlacementModel:
     """The real fit of ``demos`` with ``method``, serial (the evaluation should not flood a shared machine)."""
-    del catalogue  # fit_model reads the catalogue and the table from the config it is given
+    # fit_model takes no catalogue or table yet (it uses the default catalogue and the padded rectangle of
+    # each group's destinations); once it does, pass ``catalogue`` and ``config.table`` here.
+    del catalogue
     fit = replace(config.fit, method=method, n_jobs=1)
     if minimum is not None:
         fit = replace(fit, minimum_sample_size=minimum)
