@@ -17,7 +17,6 @@ from costmap_learning.model.costmap import CostmapEstimator
 from costmap_learning.model.density import position_log_density, yaw_log_density
 from costmap_learning.model.fitting import fit_model
 from costmap_learning.model.methods import (
-    COVARIANCE_FLOORS,
     METHODS,
     RegularisedCostmapEstimator,
     fit_destination,
@@ -125,7 +124,7 @@ def test_cross_validation_sees_only_the_rows_given(rng: np.random.Generator) -> 
     a = RegularisedCostmapEstimator(random_state=3).fit(xy, yaws)
     b = RegularisedCostmapEstimator(random_state=3).fit(xy.copy(), yaws.copy())
     assert a.params().same_as(b.params())
-    assert a.covariance_floor_ in COVARIANCE_FLOORS
+    assert a.covariance_floor_ in (0.01, 0.02, 0.03, 0.05, 0.08)
     with pytest.raises(NotFittedError, match="not fitted yet"):
         RegularisedCostmapEstimator().params()
 

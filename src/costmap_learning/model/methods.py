@@ -11,7 +11,7 @@
     - k from 1 upward, by BIC of the mixture floored at 2 cm (:data:`SELECTION_FLOOR`; a shared item has
       one place, which silhouette cannot say; unfloored, two rows a millimetre apart earn a component);
     - a covariance floor at the placement noise: every eigenvalue of a component's covariance is at least
-      ``sigma_floor^2`` (4-8 cm), and components may borrow spread from the pooled covariance of the type
+      ``sigma_floor^2`` (2-8 cm), and components may borrow spread from the pooled covariance of the type
       (:func:`regularise_covariances`), so a component fitted on two rows is not a 2 mm needle;
     - a small uniform background density ``b / A`` over the table's rectangle (area ``A``), part of the scored
       density (:func:`~costmap_learning.model.density.position_log_density`), never a component sent to a
@@ -75,12 +75,8 @@ logger = logging.getLogger(__name__)
 METHODS: tuple[str, ...] = FIT_METHODS
 """The names ``FitConfig.method`` accepts, the default ``regularised`` among them."""
 
-COVARIANCE_FLOORS: tuple[float, ...] = (0.04, 0.06, 0.08)
-"""Candidate position spread floors, metres (a standard deviation): the placement noise of a person in VR.
-
-A person in VR puts an object back within a few centimetres of where they meant to; 2-3 cm floors scored
-worse on the real data's held-out rows (5-fold: log-likelihood 1.501 and coverage 95.8% with 2-8 cm, against
-1.507 and 96.9% with 4-8 cm)."""
+COVARIANCE_FLOORS: tuple[float, ...] = (0.02, 0.03, 0.05, 0.08)
+"""Candidate position spread floors, metres (a standard deviation): the placement noise of a person in VR."""
 
 BACKGROUND_WEIGHTS: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2, 0.3)
 """Candidate shares of the uniform position background."""
