@@ -607,3 +607,16 @@ def test_workers_end_when_the_fitting_process_is_killed(tmp_path: Path) -> None:
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_the_catalogue_given_to_fit_model_reaches_every_group(four_groups: Demonstrations) -> None:
+    from costmap_learning.objects import ObjectCatalogue
+
+    spoons_round = ObjectCatalogue.from_tables({"SpoonSoup": {"class": "cutlery", "symmetric": True}})
+    config = FitConfig(n_jobs=2, method="regularised")
+    default = fit_model(four_groups, config)
+    declared = fit_model(four_groups, config, catalogue=spoons_round)
+    for key in default.groups:
+        assert not default.groups[key].items["SpoonSoup"].destination.yaw_symmetric
+        assert declared.groups[key].items["SpoonSoup"].destination.yaw_symmetric
+        assert declared.groups[key].items["BowlLarge"].same_as(default.groups[key].items["BowlLarge"])

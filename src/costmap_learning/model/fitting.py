@@ -71,12 +71,16 @@ def _padded_bounds(xy: npt.NDArray[np.float64]) -> tuple[float, float, float, fl
 
 
 def _fit_group(
-    key: GroupKey, demos: Demonstrations, storage: dict[tuple[str, str], str], config: FitConfig
+    key: GroupKey,
+    demos: Demonstrations,
+    storage: dict[tuple[str, str], str],
+    config: FitConfig,
+    catalogue: ObjectCatalogue | None = None,
 ) -> Group | None:
     """The group's model; None when no object type has enough rows (the model leaves such groups out)."""
     items: dict[str, Item] = {}
     left_out: dict[str, int] = {}
-    catalogue = ObjectCatalogue()
+    catalogue = catalogue or ObjectCatalogue()
     # The background of a regularised costmap covers the group's table: the padded rectangle of all its
     # destinations, of every type.
     table = TableRect(key[2], *_padded_bounds(demos.to_xy)) if demos.n_rows else None
@@ -209,8 +213,12 @@ def _watched(pool: multiprocessing.pool.Pool, results: Iterator[Group | None]) -
                 ) from None
 
 
-def _fit_job(job: tuple[GroupKey, Demonstrations, dict[tuple[str, str], str], FitConfig]) -> Group | None:
-    """:func:`_fit_group` of one (key, rows, storage locations, config) job, as a worker runs it.
+Job = tuple[GroupKey, Demonstrations, dict[tuple[str, str], str], FitConfig, ObjectCatalogue | None]
+"""One group's fit: (key, rows, storage locations, config, object catalogue)."""
+
+
+def _fit_job(job: Job) -> Group | None:
+    """:func:`_fit_group` of one (key, rows, storage locations, config, catalogue) job, as a worker runs it.
 
     scikit-learn's parameter validation and finiteness checks are skipped: the rows were validated by the
     loader and the parameters by :class:`FitConfig`, and on a few dozen rows these checks cost as much as
@@ -274,6 +282,7 @@ def fit_model(
     source: str = "",
     progress: Progress | None = None,
     scheduler: str | None = None,
+    catalogue: ObjectCatalogue | None = None,
 ) -> PlacementModel:
     """Fit every group of the demonstrations.
 
@@ -291,6 +300,9 @@ def fit_model(
         The address of a Dask distributed scheduler (``tcp://host:8786``) to send the group fits to; by
         default ``config.scheduler`` when it is set, else local worker processes. The model is the same
         either way, bit for bit.
+    catalogue : ObjectCatalogue, optional
+        Which object types are rotationally symmetric, their classes and footprints (the config's
+        vocabulary file, :meth:`Config.catalogue`); by default :data:`~costmap_learning.objects.DEFAULT_OBJECTS`.
 
     Returns
     -------
@@ -312,7 +324,9 @@ def fit_model(
     address = config.scheduler if scheduler is None else scheduler
     storage = storage_locations(demos)
     keys, rows = group_rows(demos)
-    jobs = ((key, take_rows(demos, r), storage, config) for key, r in zip(keys, rows, strict=True))
+    jobs: Iterator[Job] = (
+        (key, take_rows(demos, r), storage, config, catalogue) for key, r in zip(keys, rows, strict=True)
+    )
     n_jobs = min(config.n_jobs, len(keys))
     groups: dict[GroupKey, Group] = {}
 
