@@ -139,6 +139,26 @@ def test_held_out_scores_equal_the_gaussian_fitted_on_the_training_folds_only(ma
     assert "per_type" not in report.to_dict()["methods"][0]  # compact by default (the HTTP API, the viewer)
 
 
+def test_held_out_yaws_are_scored_under_their_most_probable_component(make_demos, rng) -> None:
+    """Two seats of one type, 1 m apart, laid facing opposite ways: each held-out yaw is scored under the
+    wrapped normal of its own seat's component (the most probable for its position), never the other's."""
+    rows = _blob(rng, "SpoonSoup", (0.0, 0.0), 15, 1.0) + _blob(rng, "SpoonSoup", (1.0, 0.0), 15, -2.0)
+    demos = make_demos(rows)
+    two = Config(fit=FitConfig(method="thesis", k_min=2, k_max=2))
+    scores = evaluate(demos, ["thesis"], folds=5, config=two).methods[0]
+
+    fold = assign_folds(demos, 5, 10)
+    seat = (demos.to_xy[:, 0] > 0.5).astype(int)
+    expected = []
+    for f in range(5):
+        for s in (0, 1):
+            train, test = (fold != f) & (seat == s), (fold == f) & (seat == s)
+            expected.extend(_log_wrapped_normal(demos.to_yaw[test], demos.to_yaw[train]))
+    assert scores.yaw.n == 30
+    assert scores.yaw.mean == pytest.approx(np.mean(expected), rel=1e-6)
+    assert scores.yaw.worst > -5.0  # scored under the other seat's component, a yaw 3 rad off would be < -100
+
+
 def test_the_catalogue_decides_which_yaws_are_reported_apart(make_demos, rng) -> None:
     demos = make_demos(_blob(rng, "SpoonSoup", (0.0, 0.0), 10, 1.0) + _blob(rng, "PlateClassic28", (1.0, 0.5), 10, 0.0))
     report = evaluate(demos, ["thesis"], folds=2, config=THESIS_K1, catalogue=ObjectCatalogue(objects={}))
