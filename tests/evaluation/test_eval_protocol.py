@@ -62,6 +62,8 @@ def test_bad_folds_are_refused_with_a_clear_message(make_demos, rng) -> None:
         assign_folds(demos, 13)
     with pytest.raises(EvaluationError, match="minimum_sample_size=20"):
         assign_folds(demos, 5, minimum_sample_size=20)
+    with pytest.raises(EvaluationError, match=r"no object type of any group has 2 rows \(at most 1\), so nothing"):
+        assign_folds(make_demos(_blob(rng, "Cup", (0, 0), 1, 0.0)), 2)
 
 
 def test_fold_minimum_sample_size_keeps_every_type_of_the_real_fit() -> None:

@@ -157,6 +157,11 @@ def assign_folds(demos: Demonstrations, folds: int, minimum_sample_size: int = 2
             for f, (_, test) in enumerate(KFold(folds, shuffle=True, random_state=0).split(mine)):
                 fold[mine[test]] = f
     if not (fold >= 0).any():
+        if largest < 2:
+            raise EvaluationError(
+                f"no object type of any group has 2 rows (at most {largest}), so nothing can be held out; "
+                "evaluate needs at least 2 demonstrations of a type in a group"
+            )
         if largest < folds:
             raise EvaluationError(
                 f"folds={folds} is more than the rows of any object type in any group (at most {largest}), "
