@@ -18,20 +18,22 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from costmap_learning.circular import wrap_angles
-from costmap_learning.errors import QueryError
+from costmap_learning.errors import NoFreePlacementError, QueryError
 
 __all__ = [
     "Box",
     "Component",
     "CostmapAnswer",
+    "Dropped",
     "IgnoredObject",
     "Orientation",
+    "PoseExclusion",
     "Raster",
     "Relation",
     "Step",
@@ -47,6 +49,9 @@ MAX_CELLS = 4_000_000
 
 MAX_SAMPLES = 1_000_000
 """Most poses one :meth:`CostmapAnswer.sample` call draws (24 MB of poses)."""
+
+SAMPLE_ROUNDS = 50
+"""Rounds of rejection sampling before an answer whose poses are nearly all excluded gives up."""
 
 
 class Step(Enum):
@@ -115,6 +120,25 @@ class IgnoredObject(NamedTuple):
     x: float
     y: float
     reason: str
+
+
+class Dropped(NamedTuple):
+    """A component left out of the answer because every pose of its 3-sigma core is excluded, and why.
+
+    ``component`` is its index in the item's mixture, as :attr:`Component.index` (``"index"`` in
+    :meth:`CostmapAnswer.to_dict`).
+    """
+
+    component: int
+    reason: str
+
+
+class PoseExclusion(Protocol):
+    """Which poses an answer's rasters and samples leave out (see :mod:`costmap_learning.query.footprints`)."""
+
+    def blocked(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+        """Whether each pose (x, y, yaw) of ``poses`` (n, 3) is excluded: shape (n,)."""
+        ...
 
 
 def density_grid(
@@ -235,6 +259,11 @@ class CostmapAnswer:
     ignored : tuple of IgnoredObject
     model_version : int
         The version of the model that answered (:attr:`PlacementModel.version`; 0 for a model fitted once).
+    dropped : tuple of Dropped
+        Components the algorithm chose but left out because their whole 3-sigma core is excluded (a placed
+        object's footprint covers it, or the object would hang off the table).
+    exclusion : PoseExclusion, optional
+        Poses :meth:`raster` and :meth:`sample` leave out (footprints); not part of the answer's data.
     """
 
     object_type: str
@@ -244,6 +273,8 @@ class CostmapAnswer:
     relations: tuple[Relation, ...] = ()
     ignored: tuple[IgnoredObject, ...] = ()
     model_version: int = 0
+    dropped: tuple[Dropped, ...] = ()
+    exclusion: PoseExclusion | None = None
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, CostmapAnswer):
@@ -285,8 +316,47 @@ class CostmapAnswer:
                 f"{MAX_CELLS}; use a coarser resolution"
             )
         bottom_left, values = density_grid(means, covs, weights, boxes, float(resolution))
+        if self.exclusion is not None:
+            values = self._excluded_cells(bottom_left, values, float(resolution))
         values.setflags(write=False)
         return Raster(float(resolution), bottom_left, values, tuple(c.orientation for c in self.components))
+
+    def _excluded_cells(
+        self, bottom_left: tuple[float, float], values: npt.NDArray[np.float64], resolution: float
+    ) -> npt.NDArray[np.float64]:
+        """``values`` with the cells whose centre pose is excluded set to 0 (the rest rescaled to max 1).
+
+        A cell's pose is its centre with the orientation mean of the component that is most probable there.
+        """
+        assert self.exclusion is not None
+        rows, columns = values.shape
+        xs = bottom_left[0] + (np.arange(columns) + 0.5) * resolution
+        ys = bottom_left[1] + (np.arange(rows) + 0.5) * resolution
+        gx, gy = np.meshgrid(xs, ys)
+        xy = np.column_stack([gx.ravel(), gy.ravel()])
+        live = values.ravel() > 0.0
+        if not live.any():
+            return values
+        means, covs, weights, _ = self._arrays()
+        pts = xy[live]
+        scores = np.empty((pts.shape[0], len(weights)))
+        for j in range(len(weights)):
+            d = pts - means[j]
+            sol = np.linalg.solve(covs[j], d.T).T
+            scores[:, j] = (
+                math.log(max(float(weights[j]), 1e-300))
+                - 0.5 * np.log(np.linalg.det(covs[j]))
+                - 0.5 * (np.einsum("ij,ij->i", d, sol))
+            )
+        yaws = np.array([c.orientation.mean for c in self.components])[np.argmax(scores, axis=1)]
+        blocked = np.zeros(xy.shape[0], dtype=bool)
+        blocked[live] = self.exclusion.blocked(np.column_stack([pts, yaws]))
+        out = values.ravel().copy()
+        out[blocked] = 0.0
+        top = float(out.max())
+        if top > 0.0:
+            out /= top
+        return out.reshape(values.shape)
 
     def sample(self, n: int, seed: int | None = None) -> npt.NDArray[np.float64]:
         """Draw ``n`` poses: a component by weight, a position from its Gaussian, a yaw from its orientation model.
@@ -309,6 +379,34 @@ class CostmapAnswer:
         ):
             raise QueryError(f"seed must be None or a non-negative integer below 2**63, got {seed!r}")
         rng = np.random.default_rng(seed)
+        if self.exclusion is None or n == 0:
+            return self._draw(rng, int(n))
+        # Rejection sampling: draw in rounds, keep the poses the exclusion lets through, in drawing order.
+        kept_poses: list[npt.NDArray[np.float64]] = []
+        kept_components: list[npt.NDArray[np.int64]] = []
+        have = drawn = 0
+        for _ in range(SAMPLE_ROUNDS):
+            if have >= n:
+                break
+            # The next batch is sized by the share of free poses so far, so a mostly blocked answer still
+            # fills up in a few rounds.
+            rate = max(have / drawn, 1e-3) if drawn else 0.5
+            batch = min(MAX_SAMPLES, max(64, math.ceil(1.5 * (int(n) - have) / rate)))
+            poses, components = self._draw(rng, batch)
+            free = ~self.exclusion.blocked(poses)
+            kept_poses.append(poses[free])
+            kept_components.append(components[free])
+            have += int(free.sum())
+            drawn += batch
+        if have < n:
+            raise NoFreePlacementError(
+                f"no free placement left for {self.object_type}: fewer than {n} of the poses drawn from its "
+                f"{len(self.components)} component(s) are clear of the placed objects' footprints and on the table"
+            )
+        return np.concatenate(kept_poses)[: int(n)], np.concatenate(kept_components)[: int(n)]
+
+    def _draw(self, rng: np.random.Generator, n: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+        """``n`` poses from the mixture and the index of the component each came from."""
         means, covs, weights, _ = self._arrays()
         which = rng.choice(len(weights), size=int(n), p=weights / weights.sum())
         chol = np.linalg.cholesky(covs)
@@ -340,4 +438,5 @@ class CostmapAnswer:
             "relations": [r._asdict() for r in self.relations],
             "ignored": [i._asdict() for i in self.ignored],
             "model_version": self.model_version,
+            "dropped": [{"index": d.component, "reason": d.reason} for d in self.dropped],
         }

@@ -38,7 +38,9 @@ from costmap_learning.errors import (
     clip,
     did_you_mean,
 )
+from costmap_learning.geometry import TableFrame
 from costmap_learning.model.records import CostmapParams, Group, Item, PlacementModel
+from costmap_learning.objects import ObjectCatalogue
 from costmap_learning.query.answer import (
     Box,
     Component,
@@ -47,6 +49,13 @@ from costmap_learning.query.answer import (
     Orientation,
     Relation,
     Step,
+)
+from costmap_learning.query.footprints import (
+    FootprintExclusion,
+    PlacedFootprint,
+    exclude_blocked,
+    may_stack,
+    table_of_placements,
 )
 from costmap_learning.query.group_index import GroupNameIndex, LazyPrepared
 from costmap_learning.query.settings import PlacedInSeat, PreparedSeats, settings_answer, shared_answer
@@ -351,6 +360,16 @@ class Placements:
         one warning per distinct unknown name is logged; for planners that hard-code names.
     max_abs_coordinate : float
         Placed objects beyond this absolute coordinate, in metres, are refused as not physical.
+    footprints : bool
+        Leave out poses where the object's footprint would overlap a placed object's or hang off the table
+        (:mod:`costmap_learning.query.footprints`): in rasters and samples, and as dropped components. Off
+        gives the seed behaviour.
+    catalogue : ObjectCatalogue, optional
+        The footprints; the default catalogue when omitted.
+    tables : mapping of str to TableFrame, optional
+        The tables by the name the groups carry (the ``table_name`` level), in the model's frame. A group
+        whose table is not given uses the rectangle that holds
+        every demonstrated object's footprint (:func:`~costmap_learning.query.footprints.table_of_placements`).
 
     Notes
     -----
@@ -369,6 +388,9 @@ class Placements:
         *,
         lenient_names: bool = False,
         max_abs_coordinate: float = MAX_ABS_COORDINATE,
+        footprints: bool = True,
+        catalogue: ObjectCatalogue | None = None,
+        tables: Mapping[str, TableFrame] | None = None,
     ) -> None:
         bound = max_abs_coordinate
         if not (isinstance(bound, Real) and not isinstance(bound, bool) and 0 < bound < math.inf):
@@ -387,6 +409,11 @@ class Placements:
         self._reweighted_memo: dict[tuple[int, tuple[int, ...], bool], tuple[Component, ...]] = {}
         self._falls_memo: dict[tuple[GroupKey, str, float, float], tuple[str | None, int]] = {}
         self._answer_memo: dict[tuple[GroupKey, str, tuple[PlacedObject, ...], bool, int | None], CostmapAnswer] = {}
+        self.footprints: bool = bool(footprints)
+        self.catalogue: ObjectCatalogue = catalogue or ObjectCatalogue()
+        self.tables: Mapping[str, TableFrame] = dict(tables or {})
+        self._table_memo: dict[GroupKey, TableFrame] = {}
+        self._exclusion_memo: dict[tuple[GroupKey, str], FootprintExclusion] = {}
 
     # -- resolution -------------------------------------------------------------------------------------
 
@@ -633,7 +660,8 @@ class Placements:
                 seat = None
         if not objects and seat is None:
             n = len(target.destination)
-            return self._answer(o, key, Step.ALL, target.destination, range(n), equal_weights, (), ())
+            answer = self._answer(o, key, Step.ALL, target.destination, range(n), equal_weights, (), ())
+            return self._with_footprints(key, group, answer, objects) if self.footprints else answer
         # A planner setting a table asks the same question again and again (after a failed grasp or
         # placement, or from several of its components), so whole answers are memoised too.
         memo_key = (key, o, objects, bool(equal_weights), seat)
@@ -641,11 +669,52 @@ class Placements:
         if hit is not None:
             return hit
         answer = self._placed_answer(key, group, target, objects, equal_weights, seat)
+        if self.footprints:
+            answer = self._with_footprints(key, group, answer, objects)
         if sum(len(p.object_type) for p in objects) <= _MEMO_NAME_CHARS:
             if len(self._answer_memo) >= _MEMO_ENTRIES:
                 self._answer_memo.clear()
             self._answer_memo[memo_key] = answer
         return answer
+
+    def table_of(self, key: GroupKey) -> TableFrame:
+        """The table a group's objects must stay on: ``tables[key's table]``, else its destinations' rectangle."""
+        hit = self._table_memo.get(key)
+        if hit is None:
+            hit = self.tables.get(key[2])
+            if hit is None:
+                group = self.model.groups[key]
+                hit = table_of_placements(
+                    key[2],
+                    [
+                        (self.catalogue.get(t).footprint, it.destination.points, it.destination.yaws)
+                        for t, it in group.items.items()
+                    ],
+                )
+            self._table_memo[key] = hit
+        return hit
+
+    def _with_footprints(
+        self, key: GroupKey, group: _PreparedGroup, answer: CostmapAnswer, objects: tuple[PlacedObject, ...]
+    ) -> CostmapAnswer:
+        """``answer`` with the footprint exclusion of its placed objects; blocked components dropped."""
+        o = answer.object_type
+        if not objects:
+            exclusion = self._exclusion_memo.get((key, o))
+            if exclusion is None:
+                exclusion = FootprintExclusion(o, self.catalogue.get(o).footprint, (), self.table_of(key))
+                if len(self._exclusion_memo) < _MEMO_ENTRIES:
+                    self._exclusion_memo[(key, o)] = exclusion
+            return exclude_blocked(answer, exclusion, drop=False)
+        placed = []
+        info = self.catalogue.get(o)
+        for p in objects:
+            t, j = self._falls_into(key, group, p)
+            yaw = group.items[t].destination[j].orientation.mean if t is not None else 0.0
+            other = self.catalogue.get(t or p.object_type)
+            placed.append(PlacedFootprint(other.object_type, other.footprint, p.x, p.y, yaw, may_stack(info, other)))
+        exclusion = FootprintExclusion(o, info.footprint, tuple(placed), self.table_of(key))
+        return exclude_blocked(answer, exclusion)
 
     def _placed_answer(
         self,

@@ -2,7 +2,9 @@
 
 Each object asks for a costmap given what is already placed, samples a pose from it and "places" the object
 there. Setting items (dishes, then cutlery, then cups) are placed until every place learned for them is taken,
-which ends their turn: that is how the demo knows the table is complete, not a failure. With a model fitted by
+which ends their turn: that is how the demo knows the table is complete, not a failure. Poses come from the
+answer's samples, so no object overlaps a placed one (unless it may rest on it, like a bowl on a plate) or
+hangs off the table (:mod:`costmap_learning.query.footprints`). With a model fitted by
 ``place_settings`` every place is a seat, so every seat gets one complete setting of the types the person used
 (any type the seats know counts as a setting type). Shared items (cereal,
 milk, juice) are placed once each. :attr:`TableSetting.stopped` says, per type, why it stopped.
@@ -15,10 +17,12 @@ from enum import Enum
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from costmap_learning.demonstrations.records import GroupKey
 from costmap_learning.errors import NoFreePlacementError, QueryError
-from costmap_learning.query.answer import Step
+from costmap_learning.query.answer import CostmapAnswer, Step
+from costmap_learning.query.footprints import FootprintExclusion, PlacedFootprint, may_stack
 from costmap_learning.query.placements import Placements
 
 __all__ = ["SETTING_ORDER", "SHARED_ORDER", "PlacementStep", "Stop", "StopReason", "TableSetting", "set_table"]
@@ -129,6 +133,75 @@ def _ordered_types(placements: Placements, key: GroupKey) -> tuple[list[str], li
     return setting, shared
 
 
+FOOTPRINT_RETRIES = 10
+"""Rounds of :data:`POSES_PER_TRY` samples the demo draws before it gives up on a type whose answer has no pose
+clear of the objects placed (with the yaws they were placed at)."""
+
+
+def _pick_pose(
+    placements: Placements,
+    answer: CostmapAnswer,
+    otype: str,
+    steps: list[PlacementStep],
+    names: dict[str, str],
+    rng: np.random.Generator,
+) -> tuple[int, npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    """The pose to place ``otype`` at: (index into poses, poses, their components).
+
+    Like a planner checking its pose, it prefers a sample that falls into the component it was drawn from, so
+    that it occupies that component and no other, and of those the one nearest its component's mean
+    (Mahalanobis), so that an object takes its own place and leaves its neighbours' free. The answer assumed
+    each placed object's component's mean yaw; the demo knows the yaws it placed with, so it checks them too.
+
+    Raises
+    ------
+    NoFreePlacementError
+        If no sample of :data:`FOOTPRINT_RETRIES` rounds is clear of the placed objects.
+    """
+    for _ in range(FOOTPRINT_RETRIES if placements.footprints else 1):
+        poses, components = answer.sample_with_components(POSES_PER_TRY, int(rng.integers(2**32)))
+        free = ~_blocked_by_placed(placements, otype, steps, poses) if placements.footprints else None
+        fits = [
+            i
+            for i in range(POSES_PER_TRY)
+            if placements.component_of(otype, float(poses[i, 0]), float(poses[i, 1]), **names) == components[i]
+        ]
+        clear = [i for i in range(POSES_PER_TRY) if free is None or free[i]]
+        good = [i for i in fits if i in clear] or clear
+        if good:
+            return min(good, key=lambda i: _mahalanobis(answer, int(components[i]), poses[i])), poses, components
+    raise NoFreePlacementError(
+        f"no free placement left for {otype}: none of {FOOTPRINT_RETRIES * POSES_PER_TRY} poses drawn from its "
+        "answer is clear of the objects placed"
+    )
+
+
+def _mahalanobis(answer: CostmapAnswer, index: int, pose: npt.NDArray[np.float64]) -> float:
+    """Squared Mahalanobis distance of ``pose``'s position from the answer's component ``index``."""
+    c = next(c for c in answer.components if c.index == index)
+    d = np.asarray(pose[:2], dtype=np.float64) - np.asarray(c.mean)
+    return float(d @ np.linalg.solve(np.asarray(c.covariance), d))
+
+
+def _blocked_by_placed(
+    placements: Placements, object_type: str, steps: list[PlacementStep], poses: npt.NDArray[np.float64]
+) -> npt.NDArray[np.bool_]:
+    """Whether ``poses`` (n, 3) of ``object_type`` overlap an object already placed, at the yaw it was placed."""
+    info = placements.catalogue.get(object_type)
+    placed = tuple(
+        PlacedFootprint(
+            s.object_type,
+            placements.catalogue.get(s.object_type).footprint,
+            s.x,
+            s.y,
+            s.yaw,
+            may_stack(info, placements.catalogue.get(s.object_type)),
+        )
+        for s in steps
+    )
+    return FootprintExclusion(object_type, info.footprint, placed).blocked(poses)
+
+
 def set_table(
     placements: Placements,
     *,
@@ -172,20 +245,12 @@ def set_table(
                     context=key[3],
                     placed=[(s.object_type, s.x, s.y) for s in steps],
                 )
+                # The answer's samples avoid the placed objects' footprints and the table's edge; a place
+                # they leave no room in is taken too.
+                pick, poses, components = _pick_pose(placements, answer, otype, steps, names, rng)
             except NoFreePlacementError as exc:
                 stopped.append(Stop(otype, placed, StopReason.ALL_PLACES_TAKEN, str(exc)))
                 break
-            poses, components = answer.sample_with_components(POSES_PER_TRY, int(rng.integers(2**32)))
-            # Like a planner checking its pose, keep the first sample that falls into the component it was
-            # drawn from, so that it occupies that component and no other.
-            pick = next(
-                (
-                    i
-                    for i in range(POSES_PER_TRY)
-                    if placements.component_of(otype, float(poses[i, 0]), float(poses[i, 1]), **names) == components[i]
-                ),
-                0,
-            )
             x, y, yaw = (float(v) for v in poses[pick])
             steps.append(PlacementStep(otype, answer.step, answer.indices, int(components[pick]), x, y, yaw))
             placed += 1

@@ -1,0 +1,214 @@
+"""Footprints in answers: leave out poses where the requested object would overlap a placed one or hang off the table.
+
+An answer for type o, given placed objects, gets a :class:`FootprintExclusion`: a pose (x, y, yaw) of o is
+*blocked* when o's footprint (the object catalogue's, turned by yaw) at that pose overlaps the footprint of
+any placed object, or reaches beyond the table's top (:mod:`costmap_learning.geometry`). Then
+
+- :meth:`CostmapAnswer.raster <costmap_learning.query.answer.CostmapAnswer.raster>` sets the blocked cells
+  to 0 (a cell's pose is its centre, with the yaw of the component most probable there);
+- :meth:`CostmapAnswer.sample <costmap_learning.query.answer.CostmapAnswer.sample>` draws only free poses
+  (rejection sampling; the same seed still gives the same poses);
+- a component whose whole 3-sigma core is blocked (all :data:`CORE_POINTS` poses of it: its mean and rings
+  at 1, 2 and 3 sigma, with its orientation mean) is *dropped* from the answer, and
+  :attr:`CostmapAnswer.dropped <costmap_learning.query.answer.CostmapAnswer.dropped>` says which and why.
+  The remaining components' weights are renormalised. So the GetCostmap reply keeps its fields, with fewer
+  components; when nothing is left the answer is :class:`~costmap_learning.errors.NoFreePlacementError`.
+
+A placed object is given as (type, x, y), without its yaw: its footprint is turned by the orientation mean of
+the component it falls into. Objects without a footprint are points.
+
+Stacking: people put a bowl on the plate and lay cutlery and cups over the plate's rim (in the real
+demonstrations a bowl's centre is a median 3.5 cm from the nearest plate's, a soup spoon's 9 cm), so an
+overlap is allowed where one object may rest on the other (:func:`may_stack`): the other is a dish (class
+``dishes``) with a larger footprint, and the resting one is a setting item (dishes, cutlery, drinkware). Two
+plates, two bowls, two cups, two pieces of cutlery, or a cereal box and anything, may not overlap.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from costmap_learning.errors import NoFreePlacementError
+from costmap_learning.geometry import TableFrame, footprint_half_extents, footprints_overlap, hangs_off
+from costmap_learning.objects import Footprint, ObjectInfo
+from costmap_learning.query.answer import Component, CostmapAnswer, Dropped
+
+__all__ = [
+    "CORE_POINTS",
+    "FootprintExclusion",
+    "PlacedFootprint",
+    "core_poses",
+    "exclude_blocked",
+    "may_stack",
+    "table_of_placements",
+]
+
+SETTING_CLASSES = ("dishes", "cutlery", "drinkware")
+"""Classes of objects that may rest on a larger dish."""
+
+
+def _area(info: ObjectInfo) -> float:
+    fp = info.footprint
+    if fp is None:
+        return 0.0
+    return math.pi * fp.length * fp.length / 4.0 if fp.shape == "disc" else fp.length * fp.width
+
+
+def may_stack(a: ObjectInfo, b: ObjectInfo) -> bool:
+    """Whether ``a`` and ``b`` may overlap because one rests on the other (see the module docstring)."""
+    for top, bottom in ((a, b), (b, a)):
+        if (
+            bottom.object_class == "dishes"
+            and top.object_class in SETTING_CLASSES
+            and bottom.footprint is not None
+            and _area(bottom) > _area(top)
+        ):
+            return True
+    return False
+
+
+_RINGS = (1.0, 2.0, 3.0)
+_ANGLES = 16
+CORE_POINTS = 1 + len(_RINGS) * _ANGLES
+"""Poses of a component's 3-sigma core that are tested: the mean and 16 points on each of the 1, 2 and
+3-sigma ellipses."""
+
+
+@dataclass(frozen=True)
+class PlacedFootprint:
+    """A placed object as the footprint test sees it: its type, outline and pose (same frame as the answer)."""
+
+    object_type: str
+    footprint: Footprint | None
+    x: float
+    y: float
+    yaw: float
+    stacks: bool = False
+    """Whether the requested object may overlap it (:func:`may_stack`): then it blocks nothing."""
+
+
+@dataclass(frozen=True, eq=False)
+class FootprintExclusion:
+    """The poses an answer for one type leaves out: overlapping a placed object, or off the table.
+
+    Attributes
+    ----------
+    object_type : str
+        The requested type.
+    footprint : Footprint or None
+        Its outline; ``None`` is a point.
+    placed : tuple of PlacedFootprint
+    table : TableFrame or None
+        The table the object must stay on; ``None`` means no such test.
+    """
+
+    object_type: str
+    footprint: Footprint | None
+    placed: tuple[PlacedFootprint, ...] = ()
+    table: TableFrame | None = None
+
+    def blocked(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+        """Whether each pose (x, y, yaw) of ``poses`` (n, 3) is blocked: shape (n,)."""
+        p = np.atleast_2d(np.asarray(poses, dtype=np.float64))
+        out = np.zeros(p.shape[0], dtype=bool)
+        if self.table is not None:
+            out |= hangs_off(self.footprint, p, self.table)
+        for other in self.placed:
+            if other.stacks:
+                continue
+            out |= footprints_overlap(self.footprint, p, other.footprint, (other.x, other.y, other.yaw))
+        return out
+
+    def why(self, pose: Sequence[float]) -> str:
+        """What blocks ``pose`` (x, y, yaw): the first placed object it overlaps, or the table's edge."""
+        p = np.asarray([pose], dtype=np.float64)
+        for other in self.placed:
+            if (
+                not other.stacks
+                and footprints_overlap(self.footprint, p, other.footprint, (other.x, other.y, other.yaw))[0]
+            ):
+                return f"overlaps the {other.object_type} placed at ({other.x:.3f}, {other.y:.3f})"
+        if self.table is not None and hangs_off(self.footprint, p, self.table)[0]:
+            return f"hangs off the table {self.table.name}"
+        return "free"
+
+
+def core_poses(component: Component) -> npt.NDArray[np.float64]:
+    """The :data:`CORE_POINTS` poses of a component's 3-sigma core that are tested, shape (CORE_POINTS, 3)."""
+    chol = np.linalg.cholesky(np.asarray(component.covariance, dtype=np.float64))
+    angles = np.arange(_ANGLES) * (2.0 * math.pi / _ANGLES)
+    unit = np.column_stack([np.cos(angles), np.sin(angles)])
+    offsets = np.vstack([np.zeros((1, 2)), *[r * unit for r in _RINGS]]) @ chol.T
+    xy = np.asarray(component.mean, dtype=np.float64) + offsets
+    return np.column_stack([xy, np.full(xy.shape[0], component.orientation.mean)])
+
+
+def exclude_blocked(answer: CostmapAnswer, exclusion: FootprintExclusion, *, drop: bool = True) -> CostmapAnswer:
+    """``answer`` with ``exclusion`` attached and, if ``drop``, the components whose 3-sigma core is blocked left out.
+
+    Raises
+    ------
+    NoFreePlacementError
+        If every component of the answer is dropped.
+    """
+    kept: list[Component] = []
+    dropped: list[Dropped] = list(answer.dropped)
+    for c in answer.components:
+        if drop:
+            core = core_poses(c)
+            if bool(exclusion.blocked(core).all()):
+                dropped.append(Dropped(c.index, f"its 3-sigma core is blocked: the mean {exclusion.why(core[0])}"))
+                continue
+        kept.append(c)
+    if not kept:
+        reasons = "; ".join(f"component {d.component} {d.reason.split(': ', 1)[-1]}" for d in dropped)
+        raise NoFreePlacementError(
+            f"no free placement left for {answer.object_type} in {'/'.join(answer.group)}: every component's "
+            f"3-sigma core is blocked by placed objects' footprints or the table's edge ({reasons})"
+        )
+    if len(kept) < len(answer.components):
+        total = sum(c.weight for c in kept)
+        kept = [Component(c.index, c.mean, c.covariance, c.weight / total, c.box, c.orientation) for c in kept]
+    return CostmapAnswer(
+        object_type=answer.object_type,
+        group=answer.group,
+        step=answer.step,
+        components=tuple(kept),
+        relations=answer.relations,
+        ignored=answer.ignored,
+        model_version=answer.model_version,
+        dropped=tuple(dropped),
+        exclusion=exclusion,
+    )
+
+
+def table_of_placements(
+    name: str, placements: Sequence[tuple[Footprint | None, npt.NDArray[np.float64], npt.NDArray[np.float64]]]
+) -> TableFrame:
+    """The default table: the axis-aligned rectangle that holds every demonstrated object's footprint.
+
+    Parameters
+    ----------
+    name : str
+    placements : sequence of (footprint, xy (n, 2), yaw (n,))
+        Per object type, its footprint and its demonstrated positions and yaws.
+    """
+    lows, highs = [], []
+    for footprint, xy, yaw in placements:
+        points = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if points.shape[0] == 0:
+            continue
+        half = footprint_half_extents(footprint, np.asarray(yaw, dtype=np.float64).reshape(-1))
+        lows.append((points - half).min(axis=0))
+        highs.append((points + half).max(axis=0))
+    if not lows:
+        raise ValueError(f"table {name!r}: no placements to take its rectangle from")
+    lo, hi = np.min(lows, axis=0), np.max(highs, axis=0)
+    return TableFrame.from_bounds(
+        name, float(lo[0]), float(max(hi[0], lo[0] + 1e-3)), float(lo[1]), float(max(hi[1], lo[1] + 1e-3))
+    )
