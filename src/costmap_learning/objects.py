@@ -51,6 +51,8 @@ are not symmetric: their yaw follows the seat (SPEC 6).
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import sys
 from collections.abc import Mapping
@@ -188,6 +190,11 @@ class ObjectCatalogue:
 
     def __contains__(self, object_type: object) -> bool:
         return object_type in self.objects
+
+    def fingerprint(self) -> str:
+        """A stable text of every entry, for cache keys: equal catalogues give equal fingerprints."""
+        entries = {t: dataclasses.asdict(info) for t, info in sorted(self.objects.items())}
+        return json.dumps(entries, sort_keys=True)
 
     @classmethod
     def from_file(cls, path: str | Path) -> ObjectCatalogue:

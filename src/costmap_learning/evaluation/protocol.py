@@ -259,13 +259,12 @@ def _fit(
     demos: Demonstrations, config: Config, method: str, catalogue: ObjectCatalogue, *, minimum: int | None = None
 ) -> PlacementModel:
     """The real fit of ``demos`` with ``method``, serial (the evaluation should not flood a shared machine)."""
-    # fit_model takes no catalogue or table yet (it uses the default catalogue and the padded rectangle of
-    # each group's destinations); once it does, pass ``catalogue`` and ``config.table`` here.
-    del catalogue
+    # As the real fit: the configured catalogue; each group's background covers the padded rectangle of its
+    # destinations (fit_model takes no table).
     fit = replace(config.fit, method=method, n_jobs=1)
     if minimum is not None:
         fit = replace(fit, minimum_sample_size=minimum)
-    return fit_model(demos, fit)
+    return fit_model(demos, fit, catalogue=catalogue)
 
 
 def _score_method(

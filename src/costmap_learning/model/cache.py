@@ -89,6 +89,7 @@ def cache_key(data_sha256: str, config: Config) -> str:
         "data": data_sha256,
         "loader": dataclasses.asdict(config.loader),
         "fit": config.fit.fingerprint(),
+        "objects": config.catalogue().fingerprint(),  # which types are symmetric, their classes
         "schema": SCHEMA_VERSION,
         "package": __version__,
     }
@@ -161,7 +162,10 @@ def _fit_bytes(
     from costmap_learning.model.fitting import fit_model  # sklearn is imported only when fitting
 
     demos, report = parse_demonstrations(raw, source, config.loader, minimum_sample_size=config.fit.minimum_sample_size)
-    return fit_model(demos, config.fit, data_sha256=digest, source=source, progress=progress), report
+    model = fit_model(
+        demos, config.fit, data_sha256=digest, source=source, progress=progress, catalogue=config.catalogue()
+    )
+    return model, report
 
 
 def load_or_fit(
@@ -349,5 +353,6 @@ def _fit_store(
         data_sha256=snap.content_version,
         source=f"store {store.url}",
         progress=progress,
+        catalogue=config.catalogue(),
     )
     return model, snap.report, snap.content_version
