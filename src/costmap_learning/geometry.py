@@ -22,12 +22,15 @@ frame, and the answer is an ``(n,)`` boolean array.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from costmap_learning.demonstrations.records import Demonstrations
 from costmap_learning.errors import ConfigError, clip
 from costmap_learning.objects import Footprint
 
@@ -35,6 +38,7 @@ __all__ = [
     "TOUCH_TOLERANCE",
     "TableFrame",
     "TablePose",
+    "demonstrations_in_table_frame",
     "footprint_half_extents",
     "footprints_overlap",
     "hangs_off",
@@ -285,3 +289,31 @@ def footprints_overlap(
         dist = np.abs(np.einsum("ij,ij->i", delta, axis))
         separated |= dist >= ra + rb - TOUCH_TOLERANCE
     return np.asarray(~separated)
+
+
+def demonstrations_in_table_frame(demos: Demonstrations, poses: Mapping[str, TablePose]) -> Demonstrations:
+    """The demonstrations with each row's destination in the frame of its table (the data-in boundary).
+
+    Parameters
+    ----------
+    demos : Demonstrations
+        In the map frame.
+    poses : mapping of str to TablePose
+        The pose each table had while it was demonstrated on, by the table name the rows carry
+        (``table_name``). Rows of tables without a pose keep their map coordinates (the identity).
+
+    Returns
+    -------
+    Demonstrations
+        ``to_xy`` and ``to_yaw`` in the tables' frames; storage poses (``from_*``) stay in the map, since
+        drawers and the fridge do not move with a table.
+    """
+    to_xy = demos.to_xy.copy()
+    to_yaw = demos.to_yaw.copy()
+    for name, pose in poses.items():
+        rows = demos.table == name
+        if not rows.any() or pose.is_identity:
+            continue
+        to_xy[rows] = pose.map2table_xy(demos.to_xy[rows])
+        to_yaw[rows] = pose.map2table_yaw(demos.to_yaw[rows])
+    return dataclasses.replace(demos, to_xy=to_xy, to_yaw=to_yaw)
