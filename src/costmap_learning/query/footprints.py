@@ -159,11 +159,11 @@ def exclude_blocked(answer: CostmapAnswer, exclusion: FootprintExclusion, *, dro
     kept: list[Component] = []
     dropped: list[Dropped] = list(answer.dropped)
     for c in answer.components:
-        if drop:
-            core = core_poses(c)
-            if bool(exclusion.blocked(core).all()):
-                dropped.append(Dropped(c.index, f"its 3-sigma core is blocked: the mean {exclusion.why(core[0])}"))
-                continue
+        # The mean first: a component whose mean is free is not fully blocked (the common case).
+        mean = np.array([[c.mean[0], c.mean[1], c.orientation.mean]])
+        if drop and bool(exclusion.blocked(mean)[0]) and bool(exclusion.blocked(core_poses(c)[1:]).all()):
+            dropped.append(Dropped(c.index, f"its 3-sigma core is blocked: the mean {exclusion.why(mean[0])}"))
+            continue
         kept.append(c)
     if not kept:
         reasons = "; ".join(f"component {d.component} {d.reason.split(': ', 1)[-1]}" for d in dropped)
