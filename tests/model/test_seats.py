@@ -7,10 +7,23 @@ import math
 import numpy as np
 import pytest
 
-from costmap_learning.config import TableRect
+from costmap_learning.circular import circular_mean_variance
+from costmap_learning.config import FitConfig, TableRect
+from costmap_learning.demonstrations import parse_demonstrations
 from costmap_learning.demonstrations.generator import GeneratorConfig, generate_demonstrations
-from costmap_learning.errors import NotFittedError, QueryError
-from costmap_learning.model.seats import SIDES, SeatEstimator, SeatFrame, nearest_side, seat_table
+from costmap_learning.errors import ModelFileError, NotFittedError, QueryError
+from costmap_learning.model.fitting import fit_model
+from costmap_learning.model.seats import (
+    SIDES,
+    YAW_BACKGROUNDS,
+    YAW_SPREAD_FLOORS,
+    SeatEstimator,
+    SeatFrame,
+    nearest_side,
+    seat_model_from_dict,
+    seat_model_to_dict,
+    seat_table,
+)
 
 TABLE = TableRect()
 
@@ -216,3 +229,78 @@ def test_a_seat_whose_own_offset_is_uncertain_gets_a_wider_spread() -> None:
     assert knife.seat_covariances[sparse][1, 1] > knife.seat_covariances[dense][1, 1]
     # The map-frame covariance of a component is the seat's, rotated.
     assert np.allclose(model.covariance("KnifeTable", sparse), knife.seat_covariances[sparse])  # facing pi: R C R^T = C
+
+
+def _noisy_generated(position_sigma: float) -> tuple:  # type: ignore[type-arg]
+    demos = generate_demonstrations(
+        GeneratorConfig(humans=("ALICE",), contexts=("BREAKFAST",), human_shift=0.0, position_sigma=position_sigma)
+    )
+    return _arrays(demos.rows)
+
+
+def test_the_spread_floor_is_chosen_by_inner_cross_validation() -> None:
+    floors = (0.005, 0.02, 0.06)
+    chosen = {}
+    for sigma in (0.002, 0.05):
+        xy, yaw, types, episodes = _noisy_generated(sigma)
+        est = SeatEstimator(spread_floors=floors).fit(xy, yaw, types, table=TABLE, episodes=episodes)
+        chosen[sigma] = est.min_spread_
+        # Every type's spread is at least the chosen floor.
+        for offset in est.offsets_.values():
+            assert np.linalg.eigvalsh(offset.covariance).min() >= est.min_spread_**2 * (1 - 1e-9)
+    # 2 mm placement noise: a floor far above it scores worse on the inner held-out items; 5 cm: the
+    # smallest floor leaves the sparse seats' components too narrow.
+    assert chosen[0.002] < chosen[0.05]
+    assert chosen[0.002] == 0.005
+    # A fixed floor is used as given, without the search.
+    xy, yaw, types, episodes = _noisy_generated(0.002)
+    fixed = SeatEstimator(min_spread=0.04).fit(xy, yaw, types, table=TABLE, episodes=episodes)
+    assert fixed.min_spread_ == 0.04
+    assert min(np.linalg.eigvalsh(o.covariance).min() for o in fixed.offsets_.values()) >= 0.04**2 * (1 - 1e-9)
+
+
+def test_a_reversed_spoon_goes_to_the_yaw_background_instead_of_widening_the_yaw_model() -> None:
+    xy, _yaw, types = _hand_made()
+    seats = [
+        SeatFrame(-0.515, 1.0, SIDES["x_max"], "x_max", 0, 0.0),
+        SeatFrame(-1.32, 2.0, SIDES["x_min"], "x_min", 0, 0.0),
+    ]
+    rng = np.random.default_rng(0)
+    # Every knife lies at relative yaw 0 +- 0.03 rad, but one of the 8 was laid the other way round.
+    yaw = np.zeros(len(types))
+    knives = [i for i, t in enumerate(types) if t == "KnifeTable"]
+    for n, i in enumerate(knives):
+        seat = min(seats, key=lambda s: math.hypot(xy[i, 0] - s.x, xy[i, 1] - s.y))
+        yaw[i] = seat.facing + rng.normal(0.0, 0.03) + (math.pi if n == 0 else 0.0)
+    est = SeatEstimator(class_pseudo_count=0.0, yaw_floors=(0.02,), yaw_backgrounds=(0.1,)).fit(
+        xy, yaw, types, table=TABLE
+    )
+    knife = est.offsets_["KnifeTable"]
+    assert knife.yaw_background == 0.1
+    # Fitted under the background, the wrapped normal keeps the 3 cm-rad spread of the other seven.
+    assert math.sqrt(knife.yaw_variance) < 0.06
+    _, plain = circular_mean_variance(
+        [y - min(seats, key=lambda s: abs(s.x - xy[i, 0])).facing for i, y in zip(knives, yaw[knives], strict=True)]
+    )
+    assert math.sqrt(plain) > 0.5  # what the reversed knife does to a wrapped normal without background
+
+
+def test_yaw_floor_and_background_are_chosen_per_type_and_reach_the_costmap() -> None:
+    demos = generate_demonstrations(
+        GeneratorConfig(humans=("ALICE",), contexts=("BREAKFAST",), human_shift=0.0, position_sigma=0.01)
+    )
+    rows, _report = parse_demonstrations(demos.to_csv_text().encode(), "generated")
+    model = fit_model(rows, FitConfig(method="place_settings", n_jobs=1))
+    (group,) = model.groups.values()
+    assert group.seats is not None
+    for otype, offset in group.seats.offsets.items():
+        assert offset.yaw_background in YAW_BACKGROUNDS
+        assert offset.yaw_variance >= min(YAW_SPREAD_FLOORS) ** 2 * (1 - 1e-9)
+        # The costmap scores yaws with the seat model's background, not the type's regularised one.
+        assert group.items[otype].destination.yaw_background_weight == offset.yaw_background
+    # The saved model keeps the learned background; a bad one is refused with the field named.
+    data = seat_model_to_dict(group.seats)
+    assert seat_model_from_dict(data).same_as(group.seats)
+    data["offsets"]["KnifeTable"]["yaw_background"] = 1.5
+    with pytest.raises(ModelFileError, match="yaw_background"):
+        seat_model_from_dict(data)

@@ -172,10 +172,15 @@ def test_unknown_placed_types_are_ignored(placements: Placements, seats: tuple[S
 
 def test_the_demo_sets_one_complete_setting_per_seat(placements: Placements, seats: tuple[Seat, ...]) -> None:
     setting = set_table(placements, seed=1)
-    for seat in seats:
-        for otype in SETTING_TYPES:
-            near = [s for s in setting.steps if s.object_type == otype and _distance((s.x, s.y), seat, otype) < 0.1]
-            assert len(near) == 1, (seat, otype)
+    # Each setting item placed belongs to the true seat whose place for its type is nearest (within 15 cm: a
+    # pose sampled from a 2-3 cm spread about a mean that follows the setting's placed items), one per seat.
+    for otype in SETTING_TYPES:
+        nearest = []
+        for step in (s for s in setting.steps if s.object_type == otype):
+            gaps = [_distance((step.x, step.y), seat, otype) for seat in seats]
+            assert min(gaps) < 0.15, (step, gaps)
+            nearest.append(int(np.argmin(gaps)))
+        assert sorted(nearest) == list(range(len(seats))), (otype, nearest)
     counts = {t: sum(1 for s in setting.steps if s.object_type == t) for t in {s.object_type for s in setting.steps}}
     assert counts == {
         **{t: 3 for t in SETTING_TYPES},

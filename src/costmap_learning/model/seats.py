@@ -59,6 +59,7 @@ from costmap_learning.circular import circular_mean_variance, wrap_angle, wrap_a
 from costmap_learning.config import FitConfig, TableRect
 from costmap_learning.demonstrations.records import Demonstrations
 from costmap_learning.errors import ConfigError, ModelFileError, NotFittedError, QueryError
+from costmap_learning.model.density import wrapped_normal_log_pdf
 from costmap_learning.model.records import CostmapParams, Item
 from costmap_learning.objects import ObjectCatalogue
 
@@ -88,7 +89,24 @@ SIDES: Mapping[str, float] = MappingProxyType(
 """The table's edges and the yaw that faces into the table from each (``x_max``: the edge at ``x = x_max``)."""
 
 MIN_SPREAD = 0.01
-"""Smallest standard deviation, metres, of a type's placement about its offset (the placement noise floor)."""
+"""Smallest standard deviation, metres, of a type's placement about its offset, while the seats are found."""
+
+SPREAD_FLOORS: tuple[float, ...] = (0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05, 0.07)
+"""Candidate floors, metres (a standard deviation), of a type's placement spread about its seat offset; one is
+chosen per group by cross-validation inside the rows given to the fit (:data:`INNER_FOLDS`)."""
+
+YAW_SPREAD_FLOORS: tuple[float, ...] = (0.05, 0.1, 0.15, 0.2, 0.3)
+"""Candidate floors, radians (a standard deviation), of a setting type's relative-yaw spread; chosen per type by
+the same inner cross-validation."""
+
+YAW_BACKGROUNDS: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2)
+"""Candidate shares of a setting type's uniform yaw background; chosen per type by the inner cross-validation."""
+
+INNER_FOLDS = 3
+"""Folds of the cross-validation over the setting items given to the fit that chooses the floors."""
+
+YAW_EM_STEPS = 3
+"""EM steps that fit a relative-yaw wrapped normal under its yaw background."""
 
 MIN_YAW_VARIANCE = 0.01**2
 """Smallest relative-yaw variance, rad^2."""
@@ -187,6 +205,10 @@ class SeatOffset:
         offset is, ``covariance * (1 + 1 / (n + kappa)) + between * kappa / (n + kappa)``, ``between`` the
         spread of the seats' own offsets about the pool beyond what their noise explains. None: ``covariance``
         at every seat.
+    yaw_background : float
+        Share ``c`` of the uniform yaw background: the relative yaw's density is
+        ``(1 - c) WN(yaw; yaw, yaw_variance) + c / 2 pi``. 0 (models saved before it was learned): the type's
+        own ``regularised`` yaw background is used.
     """
 
     object_type: str
@@ -199,6 +221,7 @@ class SeatOffset:
     per_seat: npt.NDArray[np.float64]
     seat_counts: npt.NDArray[np.int64]
     seat_covariances: npt.NDArray[np.float64] | None = None
+    yaw_background: float = 0.0
 
     def __post_init__(self) -> None:
         for value in (self.covariance, self.per_seat, self.seat_counts, self.seat_covariances):
@@ -215,6 +238,7 @@ class SeatOffset:
         return (
             (self.object_type, self.object_class, self.forward, self.left, self.yaw, self.yaw_variance)
             == (other.object_type, other.object_class, other.forward, other.left, other.yaw, other.yaw_variance)
+            and self.yaw_background == other.yaw_background
             and np.array_equal(self.covariance, other.covariance)
             and np.array_equal(self.per_seat, other.per_seat)
             and np.array_equal(self.seat_counts, other.seat_counts)
@@ -313,8 +337,17 @@ class SeatEstimator:
         many pseudo-items.
     class_pseudo_count : float
         Pseudo-rows with which a type's offset and spread are shrunk towards its class's.
-    min_spread : float
-        Floor of every placement standard deviation, metres.
+    min_spread : float or None
+        Floor of every placement standard deviation, metres. ``None`` (the default) finds the seats with
+        :data:`MIN_SPREAD` and then chooses the floor from ``spread_floors`` by an inner ``INNER_FOLDS``-fold
+        cross-validation over the setting items given to the fit (seats and assignments kept, each fold's
+        offsets and spreads refitted on the other folds, held-out items scored under the mixture over seats).
+    spread_floors : sequence of float
+        Candidates for the cross-validated floor.
+    yaw_floors, yaw_backgrounds : sequence of float
+        Candidate relative-yaw spread floors (radians) and yaw background shares, chosen per setting type by
+        the same inner cross-validation (one value fixes it); the wrapped normal is fitted under its
+        background by a few EM steps.
     min_seat_spacing : float
         Seat counts whose solution puts two seats of one edge closer than this, metres, are not taken.
     n_iter : int
@@ -330,7 +363,10 @@ class SeatEstimator:
         k_max: int = 9,
         pseudo_count: float = 3.0,
         class_pseudo_count: float = 3.0,
-        min_spread: float = MIN_SPREAD,
+        min_spread: float | None = None,
+        spread_floors: Sequence[float] = SPREAD_FLOORS,
+        yaw_floors: Sequence[float] = YAW_SPREAD_FLOORS,
+        yaw_backgrounds: Sequence[float] = YAW_BACKGROUNDS,
         min_seat_spacing: float = MIN_SEAT_SPACING,
         n_iter: int = 25,
         random_state: int = 0,
@@ -340,6 +376,9 @@ class SeatEstimator:
         self.pseudo_count = pseudo_count
         self.class_pseudo_count = class_pseudo_count
         self.min_spread = min_spread
+        self.spread_floors = spread_floors
+        self.yaw_floors = yaw_floors
+        self.yaw_backgrounds = yaw_backgrounds
         self.min_seat_spacing = min_seat_spacing
         self.n_iter = n_iter
         self.random_state = random_state
@@ -453,6 +492,15 @@ class SeatEstimator:
                 best, best_score = state, score
         if best is None:  # pragma: no cover - one seat always fits
             raise QueryError("could not fit any seat to the setting items")
+        self.min_spread_ = self._search_spread()
+        if self.min_spread is None:
+            self.min_spread_ = self._choose_spread(best, pts, t_idx, class_of)
+            rotations = np.stack([_rotation(SIDES[side]) for side in best.sides])
+            local = np.einsum("nji,nj->ni", rotations[best.labels], pts - best.origins[best.labels])
+            k_best = best.origins.shape[0]
+            best.means, best.per_seat, best.covariances, best.counts = self._offsets(
+                local, t_idx, best.labels, k_best, class_of, self.min_spread_
+            )
         self._finish(best, pts, yaws[setting], t_idx, names, class_of, episode_of, setting, table)
         return self
 
@@ -507,6 +555,80 @@ class SeatEstimator:
             return None
         return state
 
+    def _search_spread(self) -> float:
+        """The spread floor while the seats are found: the fixed one, else :data:`MIN_SPREAD`."""
+        return MIN_SPREAD if self.min_spread is None else float(self.min_spread)
+
+    def _inner_folds(self, n: int) -> list[npt.NDArray[np.int64]]:
+        """Held-out index sets of the inner cross-validation over ``n`` items (empty below two per fold)."""
+        folds = min(INNER_FOLDS, n // 2)
+        if folds < 2:
+            return []
+        order = np.random.default_rng(self.random_state).permutation(n)
+        return [np.sort(order[f::folds]).astype(np.int64) for f in range(folds)]
+
+    def _choose_spread(
+        self, state: _State, pts: npt.NDArray[np.float64], t_idx: npt.NDArray[np.int64], class_of: list[str]
+    ) -> float:
+        """The spread floor of ``spread_floors`` whose held-out log-likelihood is highest (inner CV).
+
+        The seats (origins, edges) and the items' seats are kept; each fold's offsets, spreads and seat shares
+        are refitted on the other folds' items, and every held-out item is scored under its type's mixture over
+        all seats, as the costmap scores it. Ties go to the smaller floor.
+        """
+        candidates = sorted(float(v) for v in self.spread_floors)
+        folds = self._inner_folds(len(pts))
+        if len(candidates) == 1 or not folds:
+            return candidates[0] if candidates else MIN_SPREAD
+        k = state.origins.shape[0]
+        n_types = len(class_of)
+        rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
+        # Every item in every seat's frame, (n, k, 2).
+        local_all = np.einsum("kji,nkj->nki", rotations, pts[:, None, :] - state.origins[None, :, :])
+        own = local_all[np.arange(len(pts)), state.labels]
+        totals = np.zeros(len(candidates))
+        for held in folds:
+            train = np.setdiff1d(np.arange(len(pts)), held)
+            seen = np.bincount(t_idx[train], minlength=n_types) > 0
+            test = held[seen[t_idx[held]]]
+            if test.size == 0:
+                continue
+            weights = np.maximum(_seat_settings(state.labels[train], t_idx[train], k, n_types), 0.5)
+            log_w = np.log(weights / weights.sum())
+            for c, floor in enumerate(candidates):
+                means, per_seat, covariances, counts = self._offsets(
+                    own[train], t_idx[train], state.labels[train], k, class_of, floor
+                )
+                fold_state = _State(
+                    state.sides, state.origins, state.labels[train], means, per_seat, covariances, counts
+                )
+                seat_cov = np.stack([self._seat_covariances(fold_state, t) for t in range(n_types)])  # (T, k, 2, 2)
+                residual = local_all[test] - per_seat[t_idx[test]]  # (m, k, 2)
+                cov = seat_cov[t_idx[test]]  # (m, k, 2, 2)
+                maha = np.einsum("mki,mkij,mkj->mk", residual, np.linalg.inv(cov), residual)
+                logs = log_w[None, :] - 0.5 * maha - 0.5 * np.log(np.linalg.det(cov)) - math.log(2.0 * math.pi)
+                top = logs.max(axis=1, keepdims=True)
+                totals[c] += float((top[:, 0] + np.log(np.exp(logs - top).sum(axis=1))).sum())
+        return candidates[int(np.argmax(totals))]
+
+    def _choose_yaw(self, relative: npt.NDArray[np.float64]) -> tuple[float, float, float, float]:
+        """(mean, variance, floor, background) of one type's relative yaws, floor and background by inner CV."""
+        pairs = [(float(f), float(b)) for f in sorted(self.yaw_floors) for b in sorted(self.yaw_backgrounds)]
+        folds = self._inner_folds(len(relative))
+        best_pair = pairs[0]
+        if len(pairs) > 1 and folds:
+            totals = np.zeros(len(pairs))
+            for held in folds:
+                train = np.setdiff1d(np.arange(len(relative)), held)
+                for c, (floor, background) in enumerate(pairs):
+                    mean, variance = _yaw_under_background(relative[train], background)
+                    variance = max(variance, floor**2)
+                    totals[c] += float(_yaw_log_pdf(relative[held], mean, variance, background).sum())
+            best_pair = pairs[int(np.argmax(totals))]
+        floor, background = best_pair
+        mean, variance = _yaw_under_background(relative, background)
+        return mean, max(variance, floor**2, MIN_YAW_VARIANCE), floor, background
+
     def _seat_origins(
         self,
         pts: npt.NDArray[np.float64],
@@ -536,6 +658,7 @@ class SeatEstimator:
         labels: npt.NDArray[np.int64],
         k: int,
         class_of: list[str],
+        min_spread: float | None = None,
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]:
         """Pooled offsets (T, 2), per-seat offsets (T, k, 2), spreads (T, 2, 2) and counts (T, k)."""
         n_types = len(class_of)
@@ -559,7 +682,8 @@ class SeatEstimator:
         scatter = np.einsum("ni,nj->nij", residual, residual)
         cov_sum = np.zeros((n_types, 2, 2))
         np.add.at(cov_sum, t_idx, scatter)
-        floor = self.min_spread**2 * np.eye(2)
+        spread = self._search_spread() if min_spread is None else min_spread
+        floor = spread**2 * np.eye(2)
         covariances = np.empty((n_types, 2, 2))
         for t in range(n_types):
             own = cov_sum[t] / max(n_t[t], 1)
@@ -613,7 +737,7 @@ class SeatEstimator:
         offsets: dict[str, SeatOffset] = {}
         for t, name in enumerate(names):
             mine = t_idx == t
-            yaw_mean, yaw_var = circular_mean_variance(relative[mine])
+            yaw_mean, yaw_var, _, yaw_background = self._choose_yaw(relative[mine])
             offsets[name] = SeatOffset(
                 object_type=name,
                 object_class=class_of[t],
@@ -625,6 +749,7 @@ class SeatEstimator:
                 per_seat=np.array(state.per_seat[t][order]),
                 seat_counts=np.array(state.counts[t][order], dtype=np.int64),
                 seat_covariances=self._seat_covariances(state, t)[order],
+                yaw_background=float(yaw_background),
             )
         self.seats_ = seats
         self.offsets_ = offsets
@@ -741,6 +866,41 @@ def _costs(
     return np.asarray(0.5 * maha + 0.5 * log_det[:, None] - np.log(np.maximum(weights, 1e-12))[None, :])
 
 
+def _yaw_under_background(yaws: npt.NDArray[np.float64], background: float) -> tuple[float, float]:
+    """(mean, variance) of a wrapped normal fitted to ``yaws`` under a uniform yaw background of share ``background``.
+
+    A few EM steps: a yaw the wrapped normal cannot explain (a spoon laid the other way round) goes mostly to
+    the background instead of widening the wrapped normal.
+    """
+    mean, variance = circular_mean_variance(yaws)
+    for _ in range(YAW_EM_STEPS if background > 0.0 and yaws.size > 2 else 0):
+        wrapped = np.exp(wrapped_normal_log_pdf(yaws, mean, variance)) * (1.0 - background)
+        keep = wrapped / (wrapped + background / (2.0 * math.pi))
+        mean, variance = circular_mean_variance(yaws, keep)
+    return mean, variance
+
+
+def _yaw_log_pdf(
+    yaws: npt.NDArray[np.float64], mean: float, variance: float, background: float
+) -> npt.NDArray[np.float64]:
+    """``log((1 - c) WN(yaw; mean, variance) + c / 2 pi)``, computed in log space."""
+    wrapped = wrapped_normal_log_pdf(yaws, mean, variance)
+    if background <= 0.0:
+        return wrapped
+    return np.asarray(
+        np.logaddexp(math.log1p(-background) + wrapped, math.log(background) - math.log(2.0 * math.pi)),
+        dtype=np.float64,
+    )
+
+
+def _share(value: Any, what: str) -> float:
+    """``value`` as a share in [0, 1); ValueError naming ``what`` otherwise."""
+    share = float(value)
+    if not 0.0 <= share < 1.0:
+        raise ValueError(f"{what} must be in [0, 1), got {value!r}")
+    return share
+
+
 def _assign(cost: npt.NDArray[np.float64], groups: list[npt.NDArray[np.int64]]) -> npt.NDArray[np.int64]:
     """Each item's cheapest seat; the items of one type in one episode go to distinct seats where they can."""
     from scipy.optimize import linear_sum_assignment
@@ -786,6 +946,7 @@ def seat_costmap(
         Component ``s`` is seat ``s``: mean and covariance of the type there, in the rows' frame, its yaw.
     """
     k = seats.n_seats
+    offset = seats.offsets[object_type]
     yaw_means = np.empty(k)
     yaw_variances = np.empty(k)
     for s in range(k):
@@ -797,6 +958,7 @@ def seat_costmap(
         weights=np.array([seat.weight for seat in seats.seats]),
         orientation_means=yaw_means,
         orientation_variances=np.maximum(yaw_variances, MIN_YAW_SPREAD**2),
+        yaw_background_weight=offset.yaw_background if offset.yaw_background > 0.0 else base.yaw_background_weight,
         labels=np.asarray(labels, dtype=np.int64),
         silhouette={},
         converged=True,
@@ -884,6 +1046,7 @@ def seat_model_to_dict(seats: SeatModel) -> dict[str, Any]:
                 "per_seat": o.per_seat.tolist(),
                 "seat_counts": o.seat_counts.tolist(),
                 **({} if o.seat_covariances is None else {"seat_covariances": o.seat_covariances.tolist()}),
+                **({} if o.yaw_background == 0.0 else {"yaw_background": o.yaw_background}),
             }
             for t, o in seats.offsets.items()
         },
@@ -945,6 +1108,7 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
                 per_seat=per_seat,
                 seat_counts=counts,
                 seat_covariances=seat_covariances,
+                yaw_background=_share(o.get("yaw_background", 0.0), f"offset {t!r} yaw_background"),
             )
         return SeatModel(
             seats=frames,
