@@ -241,6 +241,22 @@ def test_start_fits_the_whole_store_as_version_1_and_a_refit_swaps_in_version_2(
     assert first.served.costmap("SPOON", **QUERY).model_version == 1  # type: ignore[arg-type]
 
 
+def test_the_catalogue_reaches_the_first_fit_and_every_refit(bundled_rows: Demonstrations, tmp_path: Path) -> None:
+    from costmap_learning.objects import DEFAULT_OBJECTS, ObjectCatalogue
+
+    spoon = dataclasses.replace(DEFAULT_OBJECTS["SpoonSoup"], symmetric=True)
+    catalogue = ObjectCatalogue(objects={**DEFAULT_OBJECTS, "SpoonSoup": spoon})
+    earlier, later = split(bundled_rows, ALICE_BREAKFAST, 40)
+    store = FakeStore(earlier)
+    live = live_model(store, tmp_path, catalogue=catalogue)
+    first = live.start(background=False)
+    assert all(g.items["SpoonSoup"].destination.yaw_symmetric for g in first.model.groups.values())
+    store.add(later)
+    second = live.refit_once()
+    assert second is not None
+    assert second.model.groups[ALICE_BREAKFAST].items["SpoonSoup"].destination.yaw_symmetric
+
+
 def test_queries_during_refits_answer_from_one_whole_model(bundled_rows: Demonstrations, tmp_path: Path) -> None:
     earlier, later = split(bundled_rows, ALICE_BREAKFAST, 60)
     store = FakeStore(earlier)

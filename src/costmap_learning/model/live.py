@@ -35,6 +35,7 @@ from __future__ import annotations
 import concurrent.futures
 import concurrent.futures.process
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -57,6 +58,7 @@ from costmap_learning.errors import CostmapLearningError, DataFileError, ModelFi
 from costmap_learning.model.persistence import load_model, save_model
 from costmap_learning.model.records import Group, Item, PlacementModel
 from costmap_learning.model.signing import FROM_ENVIRONMENT, ModelKey
+from costmap_learning.objects import ObjectCatalogue
 
 __all__ = [
     "MANIFEST",
@@ -139,18 +141,21 @@ def kitchen_groups(all_groups: Iterable[GroupKey], changed: Collection[GroupKey]
     return sorted({key for key in all_groups if key[0] in kitchens} | set(changed))
 
 
-def fit_groups(demos: Demonstrations, config: FitConfig) -> dict[GroupKey, Group]:
+def fit_groups(
+    demos: Demonstrations, config: FitConfig, catalogue: ObjectCatalogue | None = None
+) -> dict[GroupKey, Group]:
     """Fit every group of ``demos`` in this process (one worker); groups that qualify for no type are left out.
 
     The groups' storage locations are those of ``demos`` alone; :func:`refit` replaces them with the
-    kitchen's. Runs in the live model's worker process.
+    kitchen's. Runs in the live model's worker process. ``catalogue`` is the object catalogue of the fit
+    (the config's vocabulary file); the defaults when omitted.
     """
     from costmap_learning.model.fitting import fit_model  # sklearn is imported only when fitting
 
     if demos.n_rows == 0:
         return {}
     try:
-        fitted = fit_model(demos, dataclasses.replace(config, n_jobs=1))
+        fitted = fit_model(demos, dataclasses.replace(config, n_jobs=1), catalogue=catalogue)
     except DataFileError:  # no group has a type with minimum_sample_size rows
         return {}
     return dict(fitted.groups)
@@ -279,18 +284,22 @@ def _gather_and_fit(
     changed: Collection[GroupKey],
     model_keys: Collection[GroupKey],
     config: FitConfig,
+    catalogue: ObjectCatalogue | None = None,
 ) -> tuple[dict[GroupKey, Group], dict[tuple[str, str], str]]:
     """In the worker process: read the kitchens' rows from the worker's own store connection, fit, return."""
     if not _WORKER_STORE:
         _WORKER_STORE.append(opener())
     store = _WORKER_STORE[0]
     demos = store.load(kitchen_groups(store.groups_changed_since(0) | set(model_keys), changed))
-    return fit_changed(demos, changed, config)
+    return fit_changed(demos, changed, config, functools.partial(fit_groups, catalogue=catalogue))
 
 
-def state_key(store_id: str, config: FitConfig) -> str:
-    """The name of the state directory of a store (its URL) and fit parameters."""
-    return hashlib.sha256(json.dumps([store_id, config.fingerprint()]).encode()).hexdigest()[:24]
+def state_key(store_id: str, config: FitConfig, catalogue: ObjectCatalogue | None = None) -> str:
+    """The name of the state directory of a store (its URL), fit parameters and object catalogue."""
+    parts = [store_id, config.fingerprint()]
+    if catalogue is not None:
+        parts.append(catalogue.fingerprint())
+    return hashlib.sha256(json.dumps(parts).encode()).hexdigest()[:24]
 
 
 # -- saved state ------------------------------------------------------------------------------------------------
@@ -384,6 +393,8 @@ class LiveModel(Generic[T]):
         A picklable ``opener() -> store`` (e.g. ``functools.partial(open_store, url)``). With it, the worker
         process reads the rows itself, so the serving process spends no time loading them; without it the
         rows are read here and sent to the worker.
+    catalogue : ObjectCatalogue, optional
+        The object catalogue of every fit (the config's vocabulary file); the defaults when omitted.
     """
 
     def __init__(
@@ -400,8 +411,10 @@ class LiveModel(Generic[T]):
         on_swap: Callable[[Snapshot[T]], None] | None = None,
         key: ModelKey = FROM_ENVIRONMENT,
         opener: Callable[[], DemonstrationSource] | None = None,
+        catalogue: ObjectCatalogue | None = None,
     ) -> None:
         self.store = store
+        self.catalogue = catalogue
         self.opener = opener
         self.build = build
         self.config = config
@@ -568,7 +581,12 @@ class LiveModel(Generic[T]):
         demos = self.store.load()
         version = self._next_version
         fitted = fit_model(
-            demos, self.config, data_sha256=self.store.content_version(), source=self.source, progress=progress
+            demos,
+            self.config,
+            data_sha256=self.store.content_version(),
+            source=self.source,
+            progress=progress,
+            catalogue=self.catalogue,
         )
         model = dataclasses.replace(fitted, version=version)
         snapshot = Snapshot(
@@ -616,7 +634,7 @@ class LiveModel(Generic[T]):
             ", ".join("/".join(k) for k in sorted(changed)),
         )
         if self._executor is not None and self.opener is not None:
-            job = (self.opener, changed, tuple(current.model.groups), current.model.fit_config)
+            job = (self.opener, changed, tuple(current.model.groups), current.model.fit_config, self.catalogue)
             fitted, storage = self._in_worker(_gather_and_fit, *job)
         else:
             groups = kitchen_groups(self.store.groups_changed_since(0) | set(current.model.groups), changed)
@@ -640,8 +658,8 @@ class LiveModel(Generic[T]):
 
     def _fit(self, demos: Demonstrations, config: FitConfig) -> Mapping[GroupKey, Group]:
         if self._executor is None:
-            return fit_groups(demos, config)
-        result: Mapping[GroupKey, Group] = self._in_worker(fit_groups, demos, config)
+            return fit_groups(demos, config, self.catalogue)
+        result: Mapping[GroupKey, Group] = self._in_worker(fit_groups, demos, config, self.catalogue)
         return result
 
     def _run(self) -> None:

@@ -78,6 +78,8 @@ class ModelSource:
         With a store: makes and starts the :class:`~costmap_learning.model.live.LiveModel` of one method,
         which then serves it (refitting in a worker process as rows arrive, swapping atomically); ``fit``
         is not used.
+    source_name : str
+        Where the demonstrations come from (a CSV path, a store URL), reported by ``/api/evaluate``.
 
     Notes
     -----
@@ -97,6 +99,7 @@ class ModelSource:
         lenient_names: bool = False,
         truth: Callable[[], Mapping[tuple[Any, str], int]] | None = None,
         live: LiveFactory | None = None,
+        source_name: str = "",
     ) -> None:
         self.config: Config = config or Config()
         self.default_method: str = self.config.fit.method
@@ -117,6 +120,8 @@ class ModelSource:
         self._lives: Mapping[str, LiveModel[Placements]] = {}
         self._version = 0
         self.evaluation: dict[str, Any] | None = None
+        self.source_name: str = source_name
+        """Where the demonstrations come from (a CSV path, "bundled", a store URL); ``evaluate``'s source."""
         self.load_summaries: list[str] = []
         """The loader's one-line summary of each CSV fit or cache load, in order (the CLI prints them)."""
 
@@ -148,6 +153,7 @@ class ModelSource:
 
         if path is None:
             kwargs.setdefault("truth", _bundled_truth)
+        kwargs.setdefault("source_name", str(path) if path is not None else "bundled demonstrations")
         source = cls(fit, config, demonstrations=demos, **kwargs)
         source.load_summaries = summaries
         return source
@@ -172,9 +178,17 @@ class ModelSource:
         store_id = url if "://" in url else str(Path(url).resolve())
 
         def live(cfg: Config, progress: Progress | None, build: Callable[[PlacementModel], Placements]) -> Any:
-            state = default_cache_dir() / "live" / state_key(store_id, cfg.fit) if use_cache else None
+            catalogue = cfg.catalogue()
+            state = default_cache_dir() / "live" / state_key(store_id, cfg.fit, catalogue) if use_cache else None
             model = LiveModel(
-                store, build, config=cfg.fit, store_id=store_id, state_dir=state, source=url, poll_period=poll_period
+                store,
+                build,
+                config=cfg.fit,
+                store_id=store_id,
+                state_dir=state,
+                source=url,
+                poll_period=poll_period,
+                catalogue=catalogue,
             )
             model.start(progress=progress)
             return model
@@ -183,6 +197,7 @@ class ModelSource:
             snapshot = store.snapshot(minimum_sample_size=config.fit.minimum_sample_size)
             return snapshot.demonstrations  # type: ignore[no-any-return]
 
+        kwargs.setdefault("source_name", url)
         return cls(None, config, demonstrations=demos, store=store, live=live, **kwargs)
 
     # -- serving ----------------------------------------------------------------------------------------

@@ -134,10 +134,11 @@ def start_live(params: NodeParams, config: Config, url: str) -> tuple[LiveModel[
         build,
         config=config.fit,
         store_id=store_id,
-        state_dir=cache_root / "live" / state_key(store_id, config.fit),
+        state_dir=cache_root / "live" / state_key(store_id, config.fit, config.catalogue()),
         source=store.url,
         poll_period=params.refit_period,
         opener=functools.partial(open_store, url, loader=config.loader),  # the worker reads the rows itself
+        catalogue=config.catalogue(),
     )
     with fit_progress(logger=logger) as progress:
         snapshot = live.start(background=False, progress=progress)
