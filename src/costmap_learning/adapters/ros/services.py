@@ -264,6 +264,8 @@ class PlacementServices:
             cells = grid_cells(answer, resolution)
             if cells > self.max_grid_cells:
                 needed = 1.01 * resolution * math.sqrt(cells / self.max_grid_cells)
+                step = 10.0 ** (math.floor(math.log10(needed)) - 2)  # rounded UP to 3 digits, as printed
+                needed = math.ceil(needed / step) * step
                 raise QueryError(
                     f"resolution {resolution:g} m gives {cells:.3g} cells, more than the node's "
                     f"~max_grid_cells ({self.max_grid_cells}); ask for {needed:.3g} m or coarser"
