@@ -7,6 +7,7 @@ import csv
 import dataclasses
 import io
 import json
+import re
 import struct
 import threading
 import time
@@ -285,6 +286,20 @@ def test_demo_equals_set_table(client: TestClient, placements: Placements) -> No
     assert [s["reason"] for s in data["stopped"]] == [s.reason.value for s in setting.stopped]
 
 
+def test_api_paths_never_fall_through_to_the_viewer(client: TestClient) -> None:
+    response = client.get("/api/costmap")  # a POST route
+    assert response.status_code == 405
+    assert response.headers["allow"] == "POST"
+    assert "use POST" in response.json()["detail"]
+    assert client.post("/api/health").status_code == 405
+    response = client.get("/api/no-such-thing")
+    assert response.status_code == 404
+    assert response.headers["content-type"].startswith("application/json")
+    assert "no API endpoint /api/no-such-thing" in response.json()["detail"]
+    assert client.get("/api/health").status_code == 200
+    assert client.get("/").status_code == 200
+
+
 def test_static_viewer_is_served_at_the_root(client: TestClient) -> None:
     response = client.get("/")
     assert response.status_code == 200
@@ -298,8 +313,8 @@ class _Report:
     def __init__(self, methods: Any) -> None:
         self.methods = list(methods)
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"methods": [{"method": m} for m in self.methods]}
+    def to_dict(self, *, per_type: bool = False) -> dict[str, Any]:
+        return {"methods": [{"method": m, "per_type": per_type} for m in self.methods]}
 
 
 def test_evaluate_is_computed_once_and_cached(bundled_model: PlacementModel) -> None:
@@ -314,7 +329,7 @@ def test_evaluate_is_computed_once_and_cached(bundled_model: PlacementModel) -> 
         first = c.get("/api/evaluate").json()
         assert c.get("/api/evaluate").json() == first
     assert len(calls) == 1
-    assert first == {"methods": [{"method": m} for m in source.methods]}
+    assert first == {"methods": [{"method": m, "per_type": True} for m in source.methods]}
     assert calls[0][1]["config"] is source.config
 
 
@@ -328,12 +343,20 @@ def test_evaluate_runs_the_packages_evaluate(bundled_model: PlacementModel) -> N
     demos = _demos()
     one_group = demos.select((demos.human == "ALICE") & (demos.context == "BREAKFAST"))
     config = Config(fit=dataclasses.replace(Config().fit, method="thesis"))
-    source = ModelSource(lambda _c, _p: bundled_model, config, methods=("thesis",), demonstrations=lambda: one_group)
+    source = ModelSource(
+        lambda _c, _p: bundled_model,
+        config,
+        methods=("thesis",),
+        demonstrations=lambda: one_group,
+        source_name="bundled demonstrations",
+    )
     with TestClient(create_app(source)) as c:
         report = c.get("/api/evaluate").json()
     assert [m["method"] for m in report["methods"]] == ["thesis"]
     assert report["n_rows"] == one_group.n_rows
     assert report["folds"] == 5
+    assert report["source"] == "bundled demonstrations"  # the source's name reaches the report
+    assert "SpoonSoup" in report["methods"][0]["per_type"]
 
 
 def test_evaluate_without_demonstrations_is_501(client: TestClient) -> None:
@@ -424,6 +447,44 @@ def test_raster_cells_are_capped(bundled_model: PlacementModel) -> None:
         assert "the window" in response.json()["detail"]
         # a coarse grid fits
         assert c.post("/api/raster", json={"object_type": "SPOON", "resolution": 0.2, **ALICE}).status_code == 200
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        {"resolution": 1e-300},
+        {"resolution": 5e-324},
+        {"resolution": 1e-200, "x_min": -1.0, "x_max": 1.0, "y_min": -1.0, "y_max": 1.0},
+    ],
+    ids=["1e-300", "5e-324", "1e-200-window"],
+)
+def test_tiny_resolutions_are_400_not_an_overflow(client: TestClient, extra: dict[str, float]) -> None:
+    for path in ("/api/raster", "/api/raster.png"):
+        response = client.post(path, json={"object_type": "SPOON", **ALICE, **extra})
+        assert response.status_code == 400, response.text
+        detail = response.json()["detail"]
+        assert "more than the server's cap" in detail
+        assert "or coarser" in detail
+    assert client.get("/api/health").status_code == 200
+
+
+def test_the_advice_never_exceeds_the_coarsest_resolution(bundled_model: PlacementModel) -> None:
+    with TestClient(create_app(ModelSource.from_model(bundled_model), max_grid_cells=500)) as c:
+        window = {"x_min": -100.0, "x_max": 100.0, "y_min": -100.0, "y_max": 100.0}
+        response = c.post("/api/raster", json={"object_type": "SPOON", "resolution": 0.01, **window, **ALICE})
+        assert response.status_code == 400
+        detail = response.json()["detail"]
+        assert "too large for the cap even at 1 m" in detail, detail
+        assert "or coarser" not in detail
+
+
+def test_the_advised_resolution_fits_the_cap(bundled_model: PlacementModel) -> None:
+    with TestClient(create_app(ModelSource.from_model(bundled_model), max_grid_cells=500)) as c:
+        body = {"object_type": "SPOON", "resolution": 0.001, **ALICE}
+        detail = c.post("/api/raster", json=body).json()["detail"]
+        advised = float(re.search(r"ask for ([0-9.e+-]+) m or coarser", detail).group(1))  # type: ignore[union-attr]
+        assert advised <= 1.0
+        assert c.post("/api/raster", json={**body, "resolution": advised}).status_code == 200
 
 
 def test_rasters_wait_for_a_free_slot_then_503(bundled_model: PlacementModel) -> None:

@@ -28,6 +28,7 @@ import numpy as np
 from fastapi import Depends, FastAPI, Header, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
+from fastapi.routing import APIRoute
 
 from costmap_learning._version import __version__
 from costmap_learning.adapters.http import schemas
@@ -51,6 +52,9 @@ MAX_BODY_BYTES = 1_000_000
 
 MAX_GRID_CELLS = 1_000_000
 """Most cells of one raster (the ROS node's ``~max_grid_cells`` default)."""
+
+MAX_RESOLUTION = schemas.MAX_RESOLUTION
+"""The coarsest raster resolution a request may ask for, metres."""
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 """The viewer's files, served at ``/``."""
@@ -187,22 +191,64 @@ def _costmap(placements: Placements, request: schemas.CostmapRequest) -> Costmap
     )
 
 
-def raster_cells(answer: CostmapAnswer, resolution: float) -> float:
-    """Cells of the answer's raster at ``resolution`` (the union of its boxes), as a float (may be inf)."""
+def _cells_along(length: float, resolution: float) -> float:
+    """Cells of ``resolution`` along ``length``, as a float: inf when the count overflows."""
+    try:
+        q = length / resolution
+    except (OverflowError, ZeroDivisionError):
+        return math.inf
+    if not math.isfinite(q):
+        return math.inf
+    return max(1.0, float(math.ceil(q - 1e-9)))
+
+
+def _box_extent(answer: CostmapAnswer) -> tuple[float, float]:
+    """Width and height (metres) of the union of the answer's boxes."""
     x0 = min(c.box.x for c in answer.components)
     y0 = min(c.box.y for c in answer.components)
     width = max(c.box.x + c.box.width for c in answer.components) - x0
     height = max(c.box.y + c.box.height for c in answer.components) - y0
-    return max(1.0, math.ceil(width / resolution - 1e-9)) * max(1.0, math.ceil(height / resolution - 1e-9))
+    return width, height
 
 
-def _check_cells(cells: float, resolution: float, max_cells: int, what: str) -> None:
-    if not cells <= max_cells:
-        needed = 1.01 * resolution * math.sqrt(cells / max_cells) if math.isfinite(cells) else 1.0
-        raise QueryError(
-            f"resolution {resolution:g} m gives {cells:.3g} cells over {what}, more than the server's cap of "
-            f"{max_cells}; ask for {needed:.3g} m or coarser"
-        )
+def _grid_cells(extent: tuple[float, float], resolution: float) -> float:
+    return _cells_along(extent[0], resolution) * _cells_along(extent[1], resolution)
+
+
+def raster_cells(answer: CostmapAnswer, resolution: float) -> float:
+    """Cells of the answer's raster at ``resolution`` (the union of its boxes), as a float (may be inf)."""
+    return _grid_cells(_box_extent(answer), resolution)
+
+
+def _check_cells(extent: tuple[float, float], resolution: float, max_cells: int, what: str) -> None:
+    """Raise QueryError when a grid over ``extent`` (metres) at ``resolution`` has more cells than the cap.
+
+    The count is a float (inf where it overflows), so no resolution gives an OverflowError. The advice is
+    a resolution that fits the cap, rounded up, never above the largest a request may ask for
+    (:data:`MAX_RESOLUTION`); where even that does not fit, the message says that the area is too large.
+    """
+    cells = _grid_cells(extent, resolution)
+    if cells <= max_cells:
+        return
+    count = f"{cells:.3g}" if math.isfinite(cells) else "more than 1e308"
+    message = f"resolution {resolution:g} m gives {count} cells over {what}, more than the server's cap of {max_cells}"
+    if _grid_cells(extent, MAX_RESOLUTION) > max_cells:
+        raise QueryError(f"{message}; {what} is too large for the cap even at {MAX_RESOLUTION:g} m (the coarsest)")
+    needed = MAX_RESOLUTION
+    if math.isfinite(cells):
+        needed = min(MAX_RESOLUTION, resolution * math.sqrt(cells / max_cells))
+    needed = _round_up(needed)
+    while needed < MAX_RESOLUTION and _grid_cells(extent, needed) > max_cells:
+        needed = min(MAX_RESOLUTION, _round_up(needed * 1.01))
+    raise QueryError(f"{message}; ask for {needed:g} m or coarser")
+
+
+def _round_up(value: float) -> float:
+    """``value`` rounded up to 3 significant digits."""
+    if value <= 0.0 or not math.isfinite(value):
+        return value
+    scale = 10.0 ** (math.floor(math.log10(value)) - 2)
+    return math.ceil(value / scale - 1e-9) * scale
 
 
 def raster_window(
@@ -446,9 +492,14 @@ def create_app(
                     )
                 truth = source.truth() if source.truth is not None else None
                 report = run(
-                    demos, methods=source.methods, config=source.config, vocabulary=source.vocabulary, truth=truth
+                    demos,
+                    methods=source.methods,
+                    config=source.config,
+                    vocabulary=source.vocabulary,
+                    truth=truth,
+                    source=source.source_name,
                 )
-                source.evaluation = report.to_dict()
+                source.evaluation = report.to_dict(per_type=True)
             result: dict[str, Any] = source.evaluation
         return result
 
@@ -495,12 +546,12 @@ def create_app(
                 )
             window = (x_min, x_max, y_min, y_max)
             _check_cells(
-                math.ceil((x_max - x_min) / r) * math.ceil((y_max - y_min) / r) * 1.0,
+                (x_max - x_min, y_max - y_min),
                 r,
                 max_grid_cells,
                 f"the window {x_max - x_min:.3g} x {y_max - y_min:.3g} m",
             )
-        _check_cells(raster_cells(answer, r), r, max_grid_cells, "the answer's boxes")
+        _check_cells(_box_extent(answer), r, max_grid_cells, "the answer's boxes")
         if not grid_slots.acquire(timeout=grid_wait):
             raise HTTPException(
                 503, f"the server is busy: {max_concurrent_grids} rasters are being computed; try again shortly"
@@ -570,6 +621,34 @@ def create_app(
         rows = [{k: v if isinstance(v, str) else repr(v) for k, v in row.items()} for row in request.rows]
         added, revision = source.add_rows(rows, episode=request.episode, source="http")
         return {"added": added, "revision": revision}
+
+    _API_METHODS = ["GET", "POST", "PUT", "PATCH", "DELETE", "HEAD", "OPTIONS"]
+
+    @app.api_route("/api/{rest:path}", methods=_API_METHODS, include_in_schema=False)
+    def no_such_endpoint(request: Request, rest: str) -> None:
+        """Every /api path answers JSON: 405 for a known endpoint asked with another method, else 404.
+
+        Without this route an /api path the routes do not take would fall through to the viewer's static
+        files (an HTML 404, or the wrong file).
+        """
+        path = request.url.path
+        allowed = sorted(
+            {
+                m
+                for route in app.router.routes
+                if isinstance(route, APIRoute) and route is not catch_all[0] and route.path_regex.match(path)
+                for m in route.methods or ()
+            }
+        )
+        if allowed:
+            raise HTTPException(
+                405,
+                f"{request.method} is not allowed on {path}; use {' or '.join(allowed)}",
+                headers={"Allow": ", ".join(allowed)},
+            )
+        raise HTTPException(404, f"no API endpoint {path}; the endpoints are listed at /openapi.json")
+
+    catch_all = [app.router.routes[-1]]
 
     if static_dir is not None and static_dir.is_dir():
         from fastapi.staticfiles import StaticFiles

@@ -58,6 +58,9 @@ MAX_SAMPLES = 10_000
 MAX_ROWS = 10_000
 """Most demonstration rows one ``/api/demonstrations`` request may add (the body is capped at 1 MB anyway)."""
 
+MAX_RESOLUTION = 1.0
+"""The coarsest raster resolution a request may ask for, metres."""
+
 Name = Field(default="", max_length=MAX_NAME_CHARS)
 
 
@@ -233,7 +236,7 @@ class RasterRequest(CostmapRequest):
     (all four) it covers that window instead, on the same cell alignment, zero outside the boxes.
     """
 
-    resolution: float = Field(default=0.01, gt=0.0, le=1.0, description="Cell size, metres.")
+    resolution: float = Field(default=0.01, gt=0.0, le=MAX_RESOLUTION, description="Cell size, metres.")
     x_min: float | None = None
     x_max: float | None = None
     y_min: float | None = None

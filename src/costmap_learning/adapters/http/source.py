@@ -10,6 +10,7 @@ the first time a method is asked for; with a store it serves each method through
 from __future__ import annotations
 
 import dataclasses
+import re
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -197,7 +198,7 @@ class ModelSource:
             snapshot = store.snapshot(minimum_sample_size=config.fit.minimum_sample_size)
             return snapshot.demonstrations  # type: ignore[no-any-return]
 
-        kwargs.setdefault("source_name", url)
+        kwargs.setdefault("source_name", re.sub(r"//[^/@]*@", "//", url))  # no password in a report
         return cls(None, config, demonstrations=demos, store=store, live=live, **kwargs)
 
     # -- serving ----------------------------------------------------------------------------------------
