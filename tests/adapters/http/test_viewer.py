@@ -306,8 +306,14 @@ def test_no_free_placement_is_shown_as_the_apis_message(page: Any, api: httpx.Cl
     direct = api.post("/api/costmap", json=body)
     assert direct.status_code == 409
     assert page.get_attribute("#status", "data-outcome") == "nowhere"
-    assert direct.json()["detail"] in page.text_content("#error")
+    # "Nowhere" is an answer, shown as information, not as a (red) error.
+    assert page.text_content("#info") == f"nowhere left for {REQUESTED}: {direct.json()['detail']}"
+    assert page.text_content("#error") == ""
     assert page.evaluate("viewer.state.lastAnswer") is None
+    # Freeing a place clears it.
+    click_at(page, *model["items"][REQUESTED]["components"][0]["mean"], button="right")
+    assert page.get_attribute("#status", "data-outcome") == "answer"
+    assert page.text_content("#info") == ""
 
 
 def test_placed_rectangle_is_drawn_turned_by_its_yaw(page: Any, api: httpx.Client, group: dict[str, str]) -> None:
@@ -325,12 +331,25 @@ def test_placed_rectangle_is_drawn_turned_by_its_yaw(page: Any, api: httpx.Clien
     # A new object takes the mean yaw of its type's nearest learned component.
     assert placed["yaw"] == c["orientation_mean"]
     x, y, yaw = placed["x"], placed["y"], placed["yaw"]
-    # Behind the centre along the yaw (the yaw arrow points forward) is the footprint; as far to the side is not.
-    d = 0.4 * fp["length"]
-    inside = canvas_pixel(page, x - d * math.cos(yaw), y - d * math.sin(yaw))
-    outside = canvas_pixel(page, x - d * math.sin(yaw), y + d * math.cos(yaw))
-    assert min(inside) >= 235, inside  # the footprint's near-white fill
-    assert min(outside) < 235, outside
+    # By geometry, not by colour (a pixel's colour depends on the heat map under it): the path the page draws
+    # for the footprint holds the points along the yaw out to near half its length, and as far across the
+    # yaw it does not. A footprint drawn unturned (or turned by 90 degrees) fails one of the two.
+    c, s = math.cos(yaw), math.sin(yaw)
+
+    def inside(u: float, v: float) -> bool:
+        """Whether (u, v) in the object's own frame (u along its yaw) is inside the drawn footprint."""
+        return bool(
+            page.evaluate("([x, y]) => viewer.footprintContains(0, x, y)", [x + u * c - v * s, y + u * s + v * c])
+        )
+
+    half_length, half_width = fp["length"] / 2, fp["width"] / 2
+    for u in (-0.9 * half_length, -0.4 * half_length, 0.4 * half_length, 0.9 * half_length):
+        assert inside(u, 0.0), u
+        assert inside(u, 0.8 * half_width), u
+        assert not inside(u, 1.5 * half_width + 0.005), u
+    assert not inside(1.1 * half_length, 0.0)
+    for d in (0.4 * fp["length"], 0.9 * half_length):
+        assert not inside(0.0, d) and not inside(0.0, -d), d
 
     # The mouse wheel over it turns it by 15 degrees; the question (positions only) does not change.
     before = rev(page)
@@ -436,6 +455,37 @@ def test_set_the_table_places_the_apis_demo_object_by_object(
     assert f"{len(demo['steps'])} objects placed" in page.text_content("#demo-summary")
     if page.get_attribute("#status", "data-outcome") == "answer":
         assert_page_equals_api(page, api, group)
+    else:  # every place of the requested type is taken: information, not an error
+        assert page.get_attribute("#status", "data-outcome") == "nowhere"
+        assert page.text_content("#error") == ""
+        assert page.text_content("#info").startswith(f"nowhere left for {page.input_value('#requested')}: ")
+
+
+def test_component_ellipses_are_stroked_over_a_dark_halo(page: Any, api: httpx.Client, group: dict[str, str]) -> None:
+    click_at(page, *bowl_means(api, group)[0])
+    strokes = page.evaluate(
+        """() => {
+            const proto = CanvasRenderingContext2D.prototype;
+            const { ellipse, stroke, beginPath } = proto;
+            const out = [];
+            let last = null;
+            proto.ellipse = function (...a) { last = out.length; out.push([]); return ellipse.apply(this, a); };
+            proto.stroke = function (...a) {
+                if (last !== null) out[last].push([String(this.strokeStyle), this.lineWidth]);
+                return stroke.apply(this, a);
+            };
+            proto.beginPath = function (...a) { last = null; return beginPath.apply(this, a); };
+            try { viewer.changed(); } finally { Object.assign(proto, { ellipse, stroke, beginPath }); }
+            return out;
+        }"""
+    )
+    settle(page)
+    assert strokes, "no ellipse drawn"
+    for halo_then_colour in strokes:
+        assert len(halo_then_colour) == 2, halo_then_colour
+        (halo, halo_width), (_colour, width) = halo_then_colour
+        assert halo == "rgba(30, 30, 30, 0.6)"
+        assert halo_width > width
 
 
 def test_quality_shows_the_evaluation_or_why_it_is_not_available(page: Any, api: httpx.Client) -> None:

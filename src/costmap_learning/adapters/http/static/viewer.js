@@ -18,6 +18,7 @@
 
   // Viridis-like ramp for weights, inferno-like for the heat map (stops in [0, 1]).
   const WEIGHT_RAMP = [[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]];
+  const HALO = "rgba(30, 30, 30, 0.6)";
   const HEAT_RAMP = [[40, 11, 84], [136, 34, 106], [212, 72, 66], [249, 142, 9], [252, 255, 164]];
 
   const $ = (id) => document.getElementById(id);
@@ -283,10 +284,17 @@
     return { rx: nSigma * Math.sqrt(l1), ry: nSigma * Math.sqrt(l2), angle: b === 0 ? (a >= d ? 0 : Math.PI / 2) : angle };
   }
 
+  // The 3-sigma ellipse, over a dark halo so that light (yellow, high-weight) outlines show on the table.
   function strokeEllipse(ctx, mean, cov) {
     const e = ellipseOf(cov, 3);
     ctx.beginPath();
     ctx.ellipse(mean[0], mean[1], Math.max(e.rx, 1e-4), Math.max(e.ry, 1e-4), e.angle, 0, 2 * Math.PI);
+    const colour = ctx.strokeStyle, width = ctx.lineWidth;
+    ctx.strokeStyle = HALO;
+    ctx.lineWidth = width + 2 / scale();
+    ctx.stroke();
+    ctx.strokeStyle = colour;
+    ctx.lineWidth = width;
     ctx.stroke();
   }
 
@@ -639,6 +647,7 @@
         lastSamples: samples.samples, lastError: "",
       });
       $("error").textContent = "";
+      $("info").textContent = "";
       finish(rev, "answer");
     } catch (e) {
       if (rev !== state.rev) return finish(rev);
@@ -647,7 +656,10 @@
         lastRequest: body, lastAnswer: null, lastRaster: null, lastRasterRequest: rasterBody, lastSamples: null,
         lastError: e.message,
       });
-      $("error").textContent = nowhere ? `No free placement: ${e.message}` : e.message;
+      // "Nowhere" is an answer (every place learned for the type is taken, e.g. after "Set the table"),
+      // shown as information; only a failed request is an error.
+      $("error").textContent = nowhere ? "" : e.message;
+      $("info").textContent = nowhere ? `nowhere left for ${body.object_type}: ${e.message}` : "";
       finish(rev, nowhere ? "nowhere" : "error");
     }
   }
@@ -1028,6 +1040,21 @@
   }
 
   // For tests and the console: the state and the view transform (CSS pixels of the canvas <-> map metres).
-  window.viewer = { state, worldToCanvas, canvasToWorld, changed, settled, stopDemo };
+  // Whether the map point (x, y) lies inside the footprint the page draws for placed object i: the same
+  // path on the same canvas transform, asked with isPointInPath (nothing is drawn).
+  function footprintContains(i, x, y) {
+    const ctx = $("canvas").getContext("2d");
+    const dpr = window.devicePixelRatio || 1;
+    const [px, py] = worldToCanvas(x, y);
+    ctx.save();
+    worldTransform(ctx);
+    footprintPath(ctx, state.placed[i]);
+    ctx.restore();
+    const inside = ctx.isPointInPath(px * dpr, py * dpr);
+    ctx.beginPath();
+    return inside;
+  }
+
+  window.viewer = { state, worldToCanvas, canvasToWorld, changed, settled, stopDemo, footprintContains };
   start();
 })();
