@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 
 import numpy as np
@@ -14,6 +16,9 @@ from costmap_learning.demonstrations.generator import GeneratorConfig, generate_
 from costmap_learning.errors import ModelFileError, NotFittedError, QueryError
 from costmap_learning.model.fitting import fit_model
 from costmap_learning.model.seats import (
+    DEFAULT_SHIFT_PRIOR,
+    DEFAULT_SHIFT_REACH,
+    SHIFT_PRIORS,
     SIDES,
     YAW_BACKGROUNDS,
     YAW_SPREAD_FLOORS,
@@ -303,4 +308,54 @@ def test_yaw_floor_and_background_are_chosen_per_type_and_reach_the_costmap() ->
     assert seat_model_from_dict(data).same_as(group.seats)
     data["offsets"]["KnifeTable"]["yaw_background"] = 1.5
     with pytest.raises(ModelFileError, match="yaw_background"):
+        seat_model_from_dict(data)
+
+
+def _settings_with_shifts(setting_shift: float) -> tuple:  # type: ignore[type-arg]
+    """Two seats, 16 episodes; each setting (plate, knife, spoon, glass) moved as a whole by N(0, setting_shift)."""
+    rng = np.random.default_rng(3)
+    seats = [
+        SeatFrame(-0.515, 1.0, SIDES["x_max"], "x_max", 0, 0.0),
+        SeatFrame(-1.32, 2.0, SIDES["x_min"], "x_min", 0, 0.0),
+    ]
+    layout = {
+        "PlateClassic28": (0.14, 0.0),
+        "KnifeTable": (0.12, -0.17),
+        "SpoonSoup": (0.12, 0.17),
+        "GlassRound": (0.3, -0.2),
+    }
+    xy, yaw, types, episodes = [], [], [], []
+    for e in range(16):
+        for seat in seats:
+            shift = rng.normal(0.0, setting_shift, 2) if setting_shift > 0 else np.zeros(2)
+            for otype, (forward, left) in layout.items():
+                noise = rng.normal(0.0, 0.004, 2)
+                xy.append(seat.to_map(forward + shift[0] + noise[0], left + shift[1] + noise[1]))
+                yaw.append(seat.facing)
+                types.append(otype)
+                episodes.append(f"e{e}")
+    return np.array(xy), np.array(yaw), types, episodes
+
+
+def test_how_the_next_object_follows_its_setting_is_chosen_by_inner_cross_validation() -> None:
+    still = SeatEstimator().fit(*_settings_with_shifts(0.0)[:3], table=TABLE, episodes=_settings_with_shifts(0.0)[3])
+    moving = SeatEstimator().fit(*_settings_with_shifts(0.04)[:3], table=TABLE, episodes=_settings_with_shifts(0.04)[3])
+    # Settings that never move as a whole: the placed items' residuals are noise, so they should barely count.
+    # Settings moved by 4 cm at 4 mm noise: the next object should follow the placed items nearly all the way.
+    assert still.shift_prior_ > moving.shift_prior_
+    assert moving.shift_prior_ == min(SHIFT_PRIORS)
+    assert still.shift_prior_ == max(SHIFT_PRIORS)
+    model = moving.model()
+    assert model is not None and (model.shift_prior, model.shift_reach) == (moving.shift_prior_, moving.shift_reach_)
+    # Saved and read back, including an infinite reach (JSON null).
+    infinite = dataclasses.replace(model, shift_reach=math.inf)
+    data = seat_model_to_dict(infinite)
+    assert data["shift_reach"] is None
+    assert seat_model_from_dict(json.loads(json.dumps(data))).same_as(infinite)
+    # Files written before the choice read with the old constants.
+    del data["shift_prior"], data["shift_reach"]
+    old = seat_model_from_dict(data)
+    assert (old.shift_prior, old.shift_reach) == (DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH)
+    data["shift_prior"] = -1.0
+    with pytest.raises(ModelFileError, match="shift_prior"):
         seat_model_from_dict(data)

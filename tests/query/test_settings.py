@@ -21,7 +21,6 @@ from costmap_learning.demonstrations.generator import (
 from costmap_learning.errors import NoFreePlacementError, QueryError
 from costmap_learning.model.fitting import fit_model
 from costmap_learning.query import Placements, Step
-from costmap_learning.query.settings import SHIFT_PRIOR, SHIFT_REACH
 from costmap_learning.query.table_setting import set_table
 
 
@@ -118,7 +117,7 @@ def test_an_empty_seat_only_when_no_started_setting_lacks_the_type(
 def test_the_started_setting_moves_with_its_placed_items(placements: Placements, seats: tuple[Seat, ...]) -> None:
     seat = seats[0]
     plain = _top(placements.costmap("SPOON", placed=[_at(seat, "PlateClassic28")]))
-    # The person put the plate 4 cm off along +y: the spoon follows by w / (w + SHIFT_PRIOR) of it.
+    # The person put the plate 4 cm off along +y: the spoon follows by w / (w + shift_prior) of it.
     otype, x, y = _at(seat, "PlateClassic28")
     moved = _top(placements.costmap("SPOON", placed=[(otype, x, y + 0.04)]))
     assert moved.index == plain.index
@@ -127,8 +126,10 @@ def test_the_started_setting_moves_with_its_placed_items(placements: Placements,
     assert group.seats is not None
     px, py = group.seats.mean("PlateClassic28", moved.index)
     sx, sy = group.seats.mean("SpoonSoup", moved.index)
-    w = math.exp(-((px - sx) ** 2 + (py - sy) ** 2) / (2 * SHIFT_REACH**2))
-    expected = w * 0.04 / (w + SHIFT_PRIOR)
+    # The group's own shift prior and reach (chosen by the fit's inner cross-validation).
+    reach, prior = group.seats.shift_reach, group.seats.shift_prior
+    w = 1.0 if math.isinf(reach) else math.exp(-((px - sx) ** 2 + (py - sy) ** 2) / (2 * reach**2))
+    expected = w * 0.04 / (w + prior)
     assert 0.0 < expected < 0.02
     assert moved.mean[1] - plain.mean[1] == pytest.approx(expected, abs=1e-9)
     assert moved.box.y - plain.box.y == pytest.approx(expected, abs=1e-9)

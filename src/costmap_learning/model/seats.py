@@ -102,6 +102,22 @@ the same inner cross-validation."""
 YAW_BACKGROUNDS: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2)
 """Candidate shares of a setting type's uniform yaw background; chosen per type by the inner cross-validation."""
 
+SHIFT_PRIORS: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
+"""Candidate pseudo-items at no shift of a started setting's next object (:mod:`costmap_learning.query.settings`)."""
+
+SHIFT_REACHES: tuple[float, ...] = (0.05, 0.1, 0.2, math.inf)
+"""Candidate length scales, metres, of how much a placed item's residual counts for the next object."""
+
+DEFAULT_SHIFT_PRIOR = 0.5
+"""The shift prior of seat models saved before it was chosen by cross-validation (and with too few items)."""
+
+DEFAULT_SHIFT_REACH = 0.1
+"""The shift reach, metres, of seat models saved before it was chosen by cross-validation."""
+
+NEIGHBOUR_RADIUS = 0.35
+"""Metres: without episodes, the items of one setting are taken to be the nearest item of each other type at the
+same seat within this distance (a place setting's extent: a 28 cm plate with cutlery and a glass beside it)."""
+
 INNER_FOLDS = 3
 """Folds of the cross-validation over the setting items given to the fit that chooses the floors."""
 
@@ -267,6 +283,9 @@ class SeatModel:
         The rectangle whose edges hold the seats.
     scores : Mapping of int to float
         BIC per tried seat count (lower is better); empty when the count was fixed.
+    shift_prior, shift_reach : float
+        How a started setting's next object follows its placed items (:mod:`costmap_learning.query.settings`),
+        chosen by the inner cross-validation of the fit.
     """
 
     seats: tuple[SeatFrame, ...]
@@ -274,6 +293,8 @@ class SeatModel:
     anchor: str
     table: TableRect
     scores: Mapping[int, float] = field(default_factory=dict)
+    shift_prior: float = DEFAULT_SHIFT_PRIOR
+    shift_reach: float = DEFAULT_SHIFT_REACH
 
     @property
     def n_seats(self) -> int:
@@ -304,6 +325,7 @@ class SeatModel:
             and self.anchor == other.anchor
             and self.table == other.table
             and dict(self.scores) == dict(other.scores)
+            and (self.shift_prior, self.shift_reach) == (other.shift_prior, other.shift_reach)
             and list(self.offsets) == list(other.offsets)
             and all(self.offsets[t].same_as(other.offsets[t]) for t in self.offsets)
         )
@@ -348,6 +370,9 @@ class SeatEstimator:
         Candidate relative-yaw spread floors (radians) and yaw background shares, chosen per setting type by
         the same inner cross-validation (one value fixes it); the wrapped normal is fitted under its
         background by a few EM steps.
+    shift_priors, shift_reaches : sequence of float
+        Candidates for the model's ``shift_prior`` and ``shift_reach`` (how the next object of a started
+        setting follows its placed items), chosen by the same inner cross-validation.
     min_seat_spacing : float
         Seat counts whose solution puts two seats of one edge closer than this, metres, are not taken.
     n_iter : int
@@ -367,6 +392,8 @@ class SeatEstimator:
         spread_floors: Sequence[float] = SPREAD_FLOORS,
         yaw_floors: Sequence[float] = YAW_SPREAD_FLOORS,
         yaw_backgrounds: Sequence[float] = YAW_BACKGROUNDS,
+        shift_priors: Sequence[float] = SHIFT_PRIORS,
+        shift_reaches: Sequence[float] = SHIFT_REACHES,
         min_seat_spacing: float = MIN_SEAT_SPACING,
         n_iter: int = 25,
         random_state: int = 0,
@@ -379,6 +406,8 @@ class SeatEstimator:
         self.spread_floors = spread_floors
         self.yaw_floors = yaw_floors
         self.yaw_backgrounds = yaw_backgrounds
+        self.shift_priors = shift_priors
+        self.shift_reaches = shift_reaches
         self.min_seat_spacing = min_seat_spacing
         self.n_iter = n_iter
         self.random_state = random_state
@@ -457,6 +486,7 @@ class SeatEstimator:
         setting = np.array([is_setting_class(classes[str(t)]) for t in types], dtype=bool)
         self.labels_ = np.full(n, -1, dtype=np.int64)
         self.scores_: dict[int, float] = {}
+        self.shift_prior_, self.shift_reach_ = DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH
         if not setting.any():
             self.seats_: tuple[SeatFrame, ...] = ()
             self.offsets_: dict[str, SeatOffset] = {}
@@ -502,6 +532,9 @@ class SeatEstimator:
                 local, t_idx, best.labels, k_best, class_of, self.min_spread_
             )
         self._finish(best, pts, yaws[setting], t_idx, names, class_of, episode_of, setting, table)
+        self.shift_prior_, self.shift_reach_ = self._choose_shift(
+            best, pts, t_idx, class_of, None if episode_of is None else episode_of[setting]
+        )
         return self
 
     def _fit_k(
@@ -610,6 +643,67 @@ class SeatEstimator:
                 top = logs.max(axis=1, keepdims=True)
                 totals[c] += float((top[:, 0] + np.log(np.exp(logs - top).sum(axis=1))).sum())
         return candidates[int(np.argmax(totals))]
+
+    def _choose_shift(
+        self,
+        state: _State,
+        pts: npt.NDArray[np.float64],
+        t_idx: npt.NDArray[np.int64],
+        class_of: list[str],
+        episodes: npt.NDArray[np.str_] | None,
+    ) -> tuple[float, float]:
+        """(shift prior, shift reach) of :data:`SHIFT_PRIORS` x :data:`SHIFT_REACHES` by inner cross-validation.
+
+        Each held-out setting item is the next object of its setting: the other items of its episode at its
+        seat (without episodes, the nearest item of every other type at its seat within
+        :data:`NEIGHBOUR_RADIUS`) are placed, the fold's offsets are refitted on the other folds' items, and
+        the pair whose shifted answer lies nearest on average to where the item stood is taken (ties: the
+        first, the smaller prior and reach).
+        """
+        folds = self._inner_folds(len(pts))
+        pairs = [(float(p), float(r)) for p in self.shift_priors for r in self.shift_reaches]
+        if not folds or not pairs:
+            return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH
+        k = state.origins.shape[0]
+        labels = state.labels
+        rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
+        local = np.einsum("nji,nj->ni", rotations[labels], pts - state.origins[labels])  # own seat's frame
+        neighbours: list[npt.NDArray[np.int64]] = []
+        for i in range(len(pts)):
+            same = (labels == labels[i]) & (t_idx != t_idx[i])
+            if episodes is not None:
+                mates = np.flatnonzero(same & (episodes == episodes[i]))
+            else:
+                d = np.hypot(*(pts - pts[i]).T)
+                close = same & (d <= NEIGHBOUR_RADIUS)
+                mates = np.array(
+                    [
+                        int(np.flatnonzero(close & (t_idx == u))[np.argmin(d[close & (t_idx == u)])])
+                        for u in np.unique(t_idx[close])
+                    ],
+                    dtype=np.int64,
+                )
+            neighbours.append(mates)
+        priors = np.array([p for p, _ in pairs])
+        reaches = np.array([r for _, r in pairs])
+        errors = np.zeros(len(pairs))
+        for held in folds:
+            train = np.setdiff1d(np.arange(len(pts)), held)
+            _, per_seat, _, _ = self._offsets(local[train], t_idx[train], labels[train], k, class_of, self.min_spread_)
+            for i in held:
+                mates = neighbours[i]
+                if mates.size == 0:
+                    continue
+                s = labels[i]
+                target = per_seat[t_idx[i], s]
+                where = per_seat[t_idx[mates], s]  # (m, 2) where the placed types go at the seat
+                residual = local[mates] - where
+                d2 = ((where - target) ** 2).sum(axis=1)
+                with np.errstate(divide="ignore"):
+                    w = np.where(np.isinf(reaches)[:, None], 1.0, np.exp(-d2[None, :] / (2.0 * reaches[:, None] ** 2)))
+                shift = (w @ residual) / (w.sum(axis=1) + priors)[:, None]  # (pairs, 2)
+                errors += np.hypot(*(local[i] - target - shift).T)
+        return pairs[int(np.argmin(errors))]
 
     def _choose_yaw(self, relative: npt.NDArray[np.float64]) -> tuple[float, float, float, float]:
         """(mean, variance, floor, background) of one type's relative yaws, floor and background by inner CV."""
@@ -792,6 +886,8 @@ class SeatEstimator:
             anchor=self.anchor_,
             table=self.table_,
             scores=dict(self.scores_),
+            shift_prior=self.shift_prior_,
+            shift_reach=self.shift_reach_,
         )
 
 
@@ -899,6 +995,14 @@ def _share(value: Any, what: str) -> float:
     if not 0.0 <= share < 1.0:
         raise ValueError(f"{what} must be in [0, 1), got {value!r}")
     return share
+
+
+def _positive(value: Any, what: str) -> float:
+    """``value`` as a finite positive float; ValueError naming ``what`` otherwise."""
+    number = float(value)
+    if not (math.isfinite(number) and number > 0.0):
+        raise ValueError(f"{what} must be a finite positive number, got {value!r}")
+    return number
 
 
 def _assign(cost: npt.NDArray[np.float64], groups: list[npt.NDArray[np.int64]]) -> npt.NDArray[np.int64]:
@@ -1031,6 +1135,8 @@ def seat_model_to_dict(seats: SeatModel) -> dict[str, Any]:
             "y_max": table.y_max,
         },
         "scores": [[int(k), float(v)] for k, v in seats.scores.items()],
+        "shift_prior": seats.shift_prior,
+        "shift_reach": None if math.isinf(seats.shift_reach) else seats.shift_reach,
         "seats": [
             {"x": s.x, "y": s.y, "facing": s.facing, "side": s.side, "n_settings": s.n_settings, "weight": s.weight}
             for s in seats.seats
@@ -1116,6 +1222,12 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
             anchor=str(data["anchor"]),
             table=table,
             scores={int(k): float(v) for k, v in data["scores"]},
+            shift_prior=_positive(data.get("shift_prior", DEFAULT_SHIFT_PRIOR), "shift_prior"),
+            shift_reach=(
+                math.inf
+                if "shift_reach" in data and data["shift_reach"] is None
+                else _positive(data.get("shift_reach", DEFAULT_SHIFT_REACH), "shift_reach")
+            ),
         )
     except (KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:
         detail = f"missing field {exc}" if isinstance(exc, KeyError) else str(exc)

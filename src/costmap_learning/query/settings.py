@@ -17,8 +17,9 @@ seat ``s``. Given the objects already placed, the answer for a setting type ``o`
 
 Within a started setting, the component's mean follows the placed items: the person's setting is shifted
 as a whole, so each placed item's residual ``r_i`` (where it stands less where its type goes at that seat)
-moves the answer by ``sum(w_i r_i) / (sum(w_i) + SHIFT_PRIOR)``, where ``w_i`` says how near item ``i`` goes
-to the requested one (:data:`SHIFT_REACH`); the covariance and yaw are the seat's.
+moves the answer by ``sum(w_i r_i) / (sum(w_i) + shift_prior)``, where ``w_i`` says how near item ``i`` goes
+to the requested one (``shift_reach``); both are the seat model's, chosen by cross-validation inside the
+fit's rows (:class:`~costmap_learning.model.seats.SeatModel`); the covariance and yaw are the seat's.
 
 Every position is in the frame of the model's rows (the map frame), metres.
 """
@@ -34,7 +35,7 @@ import numpy as np
 import numpy.typing as npt
 
 from costmap_learning.errors import NoFreePlacementError, QueryError
-from costmap_learning.model.seats import SeatModel
+from costmap_learning.model.seats import DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, SeatModel
 from costmap_learning.query.answer import Box, Component, Relation, Step
 
 __all__ = [
@@ -49,16 +50,17 @@ __all__ = [
     "shared_answer",
 ]
 
-SHIFT_PRIOR = 0.5
+SHIFT_PRIOR = DEFAULT_SHIFT_PRIOR
 """Pseudo-items at no shift: how much evidence the placed items of a setting need to move its next object.
 
-It is the ratio of a single placement's noise variance to the variance of a whole setting's shift. Chosen on
-the real data's next-object error (0.25, 0.5 and 1 tried; 0.5 best)."""
+It is the ratio of a single placement's noise variance to the variance of a whole setting's shift. A fitted
+seat model carries its own (``SeatModel.shift_prior``, chosen by cross-validation inside the fit's rows); this
+is the value of models saved before that."""
 
-SHIFT_REACH = 0.1
+SHIFT_REACH = DEFAULT_SHIFT_REACH
 """Length scale, metres, of how much a placed item's residual counts for the next object: by
 ``exp(-d^2 / (2 SHIFT_REACH^2))``, ``d`` the distance between where the two types go at the seat, so the
-items placed next to it count most (0.1, 0.15 and no limit tried; 0.1 best)."""
+items placed next to it count most. A fitted seat model carries its own (``SeatModel.shift_reach``)."""
 
 
 class PlacedInSeat(NamedTuple):
@@ -123,8 +125,8 @@ def settings_answer(
     *,
     seat: int | None = None,
     equal_weights: bool = False,
-    shift_prior: float = SHIFT_PRIOR,
-    shift_reach: float = SHIFT_REACH,
+    shift_prior: float | None = None,
+    shift_reach: float | None = None,
 ) -> SettingsAnswer:
     """The answer for setting type ``object_type`` given the placed objects (see the module docstring).
 
@@ -142,10 +144,10 @@ def settings_answer(
         Answer for this seat only.
     equal_weights : bool
         Give the returned components equal weights.
-    shift_prior : float
-        See :data:`SHIFT_PRIOR`.
-    shift_reach : float
-        See :data:`SHIFT_REACH`; ``math.inf`` weighs every placed item alike.
+    shift_prior : float, optional
+        See :data:`SHIFT_PRIOR`; default the seat model's ``shift_prior``.
+    shift_reach : float, optional
+        See :data:`SHIFT_REACH`; ``math.inf`` weighs every placed item alike; default the seat model's.
 
     Raises
     ------
@@ -155,6 +157,8 @@ def settings_answer(
         If every seat (or the requested one) already has an ``object_type``.
     """
     n_seats = prepared.seats.n_seats
+    shift_prior = prepared.seats.shift_prior if shift_prior is None else shift_prior
+    shift_reach = prepared.seats.shift_reach if shift_reach is None else shift_reach
     if seat is not None and not (isinstance(seat, int) and not isinstance(seat, bool) and 0 <= seat < n_seats):
         raise QueryError(f"seat must be an integer in 0..{n_seats - 1} (the group has {n_seats} seats), got {seat!r}")
     started: dict[int, list[PlacedInSeat]] = {}
