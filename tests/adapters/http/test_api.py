@@ -171,10 +171,10 @@ def _compare(
     if "properties" not in theirs:
         return
     wanted = {k for k in theirs["properties"] if k not in ("raster", "samples")}  # the CLI's --raster/--samples
-    # Every field of the JSON Schema is described; an optional field may come first in the API (it is
-    # passed through from to_dict() before the JSON Schema names it).
-    assert wanted <= set(ours.get("properties", {})), where
+    # The same field set and required set, and neither allows others.
+    assert wanted == set(ours.get("properties", {})), where
     assert set(ours.get("required", [])) == set(theirs.get("required", [])) & wanted, where
+    assert ours.get("additionalProperties") is theirs.get("additionalProperties") is False, where
     for name in wanted:
         _compare(openapi, ours["properties"][name], defs, theirs["properties"][name], f"{where}.{name}")
 
@@ -200,6 +200,85 @@ def test_openapi_costmap_response_has_the_fields_of_the_json_schema(client: Test
     } <= set(openapi["paths"])
     placed = _resolve(openapi, openapi["components"]["schemas"]["CostmapRequest"]["properties"]["placed"])
     assert set(placed["properties"]) == {"object_type", "x", "y"}
+
+
+def test_openapi_describes_every_property_and_parameter(client: TestClient) -> None:
+    openapi = client.get("/openapi.json").json()
+    undescribed = [
+        f"{name}.{prop}"
+        for name, schema in openapi["components"]["schemas"].items()
+        if name not in ("HTTPValidationError", "ValidationError")  # FastAPI's own
+        for prop, field in schema.get("properties", {}).items()
+        if not field.get("description")
+    ]
+    assert undescribed == []
+    parameters = [
+        f"{method.upper()} {path} {p['name']}"
+        for path, ops in openapi["paths"].items()
+        for method, op in ops.items()
+        for p in op.get("parameters", [])
+        if not p.get("description")
+    ]
+    assert parameters == []
+    names = {p["name"] for p in openapi["paths"]["/api/demo"]["get"]["parameters"]}
+    assert {"kitchen", "human", "table", "context", "method", "seed"} <= names
+
+
+def test_openapi_copies_the_json_schemas_constraints(client: TestClient) -> None:
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    component = schemas["AnswerComponent"]["properties"]
+    assert (component["covariance"]["minItems"], component["covariance"]["maxItems"]) == (2, 2)
+    assert component["weight"]["exclusiveMinimum"] == 0 and component["weight"]["maximum"] == 1
+    assert component["index"]["minimum"] == 0
+    answer = schemas["CostmapAnswer"]["properties"]
+    assert answer["components"]["minItems"] == 1
+    assert answer["model_version"]["minimum"] == 0
+
+
+def test_evaluate_has_a_response_model(client: TestClient) -> None:
+    openapi = client.get("/openapi.json").json()
+    schema = openapi["paths"]["/api/evaluate"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]
+    report = _resolve(openapi, schema)
+    assert {"source", "n_rows", "folds", "held_out", "notes", "methods"} <= set(report["properties"])
+    method = _resolve(openapi, report["properties"]["methods"])
+    assert {"method", "log_likelihood", "coverage", "next_object", "per_type"} <= set(method["properties"])
+
+
+def test_an_undocumented_answer_field_is_refused_not_passed_on(bundled_model: PlacementModel) -> None:
+    class Extra(ModelSource):
+        def placements(self, method: str | None = None) -> Placements:
+            real = super().placements(method)
+
+            class P:
+                model = real.model
+
+                @staticmethod
+                def costmap(*args: Any, **kwargs: Any) -> Any:
+                    answer = real.costmap(*args, **kwargs)
+
+                    class A:
+                        @staticmethod
+                        def to_dict() -> dict[str, Any]:
+                            return {**answer.to_dict(), "surprise": 1}
+
+                    return A()
+
+            return P()  # type: ignore[return-value]
+
+    source = Extra(lambda _c, _p: bundled_model, methods=(bundled_model.fit_config.method,))
+    with TestClient(create_app(source), raise_server_exceptions=False) as c:
+        assert c.post("/api/costmap", json={"object_type": "SPOON", **ALICE}).status_code == 500
+
+
+def test_docs_are_served_without_a_network_when_swagger_ui_bundle_is_installed(client: TestClient) -> None:
+    pytest.importorskip("swagger_ui_bundle", reason="the PyPI package swagger-ui-bundle is not installed")
+    page = client.get("/docs")
+    assert page.status_code == 200
+    assert "cdn.jsdelivr.net" not in page.text
+    for asset in ("/_swagger/swagger-ui-bundle.js", "/_swagger/swagger-ui.css"):
+        assert asset in page.text
+        response = client.get(asset)
+        assert response.status_code == 200 and len(response.content) > 1000, asset
 
 
 def test_raster_equals_the_answers_raster(client: TestClient, placements: Placements) -> None:
@@ -314,7 +393,34 @@ class _Report:
         self.methods = list(methods)
 
     def to_dict(self, *, per_type: bool = False) -> dict[str, Any]:
-        return {"methods": [{"method": m, "per_type": per_type} for m in self.methods]}
+        summary = {"n": 0, "mean": None, "median": None, "worst": None}
+        nxt = {"n": 0, "unanswered": 0, "median_m": None, "p90_m": None, "within": {}}
+        scores = {
+            "log_likelihood": summary,
+            "coverage": None,
+            "yaw_log_likelihood": summary,
+            "next_object": nxt,
+        }
+        method = {
+            **scores,
+            "yaw_log_likelihood_symmetric": summary,
+            "k_recovery": None,
+            "k_misses": [],
+            "unscored": 0,
+        }
+        return {
+            "source": "fake",
+            "n_rows": 0,
+            "folds": 5,
+            "held_out": 0,
+            "next_object_protocol": "episode",
+            "nearby_radius_m": 0.35,
+            "notes": [],
+            "methods": [
+                {**method, "method": m, "per_type": {"T": {**scores, "symmetric": False}} if per_type else {}}
+                for m in self.methods
+            ],
+        }
 
 
 def test_evaluate_is_computed_once_and_cached(bundled_model: PlacementModel) -> None:
@@ -329,7 +435,7 @@ def test_evaluate_is_computed_once_and_cached(bundled_model: PlacementModel) -> 
         first = c.get("/api/evaluate").json()
         assert c.get("/api/evaluate").json() == first
     assert len(calls) == 1
-    assert first == {"methods": [{"method": m, "per_type": True} for m in source.methods]}
+    assert first == _Report(source.methods).to_dict(per_type=True)
     assert calls[0][1]["config"] is source.config
 
 

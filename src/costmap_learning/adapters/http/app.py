@@ -59,6 +59,8 @@ MAX_RESOLUTION = schemas.MAX_RESOLUTION
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 """The viewer's files, served at ``/``."""
 
+_METHOD_TEXT = "Fitting method (one of /api/groups' methods; default: the server's)."
+
 _ERRORS = {401: "no or wrong token", 404: "unknown group or type", 409: "no free placement left"}
 _ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     code: {"model": schemas.Error, "description": text}
@@ -341,8 +343,10 @@ def create_app(
         "costmaps, rasters and sampled poses (the Python API over HTTP). Positions are metres in the frame of the "
         "demonstrations; yaws are radians in (-pi, pi]. Raster values[row * columns + col]: rows along +y, "
         "columns along +x.",
+        docs_url=None,
     )
     app.state.source = source
+    _add_docs(app)
     grid_slots = threading.BoundedSemaphore(max_concurrent_grids)
     app.state.grid_slots = grid_slots
     app.add_middleware(BodySizeLimit, max_bytes=max_body_bytes)
@@ -361,7 +365,11 @@ def create_app(
         _log.exception("%s %s failed", request.method, request.url.path)
         return JSONResponse({"detail": f"internal error ({type(exc).__name__}); the server keeps serving"}, 500)
 
-    def authorised(authorization: str | None = Header(default=None)) -> None:
+    def authorised(
+        authorization: str | None = Header(
+            default=None, description="'Bearer <token>' with the server's token, when one is configured."
+        ),
+    ) -> None:
         if token is None:
             return
         scheme, _, given = (authorization or "").partition(" ")
@@ -381,7 +389,9 @@ def create_app(
         return {"status": "ok", "model_version": source.version, "groups": len(placements.model.groups)}
 
     @app.get("/api/groups", response_model=schemas.GroupsAnswer)
-    def groups(method: str | None = Query(default=None, max_length=schemas.MAX_NAME_CHARS)) -> dict[str, Any]:
+    def groups(
+        method: str | None = Query(default=None, max_length=schemas.MAX_NAME_CHARS, description=_METHOD_TEXT),
+    ) -> dict[str, Any]:
         """Every (kitchen, human, table, context) group and its object types, the methods, and the table."""
         model = source.placements(method).model
         return {
@@ -401,11 +411,11 @@ def create_app(
 
     @app.get("/api/model", response_model=schemas.ModelAnswer, responses=_ERROR_RESPONSES)
     def model(
-        kitchen: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
-        human: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
-        table: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
-        context: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
-        method: str | None = Query(default=None, max_length=schemas.MAX_NAME_CHARS),
+        kitchen: str = Query(default="", max_length=schemas.MAX_NAME_CHARS, description=schemas._name("Kitchen")),
+        human: str = Query(default="", max_length=schemas.MAX_NAME_CHARS, description=schemas._name("Human")),
+        table: str = Query(default="", max_length=schemas.MAX_NAME_CHARS, description=schemas._name("Table")),
+        context: str = Query(default="", max_length=schemas.MAX_NAME_CHARS, description=schemas._name("Context")),
+        method: str | None = Query(default=None, max_length=schemas.MAX_NAME_CHARS, description=_METHOD_TEXT),
     ) -> dict[str, Any]:
         """One group's learned destination mixtures, the footprints of its types, its seats and the table."""
         name = source.method(method)
@@ -443,12 +453,14 @@ def create_app(
 
     @app.get("/api/demo", response_model=schemas.DemoAnswer, responses=_ERROR_RESPONSES)
     def demo(
-        kitchen: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
-        human: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
-        table: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
-        context: str = Query(default="", max_length=schemas.MAX_NAME_CHARS),
-        method: str | None = Query(default=None, max_length=schemas.MAX_NAME_CHARS),
-        seed: int = Query(default=0, ge=0, lt=2**63),
+        kitchen: str = Query(default="", max_length=schemas.MAX_NAME_CHARS, description=schemas._name("Kitchen")),
+        human: str = Query(default="", max_length=schemas.MAX_NAME_CHARS, description=schemas._name("Human")),
+        table: str = Query(default="", max_length=schemas.MAX_NAME_CHARS, description=schemas._name("Table")),
+        context: str = Query(default="", max_length=schemas.MAX_NAME_CHARS, description=schemas._name("Context")),
+        method: str | None = Query(default=None, max_length=schemas.MAX_NAME_CHARS, description=_METHOD_TEXT),
+        seed: int = Query(
+            default=0, ge=0, lt=2**63, description="Seed of the sampled poses; the same seed sets the same table."
+        ),
     ) -> dict[str, Any]:
         """A breakfast table set one object at a time, as ``costmap-learning demo`` does."""
         from costmap_learning.query.table_setting import set_table
@@ -476,7 +488,11 @@ def create_app(
             "complete": setting.complete,
         }
 
-    @app.get("/api/evaluate", responses={501: {"model": schemas.Error, "description": "evaluate not available"}})
+    @app.get(
+        "/api/evaluate",
+        response_model=schemas.EvaluationReport,
+        responses={501: {"model": schemas.Error, "description": "evaluate not available"}},
+    )
     def evaluation() -> dict[str, Any]:
         """The evaluation report of every method on the served demonstrations (computed once, then cached)."""
         cached = source.evaluation
@@ -655,6 +671,46 @@ def create_app(
 
         app.mount("/", StaticFiles(directory=static_dir, html=True), name="viewer")
     return app
+
+
+SWAGGER_ASSETS = "/_swagger"
+"""Where the Swagger UI files of the package swagger-ui-bundle are served, when it is installed."""
+
+
+def _swagger_ui_dir() -> Path | None:
+    """The Swagger UI files shipped by the PyPI package swagger-ui-bundle (Apache-2.0), if it is installed."""
+    try:
+        from swagger_ui_bundle import swagger_ui_path  # type: ignore[import-not-found,unused-ignore]
+    except ImportError:
+        return None
+    path = Path(str(swagger_ui_path))
+    return path if (path / "swagger-ui-bundle.js").is_file() and (path / "swagger-ui.css").is_file() else None
+
+
+def _add_docs(app: FastAPI) -> None:
+    """``/docs``: Swagger UI, from the installed swagger-ui-bundle files (works offline), else from the CDN.
+
+    ``/openapi.json`` never needs a network; ``/redoc`` always loads ReDoc from its CDN.
+    """
+    from fastapi.openapi.docs import get_swagger_ui_html
+
+    local = _swagger_ui_dir()
+    if local is not None:
+        from fastapi.staticfiles import StaticFiles
+
+        app.mount(SWAGGER_ASSETS, StaticFiles(directory=local), name="swagger-ui")
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> Response:
+        if local is None:
+            return get_swagger_ui_html(openapi_url="/openapi.json", title="costmap_learning - Swagger UI")
+        return get_swagger_ui_html(
+            openapi_url="/openapi.json",
+            title="costmap_learning - Swagger UI",
+            swagger_js_url=f"{SWAGGER_ASSETS}/swagger-ui-bundle.js",
+            swagger_css_url=f"{SWAGGER_ASSETS}/swagger-ui.css",
+            swagger_favicon_url=f"{SWAGGER_ASSETS}/favicon-32x32.png",
+        )
 
 
 def _seats(group: Any) -> list[dict[str, Any]]:
