@@ -74,6 +74,10 @@ def _viewer_server() -> Iterator[str]:
         sock.close()
 
 
+VIEWER_SAMPLES = 8
+"""Sampled poses (arrows) in the viewer screenshot."""
+
+
 def viewer_png(path: Path) -> None:
     """Screenshot the viewer: ALICE's breakfast, a bowl placed by a click, the soup spoon's costmap."""
     from PIL import Image
@@ -89,6 +93,9 @@ def viewer_png(path: Path) -> None:
             for selector, value in (("#human", HUMAN), ("#context", CONTEXT), ("#requested", "SpoonSoup")):
                 page.select_option(selector, value)
                 page.wait_for_function(settled)
+            page.fill("#n-samples", str(VIEWER_SAMPLES))  # a few arrows: the heat map stays readable
+            page.dispatch_event("#n-samples", "change")
+            page.wait_for_function(settled)
             page.select_option("#place-type", "BowlLarge")
             bowl = page.evaluate("viewer.state.model.items.BowlLarge.components[2].mean")
             box = page.locator("#canvas").bounding_box()

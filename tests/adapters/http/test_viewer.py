@@ -471,7 +471,8 @@ def test_component_ellipses_are_stroked_over_a_dark_halo(page: Any, api: httpx.C
             let last = null;
             proto.ellipse = function (...a) { last = out.length; out.push([]); return ellipse.apply(this, a); };
             proto.stroke = function (...a) {
-                if (last !== null) out[last].push([String(this.strokeStyle), this.lineWidth]);
+                const dash = this.getLineDash().length;
+                if (last !== null) out[last].push([String(this.strokeStyle), this.lineWidth, dash]);
                 return stroke.apply(this, a);
             };
             proto.beginPath = function (...a) { last = null; return beginPath.apply(this, a); };
@@ -480,11 +481,11 @@ def test_component_ellipses_are_stroked_over_a_dark_halo(page: Any, api: httpx.C
         }"""
     )
     settle(page)
-    assert strokes, "no ellipse drawn"
+    assert any(not s[0][2] for s in strokes), "no solid ellipse drawn"
     for halo_then_colour in strokes:
         assert len(halo_then_colour) == 2, halo_then_colour
-        (halo, halo_width), (_colour, width) = halo_then_colour
-        assert halo == "rgba(30, 30, 30, 0.6)"
+        (halo, halo_width, dashes), (_colour, width, _) = halo_then_colour
+        assert halo == ("rgba(30, 30, 30, 0.3)" if dashes else "rgba(30, 30, 30, 0.6)")
         assert halo_width > width
 
 

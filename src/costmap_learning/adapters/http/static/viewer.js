@@ -19,6 +19,7 @@
   // Viridis-like ramp for weights, inferno-like for the heat map (stops in [0, 1]).
   const WEIGHT_RAMP = [[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]];
   const HALO = "rgba(30, 30, 30, 0.6)";
+  const FAINT_HALO = "rgba(30, 30, 30, 0.3)";
   const HEAT_RAMP = [[40, 11, 84], [136, 34, 106], [212, 72, 66], [249, 142, 9], [252, 255, 164]];
 
   const $ = (id) => document.getElementById(id);
@@ -284,14 +285,16 @@
     return { rx: nSigma * Math.sqrt(l1), ry: nSigma * Math.sqrt(l2), angle: b === 0 ? (a >= d ? 0 : Math.PI / 2) : angle };
   }
 
-  // The 3-sigma ellipse, over a dark halo so that light (yellow, high-weight) outlines show on the table.
+  // The 3-sigma ellipse over a dark halo, so that light (yellow, high-weight) outlines show on the table; the
+  // dashed outlines of the other types get a fainter one and stay in the background.
   function strokeEllipse(ctx, mean, cov) {
     const e = ellipseOf(cov, 3);
     ctx.beginPath();
     ctx.ellipse(mean[0], mean[1], Math.max(e.rx, 1e-4), Math.max(e.ry, 1e-4), e.angle, 0, 2 * Math.PI);
+    const dashed = ctx.getLineDash().length > 0;
     const colour = ctx.strokeStyle, width = ctx.lineWidth;
-    ctx.strokeStyle = HALO;
-    ctx.lineWidth = width + 2 / scale();
+    ctx.strokeStyle = dashed ? FAINT_HALO : HALO;
+    ctx.lineWidth = width + (dashed ? 1 : 2) / scale();
     ctx.stroke();
     ctx.strokeStyle = colour;
     ctx.lineWidth = width;
