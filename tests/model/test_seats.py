@@ -359,3 +359,22 @@ def test_how_the_next_object_follows_its_setting_is_chosen_by_inner_cross_valida
     data["shift_prior"] = -1.0
     with pytest.raises(ModelFileError, match="shift_prior"):
         seat_model_from_dict(data)
+
+
+def test_heavy_tailed_placements_widen_the_seat_spreads_by_the_inner_cross_validation() -> None:
+    xy, yaw, types, episodes = _settings_with_shifts(0.0)
+    rng = np.random.default_rng(5)
+    heavy = xy.copy()
+    # One item in five is put down 3 cm off at random (heavier tails than one Gaussian per seat).
+    strays = rng.random(len(xy)) < 0.2
+    heavy[strays] += rng.normal(0.0, 0.03, (int(strays.sum()), 2))
+    kw = {"spread_floors": (0.001,), "class_pseudo_count": 0.0}
+    gaussian = SeatEstimator(**kw).fit(xy, yaw, types, table=TABLE, episodes=episodes)  # type: ignore[arg-type]
+    tailed = SeatEstimator(**kw).fit(heavy, yaw, types, table=TABLE, episodes=episodes)  # type: ignore[arg-type]
+    # (Gaussian placements may be widened a little too: spreads fitted on the items scatter less than new ones.)
+    assert tailed.spread_scale_ > gaussian.spread_scale_
+    assert tailed.spread_scale_ >= 1.5
+    # The scale is in the fitted spreads: every seat spread is the unscaled one times it.
+    unscaled = SeatEstimator(spread_scales=(1.0,), **kw).fit(heavy, yaw, types, table=TABLE, episodes=episodes)  # type: ignore[arg-type]
+    for t, offset in tailed.offsets_.items():
+        assert np.allclose(offset.covariance, unscaled.offsets_[t].covariance * tailed.spread_scale_)

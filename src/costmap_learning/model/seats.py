@@ -95,6 +95,10 @@ SPREAD_FLOORS: tuple[float, ...] = (0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05, 
 """Candidate floors, metres (a standard deviation), of a type's placement spread about its seat offset; one is
 chosen per group by cross-validation inside the rows given to the fit (:data:`INNER_FOLDS`)."""
 
+SPREAD_SCALES: tuple[float, ...] = (1.0, 1.25, 1.5, 2.0)
+"""Candidate factors by which every seat spread is widened after the floor (real placements have heavier tails
+than one Gaussian per seat); chosen with the floor by the same inner cross-validation."""
+
 YAW_SPREAD_FLOORS: tuple[float, ...] = (0.05, 0.1, 0.15, 0.2, 0.3)
 """Candidate floors, radians (a standard deviation), of a setting type's relative-yaw spread; chosen per type by
 the same inner cross-validation."""
@@ -366,6 +370,9 @@ class SeatEstimator:
         offsets and spreads refitted on the other folds, held-out items scored under the mixture over seats).
     spread_floors : sequence of float
         Candidates for the cross-validated floor.
+    spread_scales : sequence of float
+        Candidate factors that widen every spread (floored) and seat spread, chosen jointly with the floor
+        (``spread_scale_`` after the fit; 1 when ``min_spread`` is fixed).
     yaw_floors, yaw_backgrounds : sequence of float
         Candidate relative-yaw spread floors (radians) and yaw background shares, chosen per setting type by
         the same inner cross-validation (one value fixes it); the wrapped normal is fitted under its
@@ -390,6 +397,7 @@ class SeatEstimator:
         class_pseudo_count: float = 3.0,
         min_spread: float | None = None,
         spread_floors: Sequence[float] = SPREAD_FLOORS,
+        spread_scales: Sequence[float] = SPREAD_SCALES,
         yaw_floors: Sequence[float] = YAW_SPREAD_FLOORS,
         yaw_backgrounds: Sequence[float] = YAW_BACKGROUNDS,
         shift_priors: Sequence[float] = SHIFT_PRIORS,
@@ -404,6 +412,7 @@ class SeatEstimator:
         self.class_pseudo_count = class_pseudo_count
         self.min_spread = min_spread
         self.spread_floors = spread_floors
+        self.spread_scales = spread_scales
         self.yaw_floors = yaw_floors
         self.yaw_backgrounds = yaw_backgrounds
         self.shift_priors = shift_priors
@@ -523,8 +532,9 @@ class SeatEstimator:
         if best is None:  # pragma: no cover - one seat always fits
             raise QueryError("could not fit any seat to the setting items")
         self.min_spread_ = self._search_spread()
+        self.spread_scale_ = 1.0
         if self.min_spread is None:
-            self.min_spread_ = self._choose_spread(best, pts, t_idx, class_of)
+            self.min_spread_, self.spread_scale_ = self._choose_spread(best, pts, t_idx, class_of)
             rotations = np.stack([_rotation(SIDES[side]) for side in best.sides])
             local = np.einsum("nji,nj->ni", rotations[best.labels], pts - best.origins[best.labels])
             k_best = best.origins.shape[0]
@@ -602,17 +612,18 @@ class SeatEstimator:
 
     def _choose_spread(
         self, state: _State, pts: npt.NDArray[np.float64], t_idx: npt.NDArray[np.int64], class_of: list[str]
-    ) -> float:
-        """The spread floor of ``spread_floors`` whose held-out log-likelihood is highest (inner CV).
+    ) -> tuple[float, float]:
+        """(floor, scale) of ``spread_floors`` x ``spread_scales`` whose held-out log-likelihood is highest.
 
         The seats (origins, edges) and the items' seats are kept; each fold's offsets, spreads and seat shares
         are refitted on the other folds' items, and every held-out item is scored under its type's mixture over
-        all seats, as the costmap scores it. Ties go to the smaller floor.
+        all seats, as the costmap scores it. Ties go to the smaller floor, then the smaller scale.
         """
-        candidates = sorted(float(v) for v in self.spread_floors)
+        floors = sorted(float(v) for v in self.spread_floors)
+        candidates = [(f, float(sc)) for f in floors for sc in sorted(self.spread_scales)]
         folds = self._inner_folds(len(pts))
         if len(candidates) == 1 or not folds:
-            return candidates[0] if candidates else MIN_SPREAD
+            return candidates[0] if candidates else (MIN_SPREAD, 1.0)
         k = state.origins.shape[0]
         n_types = len(class_of)
         rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
@@ -628,7 +639,7 @@ class SeatEstimator:
                 continue
             weights = np.maximum(_seat_settings(state.labels[train], t_idx[train], k, n_types), 0.5)
             log_w = np.log(weights / weights.sum())
-            for c, floor in enumerate(candidates):
+            for c, (floor, scale) in enumerate(candidates):
                 means, per_seat, covariances, counts = self._offsets(
                     own[train], t_idx[train], state.labels[train], k, class_of, floor
                 )
@@ -637,7 +648,7 @@ class SeatEstimator:
                 )
                 seat_cov = np.stack([self._seat_covariances(fold_state, t) for t in range(n_types)])  # (T, k, 2, 2)
                 residual = local_all[test] - per_seat[t_idx[test]]  # (m, k, 2)
-                cov = seat_cov[t_idx[test]]  # (m, k, 2, 2)
+                cov = seat_cov[t_idx[test]] * scale  # (m, k, 2, 2)
                 maha = np.einsum("mki,mkij,mkj->mk", residual, np.linalg.inv(cov), residual)
                 logs = log_w[None, :] - 0.5 * maha - 0.5 * np.log(np.linalg.det(cov)) - math.log(2.0 * math.pi)
                 top = logs.max(axis=1, keepdims=True)
@@ -837,12 +848,12 @@ class SeatEstimator:
                 object_class=class_of[t],
                 forward=float(state.means[t, 0]),
                 left=float(state.means[t, 1]),
-                covariance=np.array(state.covariances[t]),
+                covariance=np.array(state.covariances[t]) * self.spread_scale_,
                 yaw=float(yaw_mean),
                 yaw_variance=float(max(yaw_var, MIN_YAW_VARIANCE)),
                 per_seat=np.array(state.per_seat[t][order]),
                 seat_counts=np.array(state.counts[t][order], dtype=np.int64),
-                seat_covariances=self._seat_covariances(state, t)[order],
+                seat_covariances=self._seat_covariances(state, t)[order] * self.spread_scale_,
                 yaw_background=float(yaw_background),
             )
         self.seats_ = seats
