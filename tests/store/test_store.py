@@ -110,6 +110,27 @@ def test_import_export_import_round_trips_exactly(
         assert second.content_version() == version  # same content in the same order: same version
 
 
+def test_a_store_of_mixed_episodes_round_trips_to_the_same_content_version(store_url: str, tmp_path: Path) -> None:
+    # Rows without an episode (a file without the column) and rows added with one: the export writes "" for
+    # the former, and a store made from the export must have the same content version (the model cache key).
+    plain = tmp_path / "plain.csv"
+    lines = [",".join(row(**{"to-x": f"-0.{i}"})[name] for name in HEADER.split(",")) for i in range(1, 9)]
+    plain.write_text("\n".join([HEADER, *lines]) + "\n")
+    with open_store(store_url) as first:
+        first.import_csv(plain)
+        first.add_rows([row(**{"to-y": f"1.{i}"}) for i in range(5)], source="test", episode="ep-42")
+        x1 = tmp_path / "x1.csv"
+        assert first.export_csv(x1) == 13
+        version = first.content_version()
+    with open_store(tmp_path / "second.db") as second:
+        second.import_csv(x1)
+        x2 = tmp_path / "x2.csv"
+        second.export_csv(x2)
+        assert x2.read_bytes() == x1.read_bytes()
+        assert second.content_version() == version
+        assert_same(second.load(), load_demonstrations(x1)[0])
+
+
 def test_load_equals_loading_the_export_of_mixed_files(
     store: DemonstrationStore, tmp_path: Path, real_data: Path
 ) -> None:

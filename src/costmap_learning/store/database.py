@@ -19,8 +19,9 @@ PostgreSQL database (driven by psycopg 3). The same code runs on both.
   the exported content of every row in store order, so it changes exactly when the export changes; a model
   fitted from a store is cached under it.
 - **Export** writes the KnowRob CSV (header in the KnowRob order, then any other columns the imported files
-  had, then ``episode`` when any row has one). :meth:`DemonstrationStore.load` hands the same text to the CSV
-  loader, so it equals loading that file by construction (and uses the loader's fast path).
+  had, then ``episode`` when any row has a non-empty one; an empty episode is stored as NULL, like a row
+  without one). :meth:`DemonstrationStore.load` hands the same text to the CSV loader, so it equals loading
+  that file by construction (and uses the loader's fast path).
 """
 
 from __future__ import annotations
@@ -515,8 +516,12 @@ class DemonstrationStore:
         return self._record(cells, line, _episode(row_episode, episode, where, line, names.episode))
 
     def _record(self, cells: dict[str, str], line: int, episode: str | None) -> dict[str, Any]:
-        """An insertable row from stripped cells by configured column name (episode already taken out)."""
-        record: dict[str, Any] = {"line": line, "episode": episode}
+        """An insertable row from stripped cells by configured column name (episode already taken out).
+
+        An empty episode is stored as NULL, like a row of a file without an episode column, so that the
+        content version depends only on the exported content (an export writes both as an empty cell).
+        """
+        record: dict[str, Any] = {"line": line, "episode": episode or None}
         for name, column in self._field_columns:
             record[column] = cells.pop(name, None)
         record["extra"] = json.dumps(cells, ensure_ascii=False, separators=(",", ":")) if cells else None
