@@ -21,6 +21,8 @@ The protocol, for each method:
    row's type (``Placements.costmap``), and the error is the distance from the row's position to the mean of
    the answer's highest-weight component (the lowest index on ties). "No free placement" counts as infinitely
    far. The placed objects may be training rows of the fold; only the left-out row itself is held out.
+   Footprints (:mod:`costmap_learning.query.footprints`) apply with episodes only: the stand-in's neighbours
+   come from different demonstrations and may overlap where no real table had both.
 5. **k recovery**, when the generator's truth is given: one fit on all rows, and the share of (group, type)
    whose destination component count is the true one.
 """
@@ -296,7 +298,10 @@ def _score_method(
             catalogue,
             minimum=fold_minimum_sample_size(config.fit.minimum_sample_size, folds),
         )
-        placements = Placements(model, vocabulary)
+        # With episodes the placed objects stood on one table together, so footprints exclude what a planner's
+        # answer would exclude. The stand-in's neighbours come from different demonstrations, which may
+        # overlap where no real table had both, so there the answer is the model's without footprints.
+        placements = Placements(model, vocabulary, footprints=with_episodes, catalogue=catalogue)
         by_item: dict[tuple[GroupKey, str], list[int]] = {}
         for t in test.tolist():
             key = (str(demos.kitchen[t]), str(demos.human[t]), str(demos.table[t]), str(demos.context[t]))
