@@ -11,7 +11,19 @@ from costmap_learning.model.persistence import save_model
 from costmap_learning.model.records import PlacementModel
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "costmap_learning"
-CORE = ["demonstrations", "store", "model", "query", "evaluation", "config.py", "circular.py", "errors.py", "objects.py", "geometry.py", "srv"]
+CORE = [
+    "demonstrations",
+    "store",
+    "model",
+    "query",
+    "evaluation",
+    "config.py",
+    "circular.py",
+    "errors.py",
+    "objects.py",
+    "geometry.py",
+    "srv",
+]
 FORBIDDEN = {"rospy", "rosgraph", "genpy", "matplotlib", "fastapi", "uvicorn", "costmap_learning.adapters"}
 
 
