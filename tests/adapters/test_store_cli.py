@@ -170,15 +170,21 @@ def test_store_mistakes_are_one_line_errors(
         (["demo", "--store", tmp_path / "no" / "x.db"], "does not exist; create it first"),
         (["demo", "--store", "mysql://u:secret@h/db"], "unsupported kind 'mysql'"),
         (["demo", "--store", tmp_path / "empty.db"], "holds no demonstrations yet"),
+        (["export", "--store", tmp_path / "nothere.db", "-o", tmp_path / "x.csv"], "no store at"),
+        (["query", "location", "SPOON", "--store", tmp_path / "typo.db"], "create one with `costmap-learning import"),
+        (["fit", "--store", tmp_path / "typo.db", "-o", tmp_path / "m.json"], "no store at"),
         (["export", "-o", tmp_path / "x.csv"], "no store given: pass --store URL or set [store] url"),
         (["import", tmp_path / "missing.csv", "--store", store_path], "does not exist"),
     ]
+    open_store(tmp_path / "empty.db").close()  # an empty store (as a library caller may make one)
     for args, message in cases:
         result = cli(capsys, *args)
         assert result.code == 2, (args, result)
         assert message in result.err, (args, result.err)
         assert "secret" not in result.err
         assert len(result.err.strip().splitlines()) == 1, result.err
+    # A read-only command never leaves a store behind where there was none.
+    assert not (tmp_path / "nothere.db").exists() and not (tmp_path / "typo.db").exists()
 
 
 def test_import_and_export_as_a_subprocess(tmp_path: Path, small_csv: Path) -> None:

@@ -431,15 +431,21 @@ def store_url_from_args(args: argparse.Namespace, config: Config | None = None) 
     return (config or config_from_args(args)).store.url
 
 
-def open_store_from_args(args: argparse.Namespace, config: Config | None = None) -> DemonstrationStore:
-    """The store of ``--store`` (or the config's), opened with the config's loader settings."""
+def open_store_from_args(
+    args: argparse.Namespace, config: Config | None = None, *, create: bool = False
+) -> DemonstrationStore:
+    """The store of ``--store`` (or the config's), opened with the config's loader settings.
+
+    Only the commands that add rows (import, add) pass ``create=True``; for the others a SQLite file that does
+    not exist is a StoreError, not a new empty store.
+    """
     from costmap_learning.store import open_store
 
     config = config or config_from_args(args)
     url = store_url_from_args(args, config)
     if not url:
         raise QueryError("no store given: pass --store URL or set [store] url in the --config file")
-    return open_store(url, loader=config.loader)
+    return open_store(url, loader=config.loader, create=create)
 
 
 def load_store_model(args: argparse.Namespace, url: str, config: Config) -> PlacementModel:
@@ -447,7 +453,7 @@ def load_store_model(args: argparse.Namespace, url: str, config: Config) -> Plac
     from costmap_learning.model.cache import load_or_fit_store
     from costmap_learning.store import open_store
 
-    with open_store(url, loader=config.loader) as store, fit_progress(args) as progress:
+    with open_store(url, loader=config.loader, create=False) as store, fit_progress(args) as progress:
         model, info = load_or_fit_store(
             store, config, use_cache=not getattr(args, "no_cache", False), progress=progress
         )

@@ -16,13 +16,16 @@ from costmap_learning.adapters.cli_common import EXIT_OK, add_store_option, conf
 
 __all__ = ["add_store_parsers", "cmd_add", "cmd_export", "cmd_import"]
 
-_STORE_EPILOG = "The store is --store URL, else the --config file's [store] url. A SQLite file is created on first use."
+_STORE_EPILOG = (
+    "The store is --store URL, else the --config file's [store] url. A SQLite file is created by import and add;"
+    " the other commands refuse a path that does not exist."
+)
 
 
 def cmd_import(args: argparse.Namespace, out: TextIO) -> int:
     """Import CSV files into the store; lines imported before (same file, same line) are skipped."""
     config = config_from_args(args)
-    with open_store_from_args(args, config) as store:
+    with open_store_from_args(args, config, create=True) as store:
         for path in args.csv:
             result = store.import_csv(path)
             print(
@@ -45,7 +48,7 @@ def cmd_export(args: argparse.Namespace, out: TextIO) -> int:
 def cmd_add(args: argparse.Namespace, out: TextIO) -> int:
     """Add every row of CSV files as new demonstrations (never skipped as already seen), all or none per file."""
     config = config_from_args(args)
-    with open_store_from_args(args, config) as store:
+    with open_store_from_args(args, config, create=True) as store:
         for path in args.rows:
             result = store.add_csv(path, episode=args.episode)
             print(

@@ -181,8 +181,10 @@ def _redacted(text: str) -> str:
         return text.split("@")[-1] if "@" in text else text
 
 
-def open_store(url: str | os.PathLike[str], *, loader: LoaderConfig | None = None) -> DemonstrationStore:
-    """Open (and create, on first use) the demonstration store at ``url``.
+def open_store(
+    url: str | os.PathLike[str], *, loader: LoaderConfig | None = None, create: bool = True
+) -> DemonstrationStore:
+    """Open (and create, on first use, when ``create``) the demonstration store at ``url``.
 
     Parameters
     ----------
@@ -191,14 +193,18 @@ def open_store(url: str | os.PathLike[str], *, loader: LoaderConfig | None = Non
         ``postgresql://user:password@host:port/database`` (the database must exist; the tables are created).
     loader : LoaderConfig, optional
         Column names, missing-value marker and coordinate bound used to validate, load and export rows.
+    create : bool, default True
+        Whether a SQLite file that does not exist is created. Readers (the CLI's export, query, fit, serve ...)
+        pass False, so that a mistyped path is an error rather than a new empty store; only the commands that
+        add rows (import, add) create one.
 
     Raises
     ------
     StoreError
         A bad URL, a database that cannot be reached, a file that is not a store, or a store of another
-        schema version.
+        schema version; with ``create=False``, a SQLite file that does not exist.
     """
-    return DemonstrationStore(url, loader=loader)
+    return DemonstrationStore(url, loader=loader, create=create)
 
 
 class DemonstrationStore:
@@ -213,7 +219,9 @@ class DemonstrationStore:
         The store's URL for messages, with any password hidden.
     """
 
-    def __init__(self, url: str | os.PathLike[str], *, loader: LoaderConfig | None = None) -> None:
+    def __init__(
+        self, url: str | os.PathLike[str], *, loader: LoaderConfig | None = None, create: bool = True
+    ) -> None:
         self._url = sqlalchemy_url(url)
         self._sqlite = self._url.get_backend_name() == "sqlite"
         self._loader = loader or LoaderConfig()
@@ -225,6 +233,10 @@ class DemonstrationStore:
                 raise StoreError(f"store {self.url}: directory {parent} does not exist; create it first")
             if Path(str(self._url.database)).is_dir():
                 raise StoreError(f"store {self.url} is a directory; give the path of a store file")
+            if not create and not Path(str(self._url.database)).exists():
+                raise StoreError(
+                    f"no store at {self.url}; create one with `costmap-learning import CSV --store {self.url}`"
+                )
         self._engine = _create_engine(self._url)
         try:
             self._initialise()

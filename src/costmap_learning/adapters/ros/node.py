@@ -118,7 +118,7 @@ def start_live(params: NodeParams, config: Config, url: str) -> tuple[LiveModel[
     """
     from costmap_learning.store import open_store
 
-    store = open_store(url, loader=config.loader)
+    store = open_store(url, loader=config.loader, create=False)  # a mistyped ~store is an error, not a new store
     vocabulary_file = params.vocabulary or config.vocabulary
     vocabulary = Vocabulary.from_file(vocabulary_file) if vocabulary_file else None
 
