@@ -116,6 +116,13 @@ def two_group_csv(tmp_path: Path) -> Path:
     return path
 
 
+def test_fit_says_what_it_fits_before_fitting(run: Run, two_group_csv: Path) -> None:
+    # Issue 12: a line at once (before scikit-learn is imported), not only when the fit is done.
+    lines = ok(run("fit", "--no-cache", str(two_group_csv))).err.splitlines()
+    assert lines[0] == f"costmap-learning: fitting {two_group_csv} ...", lines
+    assert any("fitted 2 of 2 group(s)" in line for line in lines[1:]), lines
+
+
 def test_fit_quiet_has_no_progress(run: Run, two_group_csv: Path) -> None:
     loud = ok(run("fit", str(two_group_csv)))
     assert "fitted 2 of 2 group(s)" in loud.err

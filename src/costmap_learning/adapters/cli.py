@@ -30,6 +30,7 @@ from costmap_learning.adapters.cli_common import (
     add_method_option,
     add_source,
     add_store_option,
+    announce_fit,
     announce_large_input,
     bounded_float,
     bounded_int,
@@ -76,8 +77,11 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
         raise QueryError("give either a CSV or --store, not both")
     path = args.csv or DEFAULT_DATA
     announce_large_input(args, path)
+    # The first line comes at once, before the fitting code (and scikit-learn) is imported: issue 12.
+    store_url = store_url_from_args(args, config) if args.csv is None else ""
+    announce_fit(args, store_url or path)
     with fit_progress(args) as progress:
-        if args.csv is None and store_url_from_args(args, config):
+        if store_url:
             with open_store_from_args(args, config) as store:
                 model, report = fit_and_cache_store(store, config, progress=progress, use_cache=not args.no_cache)
         elif args.no_cache:

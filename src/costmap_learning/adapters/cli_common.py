@@ -42,6 +42,7 @@ __all__ = [
     "HelpFormatter",
     "add_group",
     "add_source",
+    "announce_fit",
     "announce_large_input",
     "bounded_float",
     "bounded_int",
@@ -385,6 +386,15 @@ def announce_large_input(args: argparse.Namespace, path: Path | None) -> None:
         return  # the loader reports it
     if size >= LARGE_INPUT_BYTES:
         _info(args, f"reading {path} ({size / 1e6:.0f} MB) ...")
+
+
+def announce_fit(args: argparse.Namespace, source: object) -> None:
+    """The "fitting SOURCE ..." stderr line (unless ``-q``), printed before the fitting code is imported.
+
+    Importing scikit-learn alone takes about a second, so a fit of small data would otherwise print nothing
+    until it is done (issue 12: the first progress line within 1 s).
+    """
+    _info(args, f"fitting {source} ...")
 
 
 def load_csv_model(args: argparse.Namespace, path: Path | None, config: Config) -> PlacementModel:
