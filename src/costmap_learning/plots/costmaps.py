@@ -107,7 +107,8 @@ def component_scaled(answer: CostmapAnswer, raster: Raster) -> npt.NDArray[np.fl
     Returns
     -------
     ndarray, shape (raster.rows, raster.columns)
-        In [0, 1]; zero outside every component's 3-sigma box, like the raster.
+        In [0, 1]; zero where the raster is (outside every component's 3-sigma box, and poses the answer's
+        footprint exclusion leaves out).
     """
     r = raster.resolution
     x0, y0 = raster.bottom_left
@@ -122,7 +123,7 @@ def component_scaled(answer: CostmapAnswer, raster: Raster) -> npt.NDArray[np.fl
         in_x = (xs + 0.5 * r >= c.box.x) & (xs - 0.5 * r <= c.box.x + c.box.width)
         in_y = (ys + 0.5 * r >= c.box.y) & (ys - 0.5 * r <= c.box.y + c.box.height)
         out = np.maximum(out, np.where(in_y[:, None] & in_x[None, :], np.exp(-0.5 * q), 0.0))
-    return out
+    return np.where(raster.values > 0.0, out, 0.0)
 
 
 def _draw_heat(ax: Axes, answer: CostmapAnswer, raster: Raster, scale: str, cmap: str) -> AxesImage:
