@@ -536,3 +536,23 @@ def test_load_summary_is_kept_in_the_header(bundled_model: PlacementModel, tmp_p
     assert info.load_summary == "kept 3 of 4 rows, dropped 1"
     assert model.same_as(bundled_model)
     assert read_model(save_model(bundled_model, tmp_path / "n.json"))[1].load_summary is None
+
+
+def test_saving_to_a_fifo_writes_through_it_and_leaves_it_a_fifo(tmp_path: Path) -> None:
+    """``fit -o /dev/null`` as root must not put a regular file in /dev/null's place (tested on a FIFO)."""
+    import os
+    import stat
+    import threading
+
+    from costmap_learning.model.cache import load_or_fit
+
+    model, _ = load_or_fit(None, cache_dir=tmp_path / "cache")
+    fifo = tmp_path / "out.fifo"
+    os.mkfifo(fifo)
+    received: list[bytes] = []
+    reader = threading.Thread(target=lambda: received.append(fifo.read_bytes()), daemon=True)
+    reader.start()
+    save_model(model, fifo)
+    reader.join(30)
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+    assert received and received[0].startswith(b"{")

@@ -648,14 +648,22 @@ def save_model(
         header["load_summary"] = str(load_summary)
     if secret is not None:
         header[_SIGNATURE] = sign(secret, _signed_bytes(header))
+    def write(f: BinaryIO) -> None:
+        f.write(json.dumps(header).encode() + b"\n" + index_line + b"\n")
+        for line in group_lines:
+            f.write(line)
+            f.write(b"\n")
+
+    if path.exists() and not path.is_file() and not path.is_dir():
+        # /dev/null or a FIFO: write through it. Replacing it would put a regular file in its place.
+        with path.open("wb") as f:
+            write(f)
+        return path
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(json.dumps(header).encode() + b"\n" + index_line + b"\n")
-            for line in group_lines:
-                f.write(line)
-                f.write(b"\n")
+            write(f)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
