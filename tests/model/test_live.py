@@ -489,3 +489,35 @@ def test_a_dead_worker_process_is_replaced_and_the_refit_retried(
     assert snapshot.version == 3
     assert snapshot.model.same_as(full_fit(store, 3))
     assert "the refit worker process died; starting a new one" in caplog.text
+
+
+def test_a_store_replaced_by_another_at_the_same_revision_is_refitted(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    import csv
+
+    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
+    from costmap_learning.store import open_store
+
+    with DEFAULT_DATA.open(newline="", encoding="utf-8") as f:
+        rows = [r for r in csv.DictReader(f) if (r["human_name"], r["context"]) == ("ALICE", "BREAKFAST")]
+    path, state = tmp_path / "store.sqlite", tmp_path / "state"
+    with open_store(path) as store:
+        store.add_rows(rows, source="first")
+        first = LiveModel(store, Placements, config=CONFIG, store_id=str(path), state_dir=state, processes=False)
+        try:
+            assert first.start(background=False).fitted_groups == (ALICE_BREAKFAST,)
+        finally:
+            first.close()
+    path.unlink()  # deleted and made again from other rows, to the same revision
+    moved = [{**r, "to-x": str(float(r["to-x"]) + 0.3)} for r in rows]
+    with open_store(path) as store:
+        store.add_rows(moved, source="second")
+        assert store.revision() == 1
+        again = LiveModel(store, Placements, config=CONFIG, store_id=str(path), state_dir=state, processes=False)
+        try:
+            snapshot = again.start(background=False)
+        finally:
+            again.close()
+        assert snapshot.fitted_groups == (ALICE_BREAKFAST,)  # fitted anew, not the stale saved model
+        assert "the store was replaced" in caplog.text

@@ -325,6 +325,7 @@ class _Manifest:
     model_file: str
     store: str
     fit: str
+    content_version: str = ""  # the store's content version at ``revision`` ("" in older manifests: not checked)
 
     def to_json(self) -> bytes:
         return json.dumps({"format": _FORMAT, "schema_version": _SCHEMA, **dataclasses.asdict(self)}).encode()
@@ -348,10 +349,13 @@ class _Manifest:
                 model_file=data["model_file"],
                 store=data["store"],
                 fit=data["fit"],
+                content_version=data.get("content_version", ""),
             )
             ints = (manifest.version, manifest.revision)
             if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in ints):
                 raise ValueError("version and revision must be non-negative integers")
+            if not isinstance(manifest.content_version, str):
+                raise ValueError("content_version must be a string")
             if not isinstance(manifest.model_file, str) or Path(manifest.model_file).name != manifest.model_file:
                 raise ValueError("model_file must be a file name")
         except (ValueError, KeyError, TypeError, AttributeError, RecursionError) as exc:
@@ -556,6 +560,11 @@ class LiveModel(Generic[T]):
                 why = "it belongs to another store or other fit parameters"
             elif manifest.revision > self.store.revision():
                 why = f"its revision {manifest.revision} is ahead of the store's {self.store.revision()}"
+            elif manifest.content_version and manifest.content_version != self._content_version_at(manifest.revision):
+                why = (
+                    f"the store's content up to revision {manifest.revision} is not what the model was fitted "
+                    "from (the store was replaced)"
+                )
             if why:
                 logger.warning("not resuming the saved live model in %s: %s; fitting anew", self.state_dir, why)
                 return None
@@ -600,6 +609,11 @@ class LiveModel(Generic[T]):
             self._snapshot = snapshot
             self._swapped.notify_all()
 
+    def _content_version_at(self, revision: int) -> str:
+        """The store's content version at ``revision``; "" (not checked) for a store that cannot tell."""
+        at = getattr(self.store, "content_version_at", None)
+        return str(at(revision)) if callable(at) else ""
+
     def _save(self, snapshot: Snapshot[T]) -> None:
         """Save the snapshot's model, then the manifest naming it, each atomically; then drop older files."""
         if self.state_dir is None:
@@ -608,7 +622,14 @@ class LiveModel(Generic[T]):
             self.state_dir.mkdir(parents=True, exist_ok=True)
             name = f"model-{snapshot.version}-{os.getpid()}-{uuid.uuid4().hex[:8]}.json"
             save_model(snapshot.model, self.state_dir / name, key=self.key)
-            manifest = _Manifest(snapshot.version, snapshot.revision, name, self.store_id, self.config.fingerprint())
+            manifest = _Manifest(
+                snapshot.version,
+                snapshot.revision,
+                name,
+                self.store_id,
+                self.config.fingerprint(),
+                self._content_version_at(snapshot.revision),
+            )
             _write_atomically(self.state_dir / MANIFEST, manifest.to_json())
         except (OSError, CostmapLearningError) as exc:
             logger.warning("cannot save the live model version %d: %s", snapshot.version, exc)

@@ -346,6 +346,26 @@ class DemonstrationStore:
         with self._errors("read"), self._transaction(write=False) as conn:
             return str(self._meta(conn).content_version)
 
+    def content_version_at(self, revision: int) -> str:
+        """The content version the store had at ``revision`` (the current one for the current revision or later).
+
+        Recomputed from the rows committed up to ``revision``, so a saved state can check that the store it
+        was made from is this one (not a store deleted and imported again to the same or a later revision).
+        """
+        with self._errors("read"), self._transaction(write=False) as conn:
+            meta = self._meta(conn)
+            if revision >= int(meta.revision):
+                return str(meta.content_version)
+            query = (
+                sa.select(*(rows_table.c[c] for c in _CONTENT_COLUMNS))
+                .where(rows_table.c.revision <= revision)
+                .order_by(rows_table.c.position)
+            )
+            version = EMPTY_CONTENT_VERSION
+            for fetched in conn.execute(query):
+                version = _chain(version, dict(fetched._mapping))
+            return version
+
     def count(self) -> int:
         """The number of stored rows (rows with a missing value included)."""
         with self._errors("read"), self._transaction(write=False) as conn:
@@ -735,6 +755,14 @@ def _chain(version: str, record: Mapping[str, Any]) -> str:
 
 
 def _write_atomically(path: Path, text: str) -> None:
+    if path.exists() and not path.is_file() and not path.is_dir():
+        # /dev/null or a FIFO: write through it. Replacing it would put a regular file in its place.
+        try:
+            with path.open("w", encoding="utf-8", newline="") as f:
+                f.write(text)
+        except OSError as exc:
+            raise DataFileError(f"cannot write {path}: {exc.strerror or exc}") from exc
+        return
     directory = path.parent if str(path.parent) else Path(".")
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
