@@ -79,15 +79,18 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
     announce_large_input(args, path)
     # The first line comes at once, before the fitting code (and scikit-learn) is imported: issue 12.
     store_url = store_url_from_args(args, config) if args.csv is None else ""
-    announce_fit(args, store_url or path)
-    with fit_progress(args) as progress:
-        if store_url:
-            with open_store_from_args(args, config) as store:
+    if store_url:
+        with open_store_from_args(args, config) as store:  # a store that cannot be opened is the only line
+            announce_fit(args, store_url)
+            with fit_progress(args) as progress:
                 model, report = fit_and_cache_store(store, config, progress=progress, use_cache=not args.no_cache)
-        elif args.no_cache:
-            model, report = fit_from_file(path, config, progress=progress)
-        else:
-            model, report = fit_and_cache(path, config, progress=progress)
+    else:
+        announce_fit(args, path)
+        with fit_progress(args) as progress:
+            if args.no_cache:
+                model, report = fit_from_file(path, config, progress=progress)
+            else:
+                model, report = fit_and_cache(path, config, progress=progress)
     for line in report.lines():
         print(line, file=out)
     for line in fit_report_lines(model):
