@@ -209,27 +209,47 @@ def load_or_fit(
         model, report = _fit_bytes(raw, digest, str(path), config, progress)
         return model, CacheInfo(None, False, time.perf_counter() - start, "cache disabled", report.summary())
     entry = cache_entry(digest, config, cache_dir)
-    reason = "no cache entry"
-    if entry.exists():
-        try:
-            model, header = read_model(entry, key=secret, verify_all=True)  # a damaged entry is refitted
-            if header.load_summary is None:
-                reason = "cache entry has no load summary"
-            elif model.data_sha256 == digest and model.fit_config.fingerprint() == config.fit.fingerprint():
-                logger.info("loaded cached model %s", entry)
-                summary = f"{path}: {header.load_summary}"
-                return model, CacheInfo(entry, True, time.perf_counter() - start, load_summary=summary)
-            else:
-                reason = "cache entry belongs to other data or parameters"
-        except ModelFileError as exc:
-            reason = f"cache entry refused: {exc}"
-        logger.warning("%s; refitting", reason)
+    hit = _cached_model(entry, secret, digest, config)
+    if not isinstance(hit, str):
+        logger.info("loaded cached model %s", entry)
+        return hit[0], CacheInfo(entry, True, time.perf_counter() - start, load_summary=f"{path}: {hit[1]}")
     model, report = _fit_bytes(raw, digest, str(path), config, progress)
+    return model, _stored(model, report, entry, secret, start, hit)
+
+
+def _cached_model(
+    entry: Path, secret: bytes | None, data_sha256: str, config: Config
+) -> tuple[PlacementModel, str] | str:
+    """The cache entry's model and load summary when it is whole and of this data and fit; else why not.
+
+    A damaged entry (every group is checked) is refused, so that it is refitted; the reason is logged.
+    """
+    if not entry.exists():
+        return "no cache entry"
+    try:
+        model, header = read_model(entry, key=secret, verify_all=True)
+    except ModelFileError as exc:
+        reason = f"cache entry refused: {exc}"
+    else:
+        if header.load_summary is None:
+            reason = "cache entry has no load summary"
+        elif model.data_sha256 == data_sha256 and model.fit_config.fingerprint() == config.fit.fingerprint():
+            return model, header.load_summary
+        else:
+            reason = "cache entry belongs to other data or parameters"
+    logger.warning("%s; refitting", reason)
+    return reason
+
+
+def _stored(
+    model: PlacementModel, report: LoadReport, entry: Path, secret: bytes | None, start: float, reason: str
+) -> CacheInfo:
+    """Store a fresh fit in the cache; the CacheInfo of a miss (``reason``), or of an entry not writable."""
     failure = _store(model, report, entry, secret)
     seconds = time.perf_counter() - start
     if failure:
-        return model, CacheInfo(None, False, seconds, failure, report.summary())
-    return model, CacheInfo(entry, False, seconds, reason, report.summary())
+        return CacheInfo(None, False, seconds, failure, report.summary())
+    return CacheInfo(entry, False, seconds, reason, report.summary())
 
 
 class _Snapshot(Protocol):
@@ -297,28 +317,12 @@ def load_or_fit_store(
         return model, CacheInfo(None, False, time.perf_counter() - start, "cache disabled", report.summary())
     version = store.content_version()
     entry = cache_entry(version, config, cache_dir)
-    reason = "no cache entry"
-    if entry.exists():
-        try:
-            model, header = read_model(entry, key=secret, verify_all=True)  # a damaged entry is refitted
-            if header.load_summary is None:
-                reason = "cache entry has no load summary"
-            elif model.data_sha256 == version and model.fit_config.fingerprint() == config.fit.fingerprint():
-                logger.info("loaded cached model %s of %s", entry, source)
-                summary = f"{source}: {header.load_summary}"
-                return model, CacheInfo(entry, True, time.perf_counter() - start, load_summary=summary)
-            else:
-                reason = "cache entry belongs to other data or parameters"
-        except ModelFileError as exc:
-            reason = f"cache entry refused: {exc}"
-        logger.warning("%s; refitting", reason)
-    model, report, version = _fit_store(store, config, progress)
-    entry = cache_entry(version, config, cache_dir)
-    failure = _store(model, report, entry, secret)
-    seconds = time.perf_counter() - start
-    if failure:
-        return model, CacheInfo(None, False, seconds, failure, report.summary())
-    return model, CacheInfo(entry, False, seconds, reason, report.summary())
+    hit = _cached_model(entry, secret, version, config)
+    if not isinstance(hit, str):
+        logger.info("loaded cached model %s of %s", entry, source)
+        return hit[0], CacheInfo(entry, True, time.perf_counter() - start, load_summary=f"{source}: {hit[1]}")
+    model, report, version = _fit_store(store, config, progress)  # the version the rows were read at
+    return model, _stored(model, report, cache_entry(version, config, cache_dir), secret, start, hit)
 
 
 def fit_and_cache_store(
