@@ -177,8 +177,14 @@ def _forward_package_logs() -> None:
     package_logger.propagate = False
 
 
-def serve(params: NodeParams) -> PlacementServices:
-    """Load the model, advertise the services (and topics), log "ready"; returns the handlers."""
+def serve(params: NodeParams) -> tuple[PlacementServices, str]:
+    """Load the model and advertise the services (and topics).
+
+    Returns
+    -------
+    tuple of (PlacementServices, str)
+        The handlers and how the model was obtained, for the "ready" line (see :func:`announce_ready`).
+    """
     rospy.loginfo("parameters: %s", describe(params))
     config = build_config(params)
     url = store_url(params, config)
@@ -216,13 +222,17 @@ def serve(params: NodeParams) -> PlacementServices:
         started.on_swap = swap
         started.start_background()
         rospy.on_shutdown(started.close)
+    return services, how
+
+
+def announce_ready(how: str) -> None:
+    """Log the "ready" line; from then on Ctrl-C is a clean shutdown (rospy's SIGINT handler is back)."""
     rospy.loginfo(
         "ready: %s; start to ready %.2f s; serving %s",
         how,
         time.monotonic() - _STARTED,
         ", ".join(rospy.resolve_name(name) for name, _, _ in SERVICES + LIVE_SERVICES),
     )
-    return services
 
 
 def run(flags: Mapping[str, Any], ros_args: Sequence[str], program: str | None = None) -> int:
@@ -252,7 +262,7 @@ def run(flags: Mapping[str, Any], ros_args: Sequence[str], program: str | None =
         for name in unknown_parameters(raw):
             rospy.logwarn("ignoring the unknown private parameter ~%s (see costmap-learning ros -h)", name)
         params = params_from_mapping({**raw, **{k: v for k, v in flags.items() if v is not None}})
-        serve(params)
+        _, how = serve(params)
     except CostmapLearningError as err:
         rospy.logfatal("cannot start: %s", err)
         rospy.signal_shutdown("cannot start")
@@ -266,6 +276,7 @@ def run(flags: Mapping[str, Any], ros_args: Sequence[str], program: str | None =
     finally:
         if main_thread and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             signal.signal(signal.SIGINT, rospy_handler)
+    announce_ready(how)  # only now: a Ctrl-C after "ready" must find rospy's handler, not KeyboardInterrupt
     if params.master_check_period > 0:
         master_uri = rosgraph.get_master_uri(argv=[program, *ros_args])
         MasterWatch(master_uri, params.master_check_period, raw).start()
