@@ -12,7 +12,7 @@ A config file may hold any of these tables; every key is optional and defaults t
     max_abs_coordinate = 10000.0   # metres (and radians for yaws); larger values are refused at load
 
     [fit]
-    method = "regularised"         # or "thesis", the seed procedure (see FIT_METHODS)
+    method = "place_settings"      # or "regularised", "thesis", the seed procedure (see FIT_METHODS)
     minimum_sample_size = 10
     k_min = 2
     k_max = 9
@@ -64,7 +64,7 @@ __all__ = [
 ]
 
 FIT_METHODS: tuple[str, ...] = ("thesis", "regularised", "place_settings")
-"""The fitting methods (``FitConfig.method``); the default is ``regularised``.
+"""The fitting methods (``FitConfig.method``); the default is ``place_settings``.
 
 - ``thesis``: the seed procedure of SPEC 3, faithful: a Gaussian mixture whose k (2..9) has the best
   silhouette score of k-means (n_init=10), one wrapped normal per component, no background.
@@ -184,7 +184,7 @@ class FitConfig:
     storage_components: int = 1
     random_state: int = 0
     n_jobs: int = 2
-    method: str = "regularised"
+    method: str = "place_settings"
     scheduler: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
