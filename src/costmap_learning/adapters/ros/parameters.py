@@ -165,6 +165,21 @@ PARAMETERS: tuple[Parameter, ...] = (
         "[fit] method, else regularised)",
         "--method",
     ),
+    Parameter(
+        "scheduler",
+        None,
+        _text,
+        "address of a Dask distributed scheduler (tcp://host:8786) to send the group fits to (default: the "
+        "config's [fit] scheduler, else local worker processes)",
+    ),
+    Parameter(
+        "table_frame",
+        None,
+        _text,
+        "tf frame of the table (origin the centre of its top, x along its length): answers follow the table "
+        "where tf says it is now, read per query (default: the table's pose in the config's [tables.NAME], "
+        "else where it was demonstrated)",
+    ),
     Parameter("equal_weights", False, _flag, "answer with equal component weights", "--equal-weights"),
     Parameter("columns", None, _columns, "dict of CSV column names by field, e.g. {object_type: type}"),
     Parameter("missing_marker", None, _text, "the CSV's missing-value marker (default: the config's, NIL)"),
@@ -221,6 +236,8 @@ class NodeParams:
     config: str | None = None
     minimum_sample_size: int | None = None
     method: str | None = None
+    scheduler: str | None = None
+    table_frame: str | None = None
     equal_weights: bool = False
     columns: Mapping[str, str] = field(default_factory=dict)
     missing_marker: str | None = None
@@ -349,6 +366,8 @@ def describe(params: NodeParams) -> str:
         "config": params.config or "(defaults)",
         "minimum_sample_size": "(config)" if params.minimum_sample_size is None else params.minimum_sample_size,
         "method": params.method or "(config)",
+        "scheduler": params.scheduler or "(config)",
+        "table_frame": params.table_frame or "(none)",
         "columns": dict(params.columns) or "(defaults)",
         "missing_marker": "(config)" if params.missing_marker is None else params.missing_marker,
         "vocabulary": params.vocabulary or "(default)",
@@ -376,4 +395,6 @@ def build_config(params: NodeParams) -> Config:
         fit = dataclasses.replace(fit, minimum_sample_size=params.minimum_sample_size)
     if params.method is not None:
         fit = dataclasses.replace(fit, method=params.method)
+    if params.scheduler is not None:
+        fit = dataclasses.replace(fit, scheduler=params.scheduler)
     return dataclasses.replace(config, loader=loader, fit=fit)
