@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from costmap_learning.config import ColumnNames, Config, FitConfig, LoaderConfig, TableRect, load_config
+from costmap_learning.config import ColumnNames, Config, FitConfig, LoaderConfig, TableConfig, TableRect, load_config
 from costmap_learning.errors import ConfigError, CostmapLearningError
 
 FULL_TOML = """
@@ -306,3 +306,87 @@ def test_one_name_for_two_columns_is_refused(tmp_path: Path) -> None:
         load_config(path)
     with pytest.raises(ConfigError, match="non-empty strings"):
         ColumnNames(to_x="")
+
+
+# -- [tables.NAME]: a table's pose in the map and its size (issue 11 §2) -------------------------------------
+
+
+TABLES_TOML = """
+[table]
+name = "IslandArea"
+x_min = -1.32
+x_max = -0.515
+y_min = 0.565
+y_max = 3.02
+
+[tables.rectangular_table]
+x = -0.9175
+y = 1.7925
+yaw = 0.5
+length = 0.805
+width = 2.455
+
+[tables.round_table]
+x = 3
+y = -1
+length = 1.2
+width = 1.2
+"""
+
+
+def test_tables_load_with_their_pose_and_size(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(TABLES_TOML)
+    config = load_config(path)
+    assert config.table == TableRect()  # the old [table] rectangle still loads, and stays what it was
+    assert [t.name for t in config.tables] == ["rectangular_table", "round_table"]
+    poses = config.table_poses()
+    assert (poses["rectangular_table"].x, poses["rectangular_table"].yaw) == (-0.9175, 0.5)
+    assert (poses["round_table"].x, poses["round_table"].y, poses["round_table"].yaw) == (3.0, -1.0, 0.0)
+    frame = config.table_frames()["rectangular_table"]
+    # The table in its own frame: at the origin, with the configured size.
+    assert (frame.pose.is_identity, frame.length, frame.width) == (True, 0.805, 2.455)
+    assert config.frames_fingerprint() and Config().frames_fingerprint() == ""
+    assert Config().tables == () and Config().table_poses() == {}
+
+
+def test_the_frames_fingerprint_follows_the_poses_only() -> None:
+    a = Config(tables=(TableConfig("t", 1.0, 2.0, 1.0, 1.0, yaw=0.1),))
+    b = Config(tables=(TableConfig("t", 1.0, 2.0, 1.0, 1.0, yaw=0.2),))
+    c = Config(tables=(TableConfig("t", 1.0, 2.0, 3.0, 1.0, yaw=0.1),))
+    assert a.frames_fingerprint() != b.frames_fingerprint()
+    assert a.frames_fingerprint() == c.frames_fingerprint()
+
+
+@pytest.mark.parametrize(
+    ("text", "pattern"),
+    [
+        ("[tables.t]\nx = 0\ny = 0\nlength = 1\n", r"\[tables.t\]: missing key\(s\) \['width'\]"),
+        (
+            "[tables.t]\nx = 0\ny = 0\nlength = 1\nwidth = 1\nheight = 2\n",
+            r"\[tables.t\]: unknown key\(s\) \['height'\]",
+        ),
+        ("[tables.t]\nx = 'a'\ny = 0\nlength = 1\nwidth = 1\n", r"\[tables.t\]: table 't': x must be a finite number"),
+        ("[tables.t]\nx = nan\ny = 0\nlength = 1\nwidth = 1\n", r"x must be a finite number, got nan"),
+        ("[tables.t]\nx = true\ny = 0\nlength = 1\nwidth = 1\n", r"x must be a finite number, got True"),
+        ("[tables.t]\nx = 0\ny = 0\nlength = 0\nwidth = 1\n", r"length must be a number of metres in \(0, 100\]"),
+        ("[tables.t]\nx = 0\ny = 0\nlength = 1\nwidth = -1\n", r"width must be a number of metres in \(0, 100\]"),
+        ("[tables.t]\nx = 1e5\ny = 0\nlength = 1\nwidth = 1\n", r"x = 100000 m is not a physical position"),
+        ("[tables.t]\nx = 0\ny = 0\nyaw = 7\nlength = 1\nwidth = 1\n", r"yaw must be radians in \[-2 pi, 2 pi\]"),
+        ("[tables]\nt = 3\n", r"\[tables.t\]: expected a table with keys"),
+        ("tables = 3\n", r"\[tables\]: expected tables \[tables.NAME\]"),
+    ],
+)
+def test_bad_tables_name_the_table_and_the_key(tmp_path: Path, text: str, pattern: str) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(path)
+
+
+def test_a_table_is_configured_once() -> None:
+    table = TableConfig("t", 0.0, 0.0, 1.0, 1.0)
+    with pytest.raises(ConfigError, match=r"each table is configured once; \['t'\]"):
+        Config(tables=(table, table))
+    with pytest.raises(ConfigError, match="a table needs a non-empty name"):
+        TableConfig(" ", 0.0, 0.0, 1.0, 1.0)

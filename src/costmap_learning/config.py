@@ -27,6 +27,13 @@ A config file may hold any of these tables; every key is optional and defaults t
     y_min = 0.565
     y_max = 3.02
 
+    [tables.rectangular_table]   # a table the rows name (table_name): where it stood while demonstrated
+    x = -0.9175                  # the centre of its top in the map, metres
+    y = 1.7925
+    yaw = 0.0                    # its heading (its x axis, along its length) in the map, radians; default 0
+    length = 0.805               # metres along its x axis
+    width = 2.455                # metres along its y axis
+
     [store]              # the demonstration store: a SQLite file path, sqlite:///path or postgresql://...
     url = "demonstrations.db"
 
@@ -38,13 +45,17 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from costmap_learning.errors import ConfigError, clip
 from costmap_learning.objects import ObjectCatalogue
+
+if TYPE_CHECKING:
+    from costmap_learning.geometry import TableFrame, TablePose
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -59,6 +70,7 @@ __all__ = [
     "FitConfig",
     "LoaderConfig",
     "StoreConfig",
+    "TableConfig",
     "TableRect",
     "load_config",
 ]
@@ -240,6 +252,66 @@ class TableRect:
 
 
 @dataclass(frozen=True)
+class TableConfig:
+    """A table the rows name (their ``table_name``): its pose in the map while it was demonstrated on, its size.
+
+    A config's ``[tables.NAME]`` (issue 11 §2). With it, the rows of that table are learned in the table's
+    frame (origin the centre of its top, x axis along its ``length``; see :mod:`costmap_learning.geometry`)
+    and answers are given in the map for the table's current pose: this one, or the node's tf frame.
+    Without it, a table's frame is the map's and its top the rectangle of its placements.
+
+    Attributes
+    ----------
+    name : str
+        The ``table_name`` of its rows, e.g. ``rectangular_table``.
+    x, y : float
+        The centre of its top in the map, metres.
+    yaw : float
+        Its heading in the map, radians.
+    length, width : float
+        The size of its top along its x and y axes, metres.
+    """
+
+    name: str
+    x: float
+    y: float
+    length: float
+    width: float
+    yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ConfigError(f"a table needs a non-empty name (the rows' table_name), got {clip(self.name)}")
+        where = f"table {self.name!r}"
+        for key in ("x", "y", "yaw", "length", "width"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"{where}: {key} must be a finite number, got {clip(value)}")
+            if key in ("x", "y") and abs(value) > MAX_ABS_COORDINATE:
+                raise ConfigError(
+                    f"{where}: {key} = {value:g} m is not a physical position; at most {MAX_ABS_COORDINATE:g} in "
+                    "absolute value"
+                )
+            if key == "yaw" and abs(value) > 2.0 * math.pi:
+                raise ConfigError(f"{where}: yaw must be radians in [-2 pi, 2 pi], got {value:g}")
+            if key in ("length", "width") and not 0.0 < value <= 100.0:
+                raise ConfigError(f"{where}: {key} must be a number of metres in (0, 100], got {value:g}")
+            object.__setattr__(self, key, float(value))
+
+    def pose(self) -> TablePose:
+        """Its pose in the map, as the geometry's :class:`~costmap_learning.geometry.TablePose`."""
+        from costmap_learning.geometry import TablePose
+
+        return TablePose(self.x, self.y, self.yaw)
+
+    def frame(self) -> TableFrame:
+        """The table in its own frame (at the origin, yaw 0): what the queries of a table-frame model use."""
+        from costmap_learning.geometry import TableFrame, TablePose
+
+        return TableFrame(self.name, TablePose(), self.length, self.width)
+
+
+@dataclass(frozen=True)
 class StoreConfig:
     """The demonstration store (:mod:`costmap_learning.store`): ``url`` is a file path or ``sqlite:///path``
     (SQLite) or ``postgresql://user@host/db``; ``""`` means none. A relative path in a config file is taken
@@ -257,6 +329,28 @@ class Config:
     table: TableRect = field(default_factory=TableRect)
     vocabulary: Path | None = None
     store: StoreConfig = field(default_factory=StoreConfig)
+    tables: tuple[TableConfig, ...] = ()
+
+    def __post_init__(self) -> None:
+        names = [t.name for t in self.tables]
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            raise ConfigError(f"each table is configured once; {repeated} is given several times")
+
+    def table_poses(self) -> dict[str, TablePose]:
+        """Each configured table's pose in the map, by the ``table_name`` of its rows (empty: the map frame)."""
+        return {t.name: t.pose() for t in self.tables}
+
+    def table_frames(self) -> dict[str, TableFrame]:
+        """Each configured table in its own frame, by name: the tops the footprint test keeps objects on."""
+        return {t.name: t.frame() for t in self.tables}
+
+    def frames_fingerprint(self) -> str:
+        """A hash of the configured table poses, which change the fitted model; "" when there are none."""
+        if not self.tables:
+            return ""
+        poses = sorted((t.name, t.x, t.y, t.yaw) for t in self.tables)
+        return hashlib.sha256(json.dumps(poses).encode()).hexdigest()
 
     def catalogue(self) -> ObjectCatalogue:
         """The object catalogue: the defaults, with the ``[objects.*]`` tables of the vocabulary file over them.
@@ -304,11 +398,11 @@ def load_config(path: str | Path | None) -> Config:
         raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from exc
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
-    unknown = sorted(set(data) - {"columns", "loader", "fit", "table", "vocabulary", "store"})
+    unknown = sorted(set(data) - {"columns", "loader", "fit", "table", "tables", "vocabulary", "store"})
     if unknown:
         raise ConfigError(
-            f"config file {path}: unknown section(s) {unknown}; known are columns, loader, fit, table, store, "
-            "vocabulary"
+            f"config file {path}: unknown section(s) {unknown}; known are columns, loader, fit, table, tables, "
+            "store, vocabulary"
         )
     loader_table = data.get("loader", {})
     if not isinstance(loader_table, dict):
@@ -325,7 +419,37 @@ def load_config(path: str | Path | None) -> Config:
     store = _build(StoreConfig, data.get("store", {}), f"{path} [store]")
     if store.url and "://" not in store.url:  # a bare path: SQLite, relative to the config file
         store = StoreConfig(url=str((path.parent / store.url).resolve()))
-    return Config(loader=loader, fit=fit, table=table, vocabulary=vocabulary, store=store)
+    tables = _tables(data.get("tables", {}), path)
+    return Config(loader=loader, fit=fit, table=table, vocabulary=vocabulary, store=store, tables=tables)
+
+
+_TABLE_KEYS = ("x", "y", "yaw", "length", "width")
+
+
+def _tables(section: Any, path: Path) -> tuple[TableConfig, ...]:
+    """The ``[tables.NAME]`` tables: each a pose (x, y, yaw) and a size (length, width)."""
+    if not isinstance(section, dict):
+        raise ConfigError(
+            f"{path} [tables]: expected tables [tables.NAME] with x, y, yaw, length and width, got {clip(section)}"
+        )
+    tables = []
+    for name, values in section.items():
+        where = f"{path} [tables.{name}]"
+        if not isinstance(values, dict):
+            raise ConfigError(f"{where}: expected a table with keys {list(_TABLE_KEYS)}, got {clip(values)}")
+        unknown = sorted(set(values) - set(_TABLE_KEYS))
+        if unknown:
+            raise ConfigError(f"{where}: unknown key(s) {unknown}; known keys are {list(_TABLE_KEYS)}")
+        missing = [k for k in ("x", "y", "length", "width") if k not in values]
+        if missing:
+            raise ConfigError(
+                f"{where}: missing key(s) {missing}; a table needs x, y, length, width (yaw is 0 by default)"
+            )
+        try:
+            tables.append(TableConfig(name=name, **values))
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from exc
+    return tuple(tables)
 
 
 def _loader(columns: ColumnNames, table: dict[str, Any], path: Path) -> LoaderConfig:

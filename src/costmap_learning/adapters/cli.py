@@ -41,9 +41,9 @@ from costmap_learning.adapters.cli_common import (
     is_model_file,
     load_csv_model,
     load_store_model,
+    map_placements_from_args,
     open_store_from_args,
     parse_placed_arg,
-    placements_from_args,
     print_json,
     store_url_from_args,
     warn_ignored,
@@ -129,7 +129,7 @@ def _group_dict(key: tuple[str, str, str, str]) -> dict[str, str]:
 
 def cmd_query_location(args: argparse.Namespace, out: TextIO) -> int:
     """Print the symbolic storage or destination location as JSON."""
-    placements = placements_from_args(args)
+    placements = map_placements_from_args(args)
     key = placements.resolve_group(**group_args(args))
     item = placements.resolve_item(key, args.object_type)
     data = {
@@ -147,7 +147,7 @@ def cmd_query_costmap(args: argparse.Namespace, out: TextIO) -> int:
     """Print a costmap answer as JSON, with a raster and samples on request."""
     bound = config_from_args(args).loader.max_abs_coordinate
     placed = [parse_placed_arg(p, max_abs_coordinate=bound) for p in args.placed]
-    placements = placements_from_args(args)
+    placements = map_placements_from_args(args)  # placed objects and the answer in the map frame
     location = args.location
     if args.storage and location is None:
         location = placements.symbolic_location(args.object_type, storage=True, **group_args(args))
@@ -174,11 +174,9 @@ def cmd_query_costmap(args: argparse.Namespace, out: TextIO) -> int:
 
 def cmd_demo(args: argparse.Namespace, out: TextIO) -> int:
     """Set a breakfast table one object at a time and print every step."""
-    from costmap_learning.query.table_setting import set_table
-
-    placements = placements_from_args(args)
+    placements = map_placements_from_args(args)  # set in the table's frame, printed in the map's
     for key in placements.matching_groups(**group_args(args)):
-        setting = set_table(placements, kitchen=key[0], human=key[1], table=key[2], context=key[3], seed=args.seed)
+        setting = placements.set_table(kitchen=key[0], human=key[1], table=key[2], context=key[3], seed=args.seed)
         _print_setting(setting, out)
     return EXIT_OK
 

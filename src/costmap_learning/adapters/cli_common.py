@@ -28,6 +28,7 @@ from costmap_learning.model.records import PlacementModel
 from costmap_learning.query import Placements
 
 if TYPE_CHECKING:
+    from costmap_learning.query.table_frame import TableFramePlacements
     from costmap_learning.store import DemonstrationStore
 from costmap_learning.query.placements import MAX_ABS_COORDINATE
 
@@ -52,6 +53,7 @@ __all__ = [
     "fit_progress",
     "group_args",
     "is_model_file",
+    "map_placements_from_args",
     "model_from_args",
     "open_store_from_args",
     "parse_placed_arg",
@@ -495,12 +497,28 @@ def demonstrations_from_args(
 
 
 def placements_from_args(args: argparse.Namespace) -> Placements:
-    """The query API over :func:`model_from_args`, with the config's vocabulary file when it names one."""
+    """The query API over :func:`model_from_args`, with the config's vocabulary file when it names one.
+
+    It answers in the model's frame: the frame of each configured table (``[tables.NAME]``), else the map;
+    :func:`map_placements_from_args` answers in the map.
+    """
     from costmap_learning.query import Vocabulary
 
     config = config_from_args(args)
     vocabulary = Vocabulary.from_file(config.vocabulary) if config.vocabulary else None
-    return Placements(model_from_args(args), vocabulary, max_abs_coordinate=config.loader.max_abs_coordinate)
+    return Placements(
+        model_from_args(args),
+        vocabulary,
+        max_abs_coordinate=config.loader.max_abs_coordinate,
+        tables=config.table_frames(),
+    )
+
+
+def map_placements_from_args(args: argparse.Namespace) -> TableFramePlacements:
+    """:func:`placements_from_args` answering in the map frame, each configured table at its configured pose."""
+    from costmap_learning.query.table_frame import map_placements
+
+    return map_placements(placements_from_args(args), config_from_args(args))
 
 
 def parse_placed_arg(text: str, *, max_abs_coordinate: float = MAX_ABS_COORDINATE) -> tuple[str, float, float]:

@@ -5,6 +5,10 @@ version). On a hit the file is loaded with every check of :func:`load_model` (in
 model key is configured); a file that fails them, or that belongs to other data or parameters, is never
 served: the model is refitted and the file replaced. An entry also keeps the loader's one-line summary, so a
 hit reports the rows kept and dropped as a fit does.
+
+With tables configured (``[tables.NAME]``, :meth:`Config.table_poses`), every fit here learns the rows of those
+tables in their frames (:func:`~costmap_learning.geometry.demonstrations_in_table_frame`), and the poses are
+part of the key: a table moved in the config is a new model.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ __all__ = [
     "fit_and_cache",
     "fit_and_cache_store",
     "fit_from_file",
+    "in_table_frames",
     "load_or_fit",
     "load_or_fit_store",
 ]
@@ -93,12 +98,25 @@ def cache_key(data_sha256: str, config: Config) -> str:
         "schema": SCHEMA_VERSION,
         "package": __version__,
     }
+    frames = config.frames_fingerprint()
+    if frames:  # only then: the keys of configs without tables stay what they were
+        parts["tables"] = frames
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 
 def cache_entry(data_sha256: str, config: Config, cache_dir: str | Path | None = None) -> Path:
     """The cache file of a data file's hash and a configuration, in ``cache_dir`` (default: the default)."""
     return Path(cache_dir or default_cache_dir()) / f"{cache_key(data_sha256, config)[:40]}.model.json"
+
+
+def in_table_frames(demos: Demonstrations, config: Config) -> Demonstrations:
+    """The rows as every fit of this module learns them: in the frames of the config's tables (if any)."""
+    poses = config.table_poses()
+    if not poses:
+        return demos
+    from costmap_learning.geometry import demonstrations_in_table_frame
+
+    return demonstrations_in_table_frame(demos, poses)
 
 
 def fit_from_file(
@@ -163,7 +181,12 @@ def _fit_bytes(
 
     demos, report = parse_demonstrations(raw, source, config.loader, minimum_sample_size=config.fit.minimum_sample_size)
     model = fit_model(
-        demos, config.fit, data_sha256=digest, source=source, progress=progress, catalogue=config.catalogue()
+        in_table_frames(demos, config),
+        config.fit,
+        data_sha256=digest,
+        source=source,
+        progress=progress,
+        catalogue=config.catalogue(),
     )
     return model, report
 
@@ -352,7 +375,7 @@ def _fit_store(
 
     snap = store.snapshot(minimum_sample_size=config.fit.minimum_sample_size)
     model = fit_model(
-        snap.demonstrations,
+        in_table_frames(snap.demonstrations, config),
         config.fit,
         data_sha256=snap.content_version,
         source=f"store {store.url}",

@@ -11,19 +11,27 @@ fitted on are in. The table's frame enters at the two boundaries (issue 11 §2):
   in the map), rasters, samples and the footprint exclusion.
 
 Storage answers (drawers, the fridge) are not on the table and stay as the model has them.
+
+The adapters (CLI ``query costmap``/``query location``/``demo``, the ROS node, the HTTP app) build their query
+API with :func:`map_placements`: the configured tables (``[tables.NAME]``, :class:`~costmap_learning.config.
+TableConfig`) answered at their configured pose, the others in the map frame as learned. The fit paths
+(:mod:`costmap_learning.model.cache`, the node's live model through :class:`TableFrameSource`) turn the rows
+into the tables' frames with the same poses.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
-from costmap_learning.geometry import TablePose
+from costmap_learning.demonstrations.records import Demonstrations, GroupKey
+from costmap_learning.geometry import TableFrame, TablePose, demonstrations_in_table_frame
 from costmap_learning.query.answer import (
     Box,
     Component,
@@ -35,7 +43,26 @@ from costmap_learning.query.answer import (
 )
 from costmap_learning.query.placements import Placements, parse_placed
 
-__all__ = ["TableFramePlacements", "answer_in_map"]
+if TYPE_CHECKING:
+    from costmap_learning.config import Config
+    from costmap_learning.model.records import Item
+    from costmap_learning.query.table_setting import TableSetting
+
+__all__ = [
+    "TableFramePlacements",
+    "TableFrameSource",
+    "answer_in_map",
+    "inverse",
+    "map_placements",
+    "open_in_table_frame",
+    "setting_in_map",
+]
+
+
+def inverse(pose: TablePose) -> TablePose:
+    """The map's pose in the frame of a table at ``pose``: ``inverse(p).then(p)`` is the identity."""
+    x, y = (float(v) for v in pose.map2table_xy([0.0, 0.0]))
+    return TablePose(x, y, float(pose.map2table_yaw(0.0)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,6 +123,18 @@ def answer_in_map(answer: CostmapAnswer, pose: TablePose) -> CostmapAnswer:
     )
 
 
+def setting_in_map(setting: TableSetting, pose: TablePose) -> TableSetting:
+    """A demo's table setting (:func:`~costmap_learning.query.table_setting.set_table`) made in the frame of a
+    table at ``pose``, with every placed pose in the map."""
+    if pose.is_identity:
+        return setting
+    steps = []
+    for s in setting.steps:
+        x, y = (float(v) for v in pose.table2map_xy([s.x, s.y]))
+        steps.append(dataclasses.replace(s, x=x, y=y, yaw=float(pose.table2map_yaw(s.yaw))))
+    return dataclasses.replace(setting, steps=tuple(steps))
+
+
 class TableFramePlacements:
     """The query API of a model learned in its tables' frames, answering in the map frame.
 
@@ -107,25 +146,95 @@ class TableFramePlacements:
     poses : mapping of str to TablePose
         Each table's current pose in the map, by the table name the groups carry. A table without one is
         answered in the model's own frame (the identity).
+    follow : mapping of str to callable, optional
+        Tables whose current pose is read anew for every query: ``follow[name]()`` returns it (e.g.
+        :meth:`costmap_learning.adapters.ros.table_frame.TfTablePose.pose`); it takes precedence over ``poses``.
+    model_frames : mapping of str to TablePose, optional
+        Where a table's frame lies in the model's frame, for a model *not* learned in that table's frame: a
+        model of map coordinates has its table at the rectangle of its placements, so that a followed pose
+        moves the answers by how far the table moved from there. The identity (a model in the table's
+        frame) when not given.
 
     Notes
     -----
     :meth:`costmap` takes placed objects in the map frame and answers in the map frame; :meth:`in_table`
-    answers the same request in the table's frame, which does not depend on where the table stands.
+    answers the same request in the table's frame, which does not depend on where the table stands. The
+    names that need no frame (:meth:`resolve_group`, :meth:`resolve_item`, :meth:`matching_groups`,
+    :meth:`symbolic_location`, :attr:`model`, :attr:`vocabulary`) are the wrapped :class:`Placements`'.
     """
 
-    def __init__(self, placements: Placements, poses: Mapping[str, TablePose]) -> None:
+    def __init__(
+        self,
+        placements: Placements,
+        poses: Mapping[str, TablePose],
+        *,
+        follow: Mapping[str, Callable[[], TablePose]] | None = None,
+        model_frames: Mapping[str, TablePose] | None = None,
+    ) -> None:
         self.placements: Placements = placements
         self.poses: dict[str, TablePose] = dict(poses)
+        self.follow: dict[str, Callable[[], TablePose]] = dict(follow or {})
+        self.model_frames: dict[str, TablePose] = dict(model_frames or {})
+
+    # -- what needs no frame -------------------------------------------------------------------------------
+
+    @property
+    def model(self) -> Any:
+        """The wrapped model (:class:`~costmap_learning.model.records.PlacementModel`)."""
+        return self.placements.model
+
+    @property
+    def vocabulary(self) -> Any:
+        """The wrapped vocabulary (:class:`~costmap_learning.query.vocabulary.Vocabulary`)."""
+        return self.placements.vocabulary
+
+    def resolve_group(self, *, kitchen: str = "", human: str = "", table: str = "", context: str = "") -> GroupKey:
+        """See :meth:`Placements.resolve_group`."""
+        return self.placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
+
+    def resolve_item(self, key: GroupKey, object_type: str) -> Item:
+        """See :meth:`Placements.resolve_item`."""
+        return self.placements.resolve_item(key, object_type)
+
+    def matching_groups(
+        self, *, kitchen: str = "", human: str = "", table: str = "", context: str = ""
+    ) -> list[GroupKey]:
+        """See :meth:`Placements.matching_groups`."""
+        return self.placements.matching_groups(kitchen=kitchen, human=human, table=table, context=context)
+
+    def symbolic_location(self, object_type: str, **kwargs: Any) -> str:
+        """See :meth:`Placements.symbolic_location`: a name, the same in every frame."""
+        return self.placements.symbolic_location(object_type, **kwargs)
+
+    # -- frames ----------------------------------------------------------------------------------------------
+
+    def table_pose(self, table: str) -> TablePose:
+        """The model's frame in the map for table ``table`` now: its current pose after its model frame."""
+        follow = self.follow.get(table)
+        current = follow() if follow is not None else self.poses.get(table)
+        if current is None:
+            return TablePose()
+        model_frame = self.model_frames.get(table)
+        return current if model_frame is None else current.then(inverse(model_frame))
 
     def pose_of(self, table: str = "", **names: str) -> TablePose:
-        """The current pose of the table a request names (resolved as any query's group)."""
+        """The current pose of the model's frame for the table a request names (resolved as any query's group)."""
         key = self.placements.resolve_group(table=table, **names)
-        return self.poses.get(key[2], TablePose())
+        return self.table_pose(key[2])
+
+    def table_in_map(self, key: GroupKey) -> TableFrame:
+        """The top a group's objects stay on (:meth:`Placements.table_of`), where it stands in the map now."""
+        top = self.placements.table_of(key)
+        return top.moved_to(self.table_pose(key[2]).then(top.pose))
 
     def moved(self, table: str, pose: TablePose) -> TableFramePlacements:
         """The same model, with ``table`` at ``pose`` (e.g. read from tf)."""
-        return TableFramePlacements(self.placements, {**self.poses, table: pose})
+        follow = {k: v for k, v in self.follow.items() if k != table}
+        return TableFramePlacements(
+            self.placements, {**self.poses, table: pose}, follow=follow, model_frames=self.model_frames
+        )
+
+    # -- answers -----------------------------------------------------------------------------------------------
 
     def in_table(
         self, object_type: str, *, placed: Iterable[Any] | None = None, pose: TablePose | None = None, **kwargs: Any
@@ -134,6 +243,8 @@ class TableFramePlacements:
         names = {k: kwargs[k] for k in ("kitchen", "human", "table", "context") if k in kwargs}
         where = pose if pose is not None else self.pose_of(**names)
         objects = parse_placed(placed, max_abs_coordinate=self.placements.max_abs_coordinate)
+        if where.is_identity:
+            return self.placements.costmap(object_type, placed=objects, **kwargs)
         local = []
         for p in objects:
             x, y = (float(v) for v in where.map2table_xy([p.x, p.y]))
@@ -145,3 +256,73 @@ class TableFramePlacements:
         names = {k: kwargs[k] for k in ("kitchen", "human", "table", "context") if k in kwargs}
         pose = self.pose_of(**names)
         return answer_in_map(self.in_table(object_type, placed=placed, pose=pose, **kwargs), pose)
+
+    def set_table(self, *, seed: int = 0, **names: str) -> TableSetting:
+        """The demo (:func:`~costmap_learning.query.table_setting.set_table`) set in the table's frame, in the map."""
+        from costmap_learning.query.table_setting import set_table
+
+        key = self.placements.resolve_group(**names)
+        setting = set_table(self.placements, kitchen=key[0], human=key[1], table=key[2], context=key[3], seed=seed)
+        return setting_in_map(setting, self.table_pose(key[2]))
+
+
+def map_placements(placements: Placements, config: Config) -> TableFramePlacements:
+    """The query API the adapters serve: ``placements`` answered in the map at each configured table's pose.
+
+    ``placements`` must be over a model fitted with ``config``'s tables (the cache and the store paths do
+    that); without configured tables every answer is the model's own (the map frame).
+    """
+    return TableFramePlacements(placements, config.table_poses())
+
+
+# -- data in: a store whose rows come in the tables' frames ---------------------------------------------------
+
+
+class TableFrameSource:
+    """A demonstration store whose :meth:`load` and :meth:`snapshot` give the rows in their tables' frames.
+
+    For fits that read a store themselves (the node's live model, also in its worker process): every other
+    member is the wrapped store's.
+
+    Parameters
+    ----------
+    store : DemonstrationStore
+        Read only; writes go to the store itself.
+    poses : mapping of str to TablePose
+        Each table's pose in the map while it was demonstrated on (:meth:`Config.table_poses`).
+    """
+
+    def __init__(self, store: Any, poses: Mapping[str, TablePose]) -> None:
+        self.store = store
+        self.poses: dict[str, TablePose] = dict(poses)
+
+    def load(self, groups: Iterable[GroupKey] | None = None) -> Demonstrations:
+        """The rows of the given groups (all when None), destinations in their tables' frames."""
+        return demonstrations_in_table_frame(self.store.load(groups), self.poses)
+
+    def snapshot(self, groups: Iterable[GroupKey] | None = None, *, minimum_sample_size: int = 10) -> Any:
+        """The store's snapshot with its demonstrations in their tables' frames."""
+        snap = self.store.snapshot(groups, minimum_sample_size=minimum_sample_size)
+        return dataclasses.replace(snap, demonstrations=demonstrations_in_table_frame(snap.demonstrations, self.poses))
+
+    def revision(self) -> int:
+        """The wrapped store's revision."""
+        return int(self.store.revision())
+
+    def content_version(self) -> str:
+        """The wrapped store's content version."""
+        return str(self.store.content_version())
+
+    def groups_changed_since(self, revision: int) -> set[GroupKey]:
+        """The wrapped store's groups with rows after ``revision``."""
+        return set(self.store.groups_changed_since(revision))
+
+    def __getattr__(self, name: str) -> Any:
+        if name in ("store", "poses"):  # not set yet (unpickling): no recursion
+            raise AttributeError(name)
+        return getattr(self.store, name)
+
+
+def open_in_table_frame(opener: Callable[[], Any], poses: Mapping[str, TablePose]) -> TableFrameSource:
+    """``TableFrameSource(opener(), poses)``: a picklable opener (with :func:`functools.partial`) for workers."""
+    return TableFrameSource(opener(), poses)
