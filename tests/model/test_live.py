@@ -479,8 +479,8 @@ def test_a_dead_worker_process_is_replaced_and_the_refit_retried(
         revision = store.add(later.select(np.arange(later.n_rows) < 20))
         live.notify()
         assert live.wait_for_revision(revision, timeout=120.0).version == 2
-        for worker in list(live._executor._processes.values()):  # type: ignore[union-attr]
-            worker.kill()  # as the kernel's OOM killer would
+        assert live._worker is not None
+        live._worker.process.kill()  # as the kernel's OOM killer would
         revision = store.add(later.select(np.arange(later.n_rows) >= 20))
         live.notify()
         snapshot = live.wait_for_revision(revision, timeout=120.0)
@@ -521,3 +521,100 @@ def test_a_store_replaced_by_another_at_the_same_revision_is_refitted(
             again.close()
         assert snapshot.fitted_groups == (ALICE_BREAKFAST,)  # fitted anew, not the stale saved model
         assert "the store was replaced" in caplog.text
+
+
+# -- the worker process: a pipe, no feeder threads; lower priority; it writes the model file ----------------------
+
+
+def test_the_worker_answers_raises_and_runs_at_a_lower_cpu_priority() -> None:
+    import os
+
+    from costmap_learning.model.live import _Worker
+
+    worker = _Worker(10)
+    try:
+        assert worker.call(os.getpid) == worker.process.pid
+        with pytest.raises(ValueError, match="invalid literal"):
+            worker.call(int, "not a number")  # the worker's exception is raised in the caller
+        expected = min(19, os.getpriority(os.PRIO_PROCESS, 0) + 10)
+        assert os.getpriority(os.PRIO_PROCESS, worker.process.pid) == expected
+        assert worker.call(os.getpid) == worker.process.pid  # still serving after an error
+    finally:
+        worker.stop()
+    assert not worker.process.is_alive()
+
+
+def test_a_killed_worker_is_an_error_at_once_and_leaves_no_thread_behind() -> None:
+    import os
+    import signal
+    import time
+
+    from costmap_learning.model.live import WorkerDied, _Worker
+
+    before = set(threading.enumerate())
+    worker = _Worker(0)
+    try:
+        errors: list[BaseException] = []
+
+        def running() -> None:
+            try:
+                worker.call(time.sleep, 60.0)
+            except BaseException as exc:
+                errors.append(exc)
+
+        caller = threading.Thread(target=running)
+        caller.start()
+        time.sleep(0.5)
+        os.kill(worker.process.pid, signal.SIGKILL)  # during the job, as the OOM killer would
+        caller.join(timeout=10.0)
+        assert not caller.is_alive()
+        assert len(errors) == 1 and isinstance(errors[0], WorkerDied)
+        started = time.monotonic()
+        with pytest.raises(WorkerDied, match="ended"):
+            worker.call(len, b"x" * 10_000_000)  # a job far larger than a pipe's buffer, to a dead worker
+        assert time.monotonic() - started < 5.0
+    finally:
+        worker.stop()
+    assert set(threading.enumerate()) <= before  # no feeder or manager thread for the interpreter to join
+
+
+def test_the_worker_writes_the_refitted_model_file_so_the_serving_process_encodes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import csv
+    import functools
+
+    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
+    from costmap_learning.model.live import MANIFEST
+    from costmap_learning.store import open_store
+
+    with DEFAULT_DATA.open(newline="", encoding="utf-8") as f:
+        rows = [r for r in csv.DictReader(f) if (r["human_name"], r["context"]) == ("ALICE", "BREAKFAST")]
+    path, state = tmp_path / "store.sqlite", tmp_path / "state"
+    with open_store(path) as store:
+        store.add_rows(rows[:-40], source="test")
+        live = LiveModel(
+            store,
+            Placements,
+            config=CONFIG,
+            store_id=str(path),
+            state_dir=state,
+            poll_period=0.0,
+            opener=functools.partial(open_store, path),
+        )
+        live.start()
+        saved_here: list[object] = []
+        monkeypatch.setattr("costmap_learning.model.live.save_model", lambda *a, **k: saved_here.append(a))
+        try:
+            revision = store.add_rows(rows[-40:], source="test").revision
+            live.notify()
+            snapshot = live.wait_for_revision(revision, timeout=120.0)
+        finally:
+            live.close()
+    assert snapshot.version == 2
+    assert saved_here == []  # the worker wrote the file
+    manifest = json.loads((state / MANIFEST).read_bytes())
+    assert manifest["version"] == 2
+    assert [p.name for p in state.glob("model-*.json")] == [manifest["model_file"]]  # the older one is gone
+    on_disk = load_model(state / manifest["model_file"], key=None)
+    assert on_disk.version == 2 and on_disk.same_as(snapshot.model)

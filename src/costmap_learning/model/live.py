@@ -10,7 +10,12 @@ new snapshot completely and only then swaps it in under a lock. While it refits,
 from the previous snapshot.
 
 The refit runs in a worker process by default (``processes=True``): fitting holds the interpreter lock for
-long stretches, which would otherwise stall the queries of the serving process.
+long stretches, which would otherwise stall the queries of the serving process. The worker runs at a lower
+CPU priority (``worker_nice``, 10 by default), so on a busy machine the serving process gets the CPU first;
+it reads the rows itself (``opener``), fits, and also writes the new model file into the state directory,
+so the serving process only merges the few refitted groups into its model, builds what answers from it and
+swaps one reference. The worker is one process spoken to over a pipe (:class:`_Worker`), one job at a
+time: no queue feeder or manager threads that a dead worker could leave blocked.
 
 **What is refitted.** A group's destination and storage costmaps depend only on its own rows, but an item's
 symbolic storage location is the most frequent ``from-location`` of its type over the whole *kitchen*
@@ -32,14 +37,13 @@ to keep (it returns from an add only after the commit); nothing here holds rows 
 
 from __future__ import annotations
 
-import concurrent.futures
-import concurrent.futures.process
 import dataclasses
 import functools
 import hashlib
 import json
 import logging
 import multiprocessing
+import multiprocessing.connection
 import os
 import tempfile
 import threading
@@ -57,7 +61,7 @@ from costmap_learning.demonstrations.records import Demonstrations, GroupKey
 from costmap_learning.errors import CostmapLearningError, DataFileError, ModelFileError
 from costmap_learning.model.persistence import load_model, save_model
 from costmap_learning.model.records import Group, Item, PlacementModel
-from costmap_learning.model.signing import FROM_ENVIRONMENT, ModelKey
+from costmap_learning.model.signing import FROM_ENVIRONMENT, ModelKey, resolve_key
 from costmap_learning.objects import ObjectCatalogue
 
 __all__ = [
@@ -162,10 +166,10 @@ def fit_groups(
 
 
 def _exit_with(parent: int, period: float = 0.5) -> None:
-    """Worker initializer: end this worker soon after the process ``parent`` is gone (even after a kill -9).
+    """In the worker: end this process soon after the process ``parent`` is gone (even after a kill -9).
 
-    The worker is a child of the forkserver, not of ``parent``, and holds both ends of its task queue, so it
-    would never see the queue close: it would wait forever for work from a dead process.
+    The worker is a child of the forkserver, not of ``parent``; its pipe would tell it only when it next
+    reads, and a worker in the middle of a fit does not read.
     """
 
     def watch() -> None:
@@ -179,6 +183,88 @@ def _exit_with(parent: int, period: float = 0.5) -> None:
                 os._exit(0)
 
     threading.Thread(target=watch, name="costmap-learning-parent-watch", daemon=True).start()
+
+
+class WorkerDied(CostmapLearningError):
+    """The refit worker process ended (killed, e.g. by the kernel for memory) before it answered."""
+
+
+def _serve_jobs(conn: multiprocessing.connection.Connection, parent: int, nice: int) -> None:
+    """The worker process's loop: ``(function, args)`` in, ``(True, result)`` or ``(False, error)`` out."""
+    _exit_with(parent)
+    if nice:
+        try:
+            os.nice(nice)
+        except OSError:  # not allowed here: run at the parent's priority
+            pass
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):  # the serving process closed the pipe, or is gone
+            return
+        if job is None:
+            return
+        function, args = job
+        try:
+            reply: tuple[bool, Any] = (True, function(*args))
+        except Exception as exc:  # sent back and raised in the serving process
+            reply = (False, exc)
+        try:
+            conn.send(reply)
+        except (EOFError, OSError):
+            return
+        except Exception as exc:  # the result or the error does not pickle
+            conn.send((False, CostmapLearningError(f"{type(exc).__name__}: {exc}")))
+
+
+class _Worker:
+    """One refit worker process, spoken to over a pipe: one job at a time, sent and answered in the caller.
+
+    There is no queue feeder thread and no manager thread (concurrent.futures' ProcessPoolExecutor has both:
+    a worker killed while the feeder wrote a job left the feeder blocked on a pipe that only the serving
+    process still read, and the interpreter's exit joined it forever). A send to a dead worker fails at
+    once (this process holds no copy of the worker's end), and :meth:`call` waits on the worker's exit as
+    well as on its answer.
+    """
+
+    def __init__(self, nice: int) -> None:
+        context: Any = multiprocessing.get_context(
+            "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        )
+        self._conn, child = context.Pipe(duplex=True)
+        self.process = context.Process(
+            target=_serve_jobs, args=(child, os.getpid(), nice), name="costmap-learning-refit", daemon=True
+        )
+        self.process.start()
+        child.close()  # only the worker holds its end: its death is an EOF here, not a hang
+        self._lock = threading.Lock()
+
+    def call(self, function: Callable[..., Any], *args: Any) -> Any:
+        """``function(*args)`` in the worker; its exception is raised here. Raises WorkerDied if it ends."""
+        with self._lock:
+            try:
+                self._conn.send((function, args))
+                ready = multiprocessing.connection.wait([self._conn, self.process.sentinel])
+                if self._conn not in ready:
+                    raise EOFError
+                ok, value = self._conn.recv()
+            except (EOFError, OSError) as exc:
+                raise WorkerDied(
+                    f"the refit worker process ended (exit code {self.process.exitcode}) before it answered"
+                ) from exc
+        if not ok:
+            raise value
+        return value
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """End the worker now (a fit under way is abandoned), wait for it, close the pipe."""
+        if self.process.is_alive():
+            self.process.terminate()
+        self.process.join(timeout)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(timeout)
+        self._conn.close()
 
 
 def _with_storage(group: Group, storage: Mapping[tuple[str, str], str]) -> Group:
@@ -279,19 +365,58 @@ _WORKER_STORE: list[DemonstrationSource] = []
 """The store a refit worker process opened (once) with the live model's ``opener``."""
 
 
-def _gather_and_fit(
-    opener: Callable[[], DemonstrationSource],
+@dataclass(frozen=True)
+class _SaveJob:
+    """What the worker needs to write the refitted model: the served model's file, the new file's name, labels."""
+
+    state_dir: str
+    base_file: str
+    new_file: str
+    version: int
+    data_sha256: str
+    source: str
+    key: bytes | None
+
+
+def _refit_job(
+    rows: Demonstrations | Callable[[], DemonstrationSource],
     changed: Collection[GroupKey],
     model_keys: Collection[GroupKey],
     config: FitConfig,
-    catalogue: ObjectCatalogue | None = None,
-) -> tuple[dict[GroupKey, Group], dict[tuple[str, str], str]]:
-    """In the worker process: read the kitchens' rows from the worker's own store connection, fit, return."""
-    if not _WORKER_STORE:
-        _WORKER_STORE.append(opener())
-    store = _WORKER_STORE[0]
-    demos = store.load(kitchen_groups(store.groups_changed_since(0) | set(model_keys), changed))
-    return fit_changed(demos, changed, config, functools.partial(fit_groups, catalogue=catalogue))
+    catalogue: ObjectCatalogue | None,
+    save: _SaveJob | None,
+) -> tuple[dict[GroupKey, Group], dict[tuple[str, str], str], str]:
+    """In the worker process: fit the changed groups; also write the merged model file when ``save`` says so.
+
+    ``rows`` is either the kitchens' rows, or a store ``opener``: then the rows are read from the worker's
+    own store connection (opened once). The model file is the served one (``save.base_file``, decoded
+    lazily) with the refitted groups merged in, as :func:`merge` makes it in the serving process too.
+
+    Returns
+    -------
+    tuple
+        The fitted groups, the kitchens' storage locations, and "" when the file was written, else why not.
+    """
+    if isinstance(rows, Demonstrations):
+        demos = rows
+    else:
+        if not _WORKER_STORE:
+            _WORKER_STORE.append(rows())
+        store = _WORKER_STORE[0]
+        demos = store.load(kitchen_groups(store.groups_changed_since(0) | set(model_keys), changed))
+    fitted, storage = fit_changed(demos, changed, config, functools.partial(fit_groups, catalogue=catalogue))
+    if save is None:
+        return fitted, storage, "not asked to save"
+    try:
+        state_dir = Path(save.state_dir)
+        base = load_model(state_dir / save.base_file, key=save.key)
+        model = merge(
+            base, fitted, storage, changed, version=save.version, data_sha256=save.data_sha256, source=save.source
+        )
+        save_model(model, state_dir / save.new_file, key=save.key)
+    except (OSError, CostmapLearningError) as exc:
+        return fitted, storage, str(exc)
+    return fitted, storage, ""
 
 
 def state_key(store_id: str, config: FitConfig, catalogue: ObjectCatalogue | None = None) -> str:
@@ -399,6 +524,10 @@ class LiveModel(Generic[T]):
         rows are read here and sent to the worker.
     catalogue : ObjectCatalogue, optional
         The object catalogue of every fit (the config's vocabulary file); the defaults when omitted.
+    worker_nice : int
+        How much lower than this process's the worker process's CPU priority is (``os.nice``; 0 keeps it).
+        The default, 10, leaves the worker about a tenth of a CPU's share when it competes with the serving
+        process, so that queries during a refit are answered about as fast as without one.
     """
 
     def __init__(
@@ -416,8 +545,10 @@ class LiveModel(Generic[T]):
         key: ModelKey = FROM_ENVIRONMENT,
         opener: Callable[[], DemonstrationSource] | None = None,
         catalogue: ObjectCatalogue | None = None,
+        worker_nice: int = 10,
     ) -> None:
         self.store = store
+        self.worker_nice = worker_nice
         self.catalogue = catalogue
         self.opener = opener
         self.build = build
@@ -435,7 +566,7 @@ class LiveModel(Generic[T]):
         self._stop = threading.Event()
         self._swapped = threading.Condition(self._lock)
         self._thread: threading.Thread | None = None
-        self._executor: concurrent.futures.ProcessPoolExecutor | None = None
+        self._worker: _Worker | None = None
         self._busy = False
         self._failures = 0
         self._saved_files: list[str] = []
@@ -498,46 +629,36 @@ class LiveModel(Generic[T]):
         if self._thread is not None:
             return
         if self.processes:
-            self._executor = self._new_executor()
+            self._worker = _Worker(self.worker_nice)
         self._thread = threading.Thread(target=self._run, name="costmap-learning-refit", daemon=True)
         self._thread.start()
         if self.store.revision() > self.current().revision:
             self.notify()
 
-    @staticmethod
-    def _new_executor() -> concurrent.futures.ProcessPoolExecutor:
-        context = multiprocessing.get_context(
-            "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-        )
-        return concurrent.futures.ProcessPoolExecutor(
-            max_workers=1, mp_context=context, initializer=_exit_with, initargs=(os.getpid(),)
-        )
-
     def _in_worker(self, function: Callable[..., Any], *args: Any) -> Any:
         """``function(*args)`` in the worker process; a worker that died (e.g. killed for memory) is replaced."""
-        assert self._executor is not None
+        assert self._worker is not None
         try:
-            return self._executor.submit(function, *args).result()
-        except concurrent.futures.process.BrokenProcessPool:
+            return self._worker.call(function, *args)
+        except WorkerDied:
             if self._stop.is_set():
                 raise
             logger.warning("the refit worker process died; starting a new one for the next refit")
-            self._executor.shutdown(wait=False, cancel_futures=True)
-            self._executor = self._new_executor()
+            self._worker.stop()
+            self._worker = _Worker(self.worker_nice)
             raise
 
     def close(self) -> None:
         """Stop the refit thread and its worker; a refit under way is abandoned (the served model stays)."""
         self._stop.set()
         self._wake.set()
-        if self._executor is not None:
-            # shutdown() would wait for a running fit; its worker holds nothing worth keeping, so end it now.
-            workers = list(getattr(self._executor, "_processes", {}).values())
-            self._executor.shutdown(wait=False, cancel_futures=True)
-            for worker in workers:
-                worker.terminate()
+        worker = self._worker
+        if worker is not None:
+            worker.stop()  # a fit under way holds nothing worth keeping: the worker ends now
         if self._thread is not None:
             self._thread.join(timeout=30.0)
+        if self._worker is not None and self._worker is not worker:  # replaced meanwhile
+            self._worker.stop()
 
     def notify(self) -> None:
         """Tell the refit thread the store may have changed (e.g. right after an add)."""
@@ -614,14 +735,19 @@ class LiveModel(Generic[T]):
         at = getattr(self.store, "content_version_at", None)
         return str(at(revision)) if callable(at) else ""
 
-    def _save(self, snapshot: Snapshot[T]) -> None:
-        """Save the snapshot's model, then the manifest naming it, each atomically; then drop older files."""
+    def _save(self, snapshot: Snapshot[T], written: str | None = None) -> None:
+        """Save the snapshot's model, then the manifest naming it, each atomically; then drop older files.
+
+        ``written`` names a model file the worker has already written into the state directory (the
+        snapshot's model, saved atomically): then only the manifest is written here.
+        """
         if self.state_dir is None:
             return
         try:
             self.state_dir.mkdir(parents=True, exist_ok=True)
-            name = f"model-{snapshot.version}-{os.getpid()}-{uuid.uuid4().hex[:8]}.json"
-            save_model(snapshot.model, self.state_dir / name, key=self.key)
+            name = written or self._new_file_name(snapshot.version)
+            if written is None:
+                save_model(snapshot.model, self.state_dir / name, key=self.key)
             manifest = _Manifest(
                 snapshot.version,
                 snapshot.revision,
@@ -633,10 +759,17 @@ class LiveModel(Generic[T]):
             _write_atomically(self.state_dir / MANIFEST, manifest.to_json())
         except (OSError, CostmapLearningError) as exc:
             logger.warning("cannot save the live model version %d: %s", snapshot.version, exc)
+            if written is not None:
+                (self.state_dir / written).unlink(missing_ok=True)  # no manifest names it
             return
         for old in self._saved_files:
-            (self.state_dir / old).unlink(missing_ok=True)
+            if old != name:
+                (self.state_dir / old).unlink(missing_ok=True)
         self._saved_files = [name]
+
+    @staticmethod
+    def _new_file_name(version: int) -> str:
+        return f"model-{version}-{os.getpid()}-{uuid.uuid4().hex[:8]}.json"
 
     def refit_once(self) -> Snapshot[T] | None:
         """Refit the groups that changed since the served revision and swap; None when nothing changed."""
@@ -654,9 +787,33 @@ class LiveModel(Generic[T]):
             revision,
             ", ".join("/".join(k) for k in sorted(changed)),
         )
-        if self._executor is not None and self.opener is not None:
-            job = (self.opener, changed, tuple(current.model.groups), current.model.fit_config, self.catalogue)
-            fitted, storage = self._in_worker(_gather_and_fit, *job)
+        written: str | None = None
+        if self._worker is not None:
+            rows: Demonstrations | Callable[[], DemonstrationSource]
+            if self.opener is not None:
+                rows = self.opener  # the worker reads the rows: this process spends no time on them
+            else:
+                rows = self.store.load(
+                    kitchen_groups(self.store.groups_changed_since(0) | set(current.model.groups), changed)
+                )
+            save = None
+            if self.state_dir is not None and self._saved_files:
+                # The worker also writes the model file, so that this process does not encode every group.
+                written = self._new_file_name(version)
+                save = _SaveJob(
+                    str(self.state_dir),
+                    self._saved_files[0],
+                    written,
+                    version,
+                    content,
+                    self.source,
+                    resolve_key(self.key),
+                )
+            job = (rows, changed, tuple(current.model.groups), current.model.fit_config, self.catalogue, save)
+            fitted, storage, unsaved = self._in_worker(_refit_job, *job)
+            if unsaved and save is not None:
+                logger.warning("the refit worker did not save model version %d (%s); saving it here", version, unsaved)
+                written = None
         else:
             groups = kitchen_groups(self.store.groups_changed_since(0) | set(current.model.groups), changed)
             fitted, storage = fit_changed(self.store.load(groups), changed, current.model.fit_config, self._fit)
@@ -674,14 +831,12 @@ class LiveModel(Generic[T]):
         )
         if self.on_swap is not None:
             self.on_swap(snapshot)
-        self._save(snapshot)
+        self._save(snapshot, written)
         return snapshot
 
     def _fit(self, demos: Demonstrations, config: FitConfig) -> Mapping[GroupKey, Group]:
-        if self._executor is None:
-            return fit_groups(demos, config, self.catalogue)
-        result: Mapping[GroupKey, Group] = self._in_worker(fit_groups, demos, config, self.catalogue)
-        return result
+        """Fit groups in the refit thread itself (``processes=False``)."""
+        return fit_groups(demos, config, self.catalogue)
 
     def _run(self) -> None:
         while not self._stop.is_set():
