@@ -5,7 +5,10 @@ the cache (fitting it when the cache has no valid entry), advertises the service
 rviz topics (:mod:`.publishing`), logs "ready", and watches the master (:mod:`.master_watch`). With a
 demonstration store (``~store``) it serves a :class:`~costmap_learning.model.live.LiveModel` instead: rows
 added through ``~add_demonstrations`` (or by other writers) are refitted in the background and the served
-model is swapped atomically (README, "Learning while serving"). This module
+model is swapped atomically (README, "Learning while serving"). Tables configured with a pose
+(``[tables.NAME]``) are learned in their frames and answered in the map at that pose; with ``~table_frame``
+the table's pose is read from tf for every query (:mod:`.table_frame`), so the answers follow the table when
+it moves (README, "The table's frame"). This module
 only wires those together; run it with ``costmap-learning ros`` or ``python -m
 costmap_learning.adapters.ros.node`` (``-h`` lists every flag and private parameter).
 """
@@ -23,7 +26,7 @@ import sys  # noqa: E402
 import threading  # noqa: E402
 from collections.abc import Mapping, Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+from typing import Any, cast  # noqa: E402
 
 import rosgraph  # noqa: E402
 import rospy  # noqa: E402
@@ -47,12 +50,14 @@ from costmap_learning.adapters.ros.services import (  # noqa: E402
     PlacementServices,
     guarded,
 )
+from costmap_learning.adapters.ros.table_frame import bounding_rect, follower  # noqa: E402
 from costmap_learning.config import Config  # noqa: E402
 from costmap_learning.errors import ConfigError, CostmapLearningError  # noqa: E402
 from costmap_learning.model.cache import default_cache_dir, load_or_fit  # noqa: E402
 from costmap_learning.model.live import LiveModel, Snapshot, state_key  # noqa: E402
 from costmap_learning.model.persistence import load_model  # noqa: E402
-from costmap_learning.query import Placements, Vocabulary  # noqa: E402
+from costmap_learning.query import CostmapAnswer, Placements, Vocabulary  # noqa: E402
+from costmap_learning.query.table_frame import TableFramePlacements, TableFrameSource, open_in_table_frame  # noqa: E402
 
 __all__ = ["NODE_NAME", "load_placements", "main", "run", "serve", "start_live", "store_url"]
 
@@ -89,6 +94,7 @@ def load_placements(params: NodeParams, config: Config) -> tuple[Placements, str
         vocabulary,
         lenient_names=params.lenient_names,
         max_abs_coordinate=config.loader.max_abs_coordinate,
+        tables=config.table_frames(),
     )
     return placements, how
 
@@ -121,23 +127,36 @@ def start_live(params: NodeParams, config: Config, url: str) -> tuple[LiveModel[
     store = open_store(url, loader=config.loader, create=False)  # a mistyped ~store is an error, not a new store
     vocabulary_file = params.vocabulary or config.vocabulary
     vocabulary = Vocabulary.from_file(vocabulary_file) if vocabulary_file else None
+    tables = config.table_frames()
 
     def build(model: Any) -> Placements:
         return Placements(
-            model, vocabulary, lenient_names=params.lenient_names, max_abs_coordinate=config.loader.max_abs_coordinate
+            model,
+            vocabulary,
+            lenient_names=params.lenient_names,
+            max_abs_coordinate=config.loader.max_abs_coordinate,
+            tables=tables,
         )
 
     store_id = store.url if "://" in store.url else str(Path(store.url).resolve())
     cache_root = Path(params.cache_dir) if params.cache_dir else default_cache_dir()
+    state = state_key(store_id, config.fit, config.catalogue())
+    opener: Any = functools.partial(open_store, url, loader=config.loader)  # the worker reads the rows itself
+    source: Any = store
+    poses = config.table_poses()
+    if poses:  # every fit reads the rows in their tables' frames; the saved state is that of these poses
+        source = TableFrameSource(store, poses)
+        opener = functools.partial(open_in_table_frame, opener, poses)
+        state = f"{state[:32]}-{config.frames_fingerprint()[:8]}"
     live = LiveModel(
-        store,
+        source,
         build,
         config=config.fit,
         store_id=store_id,
-        state_dir=cache_root / "live" / state_key(store_id, config.fit, config.catalogue()),
+        state_dir=cache_root / "live" / state,
         source=store.url,
         poll_period=params.refit_period,
-        opener=functools.partial(open_store, url, loader=config.loader),  # the worker reads the rows itself
+        opener=opener,
         catalogue=config.catalogue(),
     )
     with fit_progress(logger=logger) as progress:
@@ -195,15 +214,29 @@ def serve(params: NodeParams) -> tuple[PlacementServices, str]:
         placements = live.current().served
     else:
         placements, how = load_placements(params, config)
+    tables = follower(params, config, placements)
+    served: Any = tables.wrap(placements) if tables.active else placements
     publisher = (
         AnswerPublisher(params.frame_id, params.grid_resolution, params.marker_samples, config.table)
         if params.publish_grid
         else None
     )
+    on_answer = publisher.offer if publisher is not None else None
+    if publisher is not None and tables.active:
+        shown = publisher
+
+        def offer(answer: CostmapAnswer | None = None) -> None:
+            # The grid covers the table where it stands now (the answer's own table), not the config's [table].
+            current = services.placements
+            if answer is not None and isinstance(current, TableFramePlacements) and answer.step.value != "storage":
+                shown.table = bounding_rect(current.table_in_map(answer.group))
+            shown.offer(answer)
+
+        on_answer = offer
     services = PlacementServices(
-        placements,
+        cast(Placements, served),  # TableFramePlacements: the same query methods, answers in the map
         equal_weights=params.equal_weights,
-        on_answer=publisher.offer if publisher is not None else None,
+        on_answer=on_answer,
         max_grid_cells=params.max_grid_cells,
         max_concurrent_grids=params.max_concurrent_grids,
         grid_wait=params.grid_wait,
@@ -217,7 +250,8 @@ def serve(params: NodeParams) -> tuple[PlacementServices, str]:
         started = live
 
         def swap(snapshot: Snapshot[Placements]) -> None:
-            services.placements = snapshot.served  # one reference: a query uses the old model or the new one
+            # One reference: a query uses the old model or the new one.
+            services.placements = cast(Placements, tables.wrap(snapshot.served)) if tables.active else snapshot.served
 
         started.on_swap = swap
         started.start_background()
