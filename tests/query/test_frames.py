@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -115,3 +116,88 @@ def test_a_table_moved_at_serving_time_moves_the_answer(models: tuple[PlacementM
     assert b.exclusion is not None
     table = TableFrame("T", TablePose(), 5.0, 5.0)
     assert table.contains([b.components[0].mean]).all()
+
+
+def test_inverse_undoes_a_pose() -> None:
+    from costmap_learning.query.table_frame import inverse
+
+    for pose in (MOVE, HOME, TablePose(0.3, -2.0, -3.0)):
+        back = inverse(pose).then(pose)
+        assert max(abs(back.x), abs(back.y), abs(math.remainder(back.yaw, 2 * math.pi))) < 1e-12
+        np.testing.assert_allclose(inverse(pose).table2map_xy(pose.table2map_xy([0.2, 0.7])), [0.2, 0.7], atol=1e-12)
+
+
+def test_a_followed_pose_is_read_per_query_and_a_map_model_moves_by_how_far_the_table_moved(
+    models: tuple[PlacementModel, PlacementModel],
+) -> None:
+    here_model, _ = models
+    calls: list[TablePose] = [HOME, MOVE.then(HOME)]
+    read = iter(calls)
+    followed = TableFramePlacements(Placements(here_model), {}, follow={TABLE: lambda: next(read)})
+    local = Placements(here_model).costmap("BOWL", human="ALICE", context="BREAKFAST")
+    for pose in calls:  # one tf lookup per query
+        answer = followed.costmap("BOWL", human="ALICE", context="BREAKFAST")
+        for a, b in zip(local.components, answer.components, strict=True):
+            np.testing.assert_allclose(pose.table2map_xy(a.mean), b.mean, atol=1e-9)
+    # A model of map coordinates whose table stood at HOME: followed to MOVE.then(HOME), it moves by MOVE.
+    demos = _one_group()
+    map_model = fit_model(demos, FitConfig(n_jobs=1))
+    in_map = Placements(map_model).costmap("BOWL", human="ALICE", context="BREAKFAST")
+    moved = TableFramePlacements(Placements(map_model), {TABLE: MOVE.then(HOME)}, model_frames={TABLE: HOME}).costmap(
+        "BOWL", human="ALICE", context="BREAKFAST"
+    )
+    for a, b in zip(in_map.components, moved.components, strict=True):
+        np.testing.assert_allclose(MOVE.table2map_xy(a.mean), b.mean, atol=1e-9)
+
+
+def test_the_demo_is_set_in_the_table_frame_and_printed_in_the_map(
+    models: tuple[PlacementModel, PlacementModel],
+) -> None:
+    from costmap_learning.query.table_setting import set_table
+
+    here_model, _ = models
+    there = MOVE.then(HOME)
+    served = TableFramePlacements(Placements(here_model), {TABLE: there})
+    local = set_table(Placements(here_model), human="ALICE", context="BREAKFAST", seed=2)
+    in_map = served.set_table(human="ALICE", context="BREAKFAST", seed=2)
+    assert [s.object_type for s in local.steps] == [s.object_type for s in in_map.steps] and local.steps
+    for a, b in zip(local.steps, in_map.steps, strict=True):
+        np.testing.assert_allclose(there.table2map_xy([a.x, a.y]), [b.x, b.y], atol=1e-9)
+        assert abs(math.remainder(a.yaw + there.yaw - b.yaw, 2 * math.pi)) < 1e-9
+    # The top the demo keeps objects on, where the table stands now.
+    top = served.table_in_map(in_map.group)
+    assert top.contains([[b.x, b.y] for b in in_map.steps]).all()
+
+
+def test_a_store_read_through_table_frame_source_gives_rows_in_the_table_frame(tmp_path: Path) -> None:
+    import functools
+    import pickle
+
+    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
+    from costmap_learning.query.table_frame import TableFrameSource, open_in_table_frame
+    from costmap_learning.store import open_store
+
+    url = str(tmp_path / "s.db")
+    with open_store(url) as store:
+        store.import_csv(DEFAULT_DATA)
+    store = open_store(url, create=False)
+    try:
+        source = TableFrameSource(store, {TABLE: MOVE})
+        plain = store.load()
+        local = source.load()
+        np.testing.assert_allclose(local.to_xy, MOVE.map2table_xy(plain.to_xy), atol=1e-12)
+        np.testing.assert_array_equal(local.from_xy, plain.from_xy)
+        snap = source.snapshot(minimum_sample_size=10)
+        np.testing.assert_allclose(snap.demonstrations.to_xy, local.to_xy, atol=1e-12)
+        assert snap.content_version == store.content_version() == source.content_version()
+        assert source.revision() == store.revision() and source.url == store.url  # the rest is the store's
+        assert source.groups_changed_since(0) == store.groups_changed_since(0)
+    finally:
+        store.close()
+    # The worker's opener pickles, and opens the store in the table frame.
+    opener = functools.partial(open_in_table_frame, functools.partial(open_store, url, create=False), {TABLE: MOVE})
+    reopened = pickle.loads(pickle.dumps(opener))()
+    try:
+        np.testing.assert_allclose(reopened.load().to_xy, local.to_xy, atol=1e-12)
+    finally:
+        reopened.close()
