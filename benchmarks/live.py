@@ -17,7 +17,8 @@ rows added with ``store.add_rows``). The refit runs in the live model's worker p
 
 Run::
 
-    PYTHONPATH=src .venv/bin/python benchmarks/live.py [--csv CSV] [--seconds 4] [--rounds 8] [--no-ros]
+    PYTHONPATH=src .venv/bin/python benchmarks/live.py [--csv CSV] [--seconds 4] [--rounds 8] [--runs 3]
+        [--no-ros | --no-in-process]
 
 The figures depend on the machine's other load: on a shared machine run it twice and compare.
 """
@@ -25,12 +26,13 @@ The figures depend on the machine's other load: on a shared machine run it twice
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import itertools
 import os
 import shutil
+import statistics
 import sys
-import sysconfig
 import tempfile
 import threading
 import time
@@ -43,8 +45,7 @@ from typing import Any
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 sys.path.append(str(Path(__file__).resolve().parent))
 
-from _common import percentiles  # noqa: E402
-from ros_roundtrip import free_port, master_up, spawn, stop, wait_services  # noqa: E402
+from _common import percentiles, roscore, spawn, stop, wait_services  # noqa: E402
 
 from costmap_learning.config import FitConfig  # noqa: E402
 from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA  # noqa: E402
@@ -123,7 +124,8 @@ def measure(
     return idle, busy
 
 
-def print_figures(label: str, idle: list[float], busy: list[float], refits: int) -> None:
+def print_figures(label: str, idle: list[float], busy: list[float], refits: int) -> float:
+    """Print the idle and refitting figures; returns p99 refitting / idle."""
     print(label)
     figures = {}
     for name, samples in (("idle", idle), ("during refits", busy)):
@@ -138,9 +140,39 @@ def print_figures(label: str, idle: list[float], busy: list[float], refits: int)
         )
     (p50_idle, p99_idle), (p50_busy, p99_busy) = figures["idle"], figures["during refits"]
     print(f"  p99 refitting / idle: {p99_busy / p99_idle:.2f}x (target <= 2x); p50: {p50_busy / p50_idle:.2f}x")
+    return p99_busy / p99_idle
 
 
-def in_process(store_path: Path, header: list[str], work: list[Any], seconds: float, rounds: int, home: Path) -> None:
+def measure_runs(
+    label: str,
+    query: Callable[[int], object],
+    writer: Writer,
+    wait_idle: Callable[[], None],
+    seconds: float,
+    rounds: int,
+    runs: int,
+) -> None:
+    """``runs`` measurements of :func:`measure`, each printed, then the spread of their p99 ratios."""
+    ratios = []
+    for run in range(runs):
+        writer.refits = 0
+        idle, busy = measure(query, writer, wait_idle, seconds, rounds)
+        load = " ".join(f"{v:.2f}" for v in os.getloadavg())
+        ratios.append(
+            print_figures(f"{label}, run {run + 1} of {runs} (load average {load})", idle, busy, writer.refits)
+        )
+    if runs > 1:
+        ordered = sorted(ratios)
+        print(
+            f"{label}: p99 refitting / idle over {runs} runs: min {ordered[0]:.2f}x, median "
+            f"{statistics.median(ordered):.2f}x, max {ordered[-1]:.2f}x; {sum(r <= 2.0 for r in ratios)} of {runs} "
+            "within 2x"
+        )
+
+
+def in_process(
+    store_path: Path, header: list[str], work: list[Any], seconds: float, rounds: int, runs: int, home: Path
+) -> None:
     store = open_store(store_path)
     live: LiveModel[Placements] = LiveModel(
         store,
@@ -169,39 +201,22 @@ def in_process(store_path: Path, header: list[str], work: list[Any], seconds: fl
         live.wait_for_revision(store.revision(), timeout=600)
 
     try:
-        idle, busy = measure(query, writer, wait_idle, seconds, rounds)
+        measure_runs("in process: Placements.costmap", query, writer, wait_idle, seconds, rounds, runs)
     finally:
         live.close()
         store.close()
-    print_figures("in process: Placements.costmap on the live model's current snapshot", idle, busy, writer.refits)
 
 
-def through_ros(store_path: Path, header: list[str], work: list[Any], seconds: float, rounds: int, home: Path) -> None:
+def through_ros(
+    store_path: Path, header: list[str], work: list[Any], seconds: float, rounds: int, runs: int, home: Path
+) -> None:
     if shutil.which("roscore") is None:
         print("through ROS: skipped, roscore not found (install Debian's ros-core)")
         return
-    port = free_port()
-    paths = [str(REPO / "src"), sysconfig.get_paths()["purelib"], os.environ.get("PYTHONPATH", "")]
-    env = dict(
-        os.environ,
-        ROS_MASTER_URI=f"http://127.0.0.1:{port}",
-        ROS_IP="127.0.0.1",
-        ROS_HOSTNAME="127.0.0.1",
-        ROS_HOME=str(home / "ros"),
-        ROS_LOG_DIR=str(home / "ros" / "log"),
-        XDG_CACHE_HOME=str(home / "cache"),
-        PYTHONPATH=os.pathsep.join(p for p in paths if p),
-    )
-    os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
+    stack = contextlib.ExitStack()
     processes = []
     try:
-        master = spawn(["roscore", "-p", str(port)], env, home / "roscore.log")
-        processes.append(master)
-        deadline = time.monotonic() + 30
-        while not master_up(env["ROS_MASTER_URI"]):
-            if time.monotonic() > deadline or master.poll() is not None:
-                sys.exit((home / "roscore.log").read_text(errors="replace"))
-            time.sleep(0.05)
+        env = stack.enter_context(roscore(home))
         import rospy
 
         from costmap_learning.srv import (
@@ -258,12 +273,14 @@ def through_ros(store_path: Path, header: list[str], work: list[Any], seconds: f
             request.placed_x_object_positions = [-0.66 + 1e-6 * i]
             return costmap(request)
 
-        idle, busy = measure(query, writer, wait_idle, seconds, rounds)
+        measure_runs(
+            "through ROS: get_costmap (persistent ServiceProxy)", query, writer, wait_idle, seconds, rounds, runs
+        )
         costmap.close()
-        print_figures("through ROS: get_costmap round trips (persistent ServiceProxy)", idle, busy, writer.refits)
     finally:
         for process in reversed(processes):
             stop(process)
+        stack.close()
 
 
 def main() -> None:
@@ -271,18 +288,20 @@ def main() -> None:
     parser.add_argument("--csv", type=Path, default=DEFAULT_DATA, help="demonstrations (default: the bundled data)")
     parser.add_argument("--seconds", type=float, default=4.0, help="seconds of calls per round and condition")
     parser.add_argument("--rounds", type=int, default=8, help="alternating idle/refitting rounds")
+    parser.add_argument("--runs", type=int, default=1, help="measurements (of --rounds each) on the same node")
     parser.add_argument("--no-ros", action="store_true", help="only the in-process measurement")
+    parser.add_argument("--no-in-process", action="store_true", help="only the measurement through ROS")
     args = parser.parse_args()
     header, work = batches(args.csv)
     print(f"data: {args.csv}; {len(work)} batches of {BATCH} rows, each added again and again; cores: {os.cpu_count()}")
     print(f"load average at start: {' '.join(f'{v:.2f}' for v in os.getloadavg())} (a shared machine shows it)")
     home = Path(tempfile.mkdtemp(prefix="costmap_learning_live_bench_"))
     try:
-        for run in ([] if args.no_ros else [through_ros]) + [in_process]:
+        for run in ([] if args.no_ros else [through_ros]) + ([] if args.no_in_process else [in_process]):
             store_path = home / f"{run.__name__}.sqlite"
             with open_store(store_path) as store:
                 store.import_csv(args.csv)
-            run(store_path, header, work, args.seconds, args.rounds, home)
+            run(store_path, header, work, args.seconds, args.rounds, args.runs, home)
     finally:
         shutil.rmtree(home, ignore_errors=True)
     print(f"load average at end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")

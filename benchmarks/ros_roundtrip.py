@@ -23,22 +23,21 @@ Run::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
-import re
 import shutil
-import signal
-import socket
-import statistics
 import subprocess
 import sys
-import sysconfig
 import tempfile
 import time
-import xmlrpc.client
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-REAL_DATA = REPO / ".." / "shared" / "data" / "vr_table_setting_thomas.csv"
+# This directory holds http.py, which would shadow the standard library's http (in worker processes too, which
+# inherit sys.path): keep the directory, but last.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path.append(str(Path(__file__).resolve().parent))
+
+from _common import NODE_SERVICES, REAL_DATA, node_ready, percentiles, roscore, spawn, stop, wait_services  # noqa: E402
 
 TRIVIAL_NODE = """
 import rospy
@@ -55,66 +54,6 @@ costmap = GetCostmapResponse(
 rospy.Service("trivial_costmap", GetCostmap, lambda request: costmap)
 rospy.spin()
 """
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def master_up(uri: str) -> bool:
-    try:
-        return bool(xmlrpc.client.ServerProxy(uri).getSystemState("/bench")[0] == 1)
-    except (OSError, xmlrpc.client.Error):
-        return False
-
-
-def stop(process: subprocess.Popen[bytes]) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if process.poll() is not None:
-            return
-        try:
-            os.killpg(process.pid, sig)
-            process.wait(timeout=10)
-        except ProcessLookupError:
-            return
-        except subprocess.TimeoutExpired:
-            continue
-
-
-def spawn(command: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
-    with log.open("wb") as out:
-        return subprocess.Popen(
-            command,
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-
-
-def wait_services(names: list[str], process: subprocess.Popen[bytes], log: Path, timeout: float = 120.0) -> None:
-    import rospy
-
-    deadline = time.monotonic() + timeout
-    pending = list(names)
-    while pending:
-        if process.poll() is not None:
-            sys.exit(f"process exited with {process.returncode}:\n{log.read_text(errors='replace')}")
-        if time.monotonic() > deadline:
-            sys.exit(f"services {pending} did not appear:\n{log.read_text(errors='replace')}")
-        try:
-            rospy.wait_for_service(pending[0], timeout=0.05)
-            pending.pop(0)
-        except rospy.ROSException:
-            pass
-
-
-def percentiles(samples: list[float]) -> tuple[float, float]:
-    ordered = sorted(samples)
-    return statistics.median(ordered), ordered[min(len(ordered) - 1, round(0.99 * (len(ordered) - 1)))]
 
 
 def time_interleaved(cases: list[tuple[str, object, object]], calls: int, rounds: int = 20) -> list[list[float]]:
@@ -141,33 +80,11 @@ def main() -> None:
         "--node-arg", action="append", default=[], help="extra node argument, e.g. _publish_grid:=false"
     )
     args = parser.parse_args()
-    if shutil.which("roscore") is None:
-        sys.exit("roscore not found; install Debian's ros-core")
-
     home = Path(tempfile.mkdtemp(prefix="costmap_learning_bench_"))
-    port = free_port()
-    paths = [str(REPO / "src"), sysconfig.get_paths()["purelib"], os.environ.get("PYTHONPATH", "")]
-    env = dict(
-        os.environ,
-        ROS_MASTER_URI=f"http://127.0.0.1:{port}",
-        ROS_IP="127.0.0.1",
-        ROS_HOSTNAME="127.0.0.1",
-        ROS_HOME=str(home / "ros"),
-        ROS_LOG_DIR=str(home / "ros" / "log"),
-        XDG_CACHE_HOME=str(home / "cache"),
-        PYTHONPATH=os.pathsep.join(p for p in paths if p),
-    )
-    os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
+    stack = contextlib.ExitStack()
     processes: list[subprocess.Popen[bytes]] = []
     try:
-        master = spawn(["roscore", "-p", str(port)], env, home / "roscore.log")
-        processes.append(master)
-        deadline = time.monotonic() + 30
-        while not master_up(env["ROS_MASTER_URI"]):
-            if time.monotonic() > deadline or master.poll() is not None:
-                sys.exit((home / "roscore.log").read_text(errors="replace"))
-            time.sleep(0.05)
-
+        env = stack.enter_context(roscore(home))
         import rospy
 
         from costmap_learning.srv import (
@@ -182,23 +99,15 @@ def main() -> None:
         if args.data:
             node_cmd.append(f"_data:={args.data}")
         node_cmd += args.node_arg
-        services = ["/get_costmap", "/get_symbolic_location", "/get_costmap_grid"]
         print(f"data: {data}")
         print(f"{'start to ready':<36}{'spawn to services':>20}{'node log':>12}")
-        node = None
         for label in ("cold (empty cache)", "warm (cached model)"):
-            if node is not None:
-                stop(node)
-                processes.remove(node)
-                time.sleep(0.5)  # let the master drop the old registrations
-            log = home / f"node-{label.split()[0]}.log"
-            start = time.perf_counter()
-            node = spawn(node_cmd, env, log)
-            processes.append(node)
-            wait_services(services, node, log)
-            elapsed = time.perf_counter() - start
-            found = re.search(r"start to ready (\d+\.\d+) s", log.read_text(errors="replace"))
-            print(f"{label:<36}{elapsed:>18.2f} s{(found.group(1) + ' s') if found else '?':>12}")
+            elapsed, logged = node_ready(node_cmd, env, home / f"node-{label.split()[0]}.log")
+            print(f"{label:<36}{elapsed:>18.2f} s{(f'{logged:.2f} s') if logged is not None else '?':>12}")
+            time.sleep(0.5)  # let the master drop the old registrations
+        node = spawn(node_cmd, env, home / "node.log")
+        processes.append(node)
+        wait_services(NODE_SERVICES, node, home / "node.log")
 
         trivial_log = home / "trivial.log"
         trivial = spawn([sys.executable, "-c", TRIVIAL_NODE], env, trivial_log)
@@ -251,11 +160,11 @@ def main() -> None:
             print(f"{'':<36}{'p50 ms':>10}{'p99 ms':>10}{'p50/floor':>11}{'p99/floor':>11}")
             floor = None
             for (label, _, _), samples in zip(cases, time_interleaved(cases, args.calls), strict=True):
-                p50, p99 = percentiles(samples)
+                p50, p99 = percentiles(samples)  # ms
                 if floor is None:
                     floor = (p50, p99)
                 ratios = f"{p50 / floor[0]:>10.1f}x{p99 / floor[1]:>10.1f}x"
-                print(f"{label:<36}{p50 * 1e3:>10.3f}{p99 * 1e3:>10.3f}{ratios}")
+                print(f"{label:<36}{p50:>10.3f}{p99:>10.3f}{ratios}")
             if spinner is not None:
                 spinner.kill()
                 spinner.wait(timeout=10)
@@ -265,6 +174,7 @@ def main() -> None:
     finally:
         for process in reversed(processes):
             stop(process)
+        stack.close()
         shutil.rmtree(home, ignore_errors=True)
 
 

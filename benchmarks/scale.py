@@ -9,15 +9,22 @@ query does not depend on how it was fitted), saved, and measured:
 - ready: load + ``Placements`` + the first answer, in-process, and in a new Python process including its
   imports (the node's part of its start-up; target at 1,000 groups: <= 1 s);
 - a group's first query (decoding and preparing it) and a repeated query, ``Placements.costmap`` p50 / p99;
-- a query naming its group in a new spelling (case) each time, past the 4,096-entry name memo.
+- a query naming its group in a new spelling (case) each time, past the 4,096-entry name memo;
+- with ``--ros``, the real node on a roscore of its own, 3 starts each (medians): ``costmap-learning ros --model
+  FILE``, and ``costmap-learning ros --data CSV`` on a cache hit (the cache path, which checks every group's
+  sha256 at load). The CSV is ``generate --groups N``'s and its cache entry is the N-group model saved under
+  the CSV's hash (the cache checks hash and fit parameters, not which groups the entry holds). Both the node's
+  own "start to ready" (its log line; target at 1,000 groups: <= 1 s) and spawn-to-services seen from outside
+  (interpreter start-up, imports and the master's registration included) are printed.
 
 Targets: p50 at the largest N within 1.2x of the p50 at 1 group, for the first query, the repeated query
-and the spellings. Run: ``.venv/bin/python benchmarks/scale.py [--sizes 1 100 1000 3000]``.
+and the spellings. Run: ``.venv/bin/python benchmarks/scale.py [--sizes 1 100 1000 3000] [--ros]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import gc
 import random
@@ -30,10 +37,10 @@ from pathlib import Path
 
 sys.path.append(sys.path.pop(0))  # benchmarks/ last: benchmarks/http.py must not shadow the standard library
 
-from _common import percentiles, time_calls
+from _common import node_ready, percentiles, roscore, time_calls
 
 from costmap_learning.config import Config, FitConfig
-from costmap_learning.model.cache import fit_from_file
+from costmap_learning.model.cache import cache_entry, fit_from_file, read_data_file
 from costmap_learning.model.persistence import item_counts, load_model, save_model
 from costmap_learning.model.records import Group, PlacementModel
 from costmap_learning.query import Placements
@@ -85,6 +92,38 @@ def fresh_process_ready(path: Path) -> tuple[float, float]:
         whole.append(time.perf_counter() - start)
         inner.append(float(out.stdout.strip()))
     return statistics.median(inner), statistics.median(whole)
+
+
+def ros_ready(path: Path, n: int, tmp: Path, env: dict[str, str]) -> dict[str, float]:
+    """The real node's start to ready, ``--model FILE`` and ``--data CSV`` on a cache hit: medians of 3 starts."""
+    csv = tmp / f"g{n}.csv"
+    subprocess.run(
+        [sys.executable, "-m", "costmap_learning", "generate", "-q", "-o", str(csv), "--groups", str(n)], check=True
+    )
+    cache = tmp / f"cache{n}"
+    _, digest = read_data_file(csv)
+    model = load_model(path, key=None)
+    method = model.fit_config.method  # the node is started with it: the entry is of its fit parameters
+    save_model(
+        dataclasses.replace(model, data_sha256=digest),
+        cache_entry(digest, Config(fit=FitConfig(method=method)), cache),
+        key=None,
+        load_summary=f"planted by benchmarks/scale.py: the {n}-group model",
+    )
+    del model
+    node = [sys.executable, "-m", "costmap_learning", "ros", "--method", method]
+    out: dict[str, float] = {}
+    for name, args in (("model", ["--model", str(path)]), ("cached", ["--data", str(csv), "--cache-dir", str(cache)])):
+        outside, logged = [], []
+        for i in range(3):
+            seen, said = node_ready(node + args, env, tmp / f"node-{name}-{n}-{i}.log")
+            outside.append(seen)
+            logged.append(float("nan") if said is None else said)
+            time.sleep(0.5)  # let the master drop the old registrations
+        out[f"ros_{name}"] = statistics.median(logged)
+        out[f"ros_{name}_outside"] = statistics.median(outside)
+    csv.unlink()
+    return out
 
 
 def measure(model: PlacementModel, n: int, tmp: Path) -> dict[str, float]:
@@ -148,12 +187,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 100, 1000, 3000], help="group counts")
     parser.add_argument("--method", default="regularised", help="fitting method of the groups copied")
+    parser.add_argument("--ros", action="store_true", help="also the real node's start to ready (needs roscore)")
     args = parser.parse_args()
     model, _ = fit_from_file(None, Config(fit=FitConfig(method=args.method)))
     results = {}
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
+        env = stack.enter_context(roscore(Path(tmp))) if args.ros else None
         for n in args.sizes:
             r = results[n] = measure(model, n, Path(tmp))
+            if env is not None:
+                r.update(ros_ready(Path(tmp) / f"m{n}.json", n, Path(tmp), env))
+                print(
+                    f"{n:>5} groups: the node's start to ready (its log; spawn to services in brackets), medians "
+                    f"of 3: --model FILE {r['ros_model']:.2f} s ({r['ros_model_outside']:.2f} s), --data CSV on a "
+                    f"cache hit {r['ros_cached']:.2f} s ({r['ros_cached_outside']:.2f} s)"
+                )
             print(
                 f"{n:>5} groups: file {r['size'] / 1e6:7.2f} MB ({r['size'] / n / 1e3:.1f} kB per group), "
                 f"index load {r['load'] * 1e3:6.1f} ms, ready {r['ready'] * 1e3:6.1f} ms (a new process: "

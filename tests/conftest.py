@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -56,24 +54,3 @@ def bundled_model() -> PlacementModel:
 def bundled_placements(bundled_model: PlacementModel) -> Placements:
     """The query API over the bundled model."""
     return Placements(bundled_model)
-
-
-_EXIT_STATUS: list[int] = []
-
-
-def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
-    _EXIT_STATUS.append(int(exitstatus))
-
-
-@pytest.hookimpl(trylast=True)
-def pytest_unconfigure(config: pytest.Config) -> None:
-    """End the test process once pytest has reported, with pytest's exit status.
-
-    A live model's worker that a test kills on purpose can leave concurrent.futures' queue feeder thread
-    blocked on a pipe, and the interpreter's exit then joins it forever (seen once after every test had
-    passed). The results are already printed here, so nothing is lost by not waiting for such threads.
-    """
-    if _EXIT_STATUS:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(_EXIT_STATUS[0])
