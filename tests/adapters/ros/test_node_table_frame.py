@@ -194,3 +194,65 @@ def test_the_answer_follows_the_table_when_tf_moves_it(
     location = rospy.ServiceProxy(f"{NAMESPACE}/get_symbolic_location", GetSymbolicLocation)
     assert location("BOWL", "BREAKFAST", "ALICE", "", "", False).location == "IslandArea"
     assert "following table rectangular_table by the tf frame island_table" in node["log"].read_text(errors="replace")
+
+
+def test_a_node_learning_from_a_store_learns_in_the_table_frame(
+    roscore: dict[str, str],
+    scene: tuple[Path, Path, Path],
+    stop_process: Callable[[subprocess.Popen[bytes]], None],
+    tmp_path: Path,
+) -> None:
+    """The live model (``~store``) reads the rows in the table's frame too, and answers in the map."""
+    from costmap_learning.model.cache import load_or_fit_store
+    from costmap_learning.store import open_store
+
+    data, _, _ = scene
+    turned = TablePose(0.5, 2.5, -2.4)  # the table stood here, turned, while demonstrated (and stands here now)
+    config_path = tmp_path / "turned.toml"
+    config_path.write_text(
+        f"[fit]\nn_jobs = 1\n[tables.{TABLE}]\nx = {turned.x!r}\ny = {turned.y!r}\nyaw = {turned.yaw!r}\n"
+        "length = 0.805\nwidth = 2.455\n"
+    )
+    url = str(tmp_path / "demos.db")
+    with open_store(url) as store:
+        store.import_csv(data)
+    config = load_config(config_path)
+    with open_store(url, create=False) as store:
+        model, _ = load_or_fit_store(store, config, use_cache=False)
+    local = Placements(model, tables=config.table_frames()).costmap("BOWL", human="ALICE", context="BREAKFAST")
+    namespace = "/stored"
+    log = tmp_path / "node.log"
+    command = [
+        sys.executable,
+        "-m",
+        "costmap_learning.adapters.ros.node",
+        f"_store:={url}",
+        f"_config:={config_path}",
+        f"_cache_dir:={tmp_path / 'cache'}",
+        f"__ns:={namespace}",
+    ]
+    with log.open("wb") as out:
+        process = subprocess.Popen(
+            command, env=roscore, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+        )
+    try:
+        deadline = time.monotonic() + START_TIMEOUT
+        while True:
+            if process.poll() is not None:
+                pytest.fail(f"the node exited with {process.returncode}:\n{log.read_text(errors='replace')}")
+            try:
+                rospy.wait_for_service(f"{namespace}/get_costmap", timeout=0.5)
+                break
+            except rospy.ROSException:
+                if time.monotonic() > deadline:
+                    pytest.fail(f"the node did not start:\n{log.read_text(errors='replace')}")
+        proxy = rospy.ServiceProxy(f"{namespace}/get_costmap", GetCostmap)
+        response = proxy(
+            GetCostmapRequest(object_type="BOWL", context="BREAKFAST", name="ALICE", kitchen="", table_id="")
+        )
+        means = _means(response)
+        assert len(means) == len(local.components) > 0
+        for i, c in enumerate(local.components):
+            np.testing.assert_allclose(turned.table2map_xy(c.mean), means[i], atol=1e-9)
+    finally:
+        stop_process(process)
