@@ -239,7 +239,7 @@ def add_source(p: argparse.ArgumentParser) -> None:
         "--config",
         type=Path,
         metavar="TOML",
-        help="TOML config file: columns, loader, fit, table, vocabulary (default: the built-in settings)",
+        help="TOML config file: columns, loader, fit, table, tables, vocabulary (default: the built-in settings)",
     )
     p.add_argument("--no-cache", action="store_true", help="fit anew instead of using the model cache")
     add_method_option(p)
@@ -252,7 +252,7 @@ def add_method_option(p: argparse.ArgumentParser) -> None:
         choices=FIT_METHODS,
         default=None,
         help="fitting method: 'thesis' is the seed procedure, 'regularised' the quality fixes of issue 10 "
-        "(default: the config's [fit] method, else regularised)",
+        "(default: the config's [fit] method, else place_settings)",
     )
     p.add_argument(
         "--scheduler",

@@ -149,7 +149,7 @@ PARAMETERS: tuple[Parameter, ...] = (
         "is set)",
         "--store",
     ),
-    Parameter("config", None, _text, "TOML config file (columns, loader, fit, table, vocabulary)", "--config"),
+    Parameter("config", None, _text, "TOML config file (columns, loader, fit, table, tables, vocabulary)", "--config"),
     Parameter(
         "minimum_sample_size",
         None,
@@ -162,7 +162,7 @@ PARAMETERS: tuple[Parameter, ...] = (
         None,
         _method,
         f"fitting method, one of {', '.join(FIT_METHODS)}; thesis is the seed procedure (default: the config's "
-        "[fit] method, else regularised)",
+        "[fit] method, else place_settings)",
         "--method",
     ),
     Parameter(
