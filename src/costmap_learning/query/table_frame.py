@@ -59,6 +59,28 @@ __all__ = [
 ]
 
 
+_MEMO_ENTRIES = 4096
+"""Answers turned into the map that :class:`TableFramePlacements` keeps (then it starts afresh)."""
+
+
+_MEMO_CHARS = 512
+"""Longest request (its strings' characters) whose answer :class:`TableFramePlacements` memoises."""
+
+
+def _short(key: tuple[Any, ...]) -> bool:
+    """Whether a request key is hashable and its strings short enough to memoise."""
+    object_type, objects, kwargs, _ = key
+    if not isinstance(object_type, str):
+        return False
+    chars = len(object_type) + sum(len(p.object_type) for p in objects)
+    for _, value in kwargs:
+        if isinstance(value, str):
+            chars += len(value)
+        elif not (value is None or isinstance(value, (bool, int, float))):
+            return False
+    return chars <= _MEMO_CHARS
+
+
 def inverse(pose: TablePose) -> TablePose:
     """The map's pose in the frame of a table at ``pose``: ``inverse(p).then(p)`` is the identity."""
     x, y = (float(v) for v in pose.map2table_xy([0.0, 0.0]))
@@ -81,6 +103,33 @@ def _ignored_in_map(ignored: IgnoredObject, pose: TablePose) -> IgnoredObject:
     return IgnoredObject(ignored.object_type, x, y, ignored.reason)
 
 
+def _wrapped(yaw: float) -> float:
+    """``yaw`` in (-pi, pi], as :meth:`TablePose.table2map_yaw` wraps it."""
+    w = math.remainder(yaw, 2.0 * math.pi)
+    return math.pi if w <= -math.pi else w
+
+
+def _component_in_map(c: Component, cos: float, sin: float, pose: TablePose) -> Component:
+    """One component turned by R(yaw) = [[cos, -sin], [sin, cos]] and moved to the pose: plain floats, 2 x 2."""
+    x, y = c.mean
+    mx, my = cos * x - sin * y + pose.x, sin * x + cos * y + pose.y
+    (a, b), (e, d) = c.covariance
+    # R C: then (R C) R^T.
+    r00, r01 = cos * a - sin * e, cos * b - sin * d
+    r10, r11 = sin * a + cos * e, sin * b + cos * d
+    c00, c01 = r00 * cos - r01 * sin, r00 * sin + r01 * cos
+    c10, c11 = r10 * cos - r11 * sin, r10 * sin + r11 * cos
+    half_w, half_h = 3.0 * math.sqrt(max(c00, 0.0)), 3.0 * math.sqrt(max(c11, 0.0))
+    return Component(
+        c.index,
+        (mx, my),
+        ((c00, c01), (c10, c11)),
+        c.weight,
+        Box(mx - half_w, my - half_h, 2.0 * half_w, 2.0 * half_h),
+        Orientation(_wrapped(c.orientation.mean + pose.yaw), c.orientation.variance),
+    )
+
+
 def answer_in_map(answer: CostmapAnswer, pose: TablePose) -> CostmapAnswer:
     """A destination answer given in the frame of a table at ``pose``, in the map frame.
 
@@ -90,31 +139,21 @@ def answer_in_map(answer: CostmapAnswer, pose: TablePose) -> CostmapAnswer:
         In the table's frame. A storage answer is returned as it is.
     pose : TablePose
         The table's current pose in the map.
+
+    Notes
+    -----
+    Means, covariances (R C R^T), orientation means and the axis-aligned 3-sigma boxes of the turned
+    covariances are computed with floats (a query's few components do not pay numpy's per-call cost); the
+    exclusion turns map poses into the table's frame before its own test.
     """
     if answer.step is Step.STORAGE or pose.is_identity:
         return answer
-    components = []
-    for c in answer.components:
-        mean = pose.table2map_xy(np.asarray(c.mean))
-        cov = pose.table2map_covariance(np.asarray(c.covariance))
-        half_w = 3.0 * math.sqrt(float(cov[0, 0]))
-        half_h = 3.0 * math.sqrt(float(cov[1, 1]))
-        mx, my = float(mean[0]), float(mean[1])
-        components.append(
-            Component(
-                c.index,
-                (mx, my),
-                ((float(cov[0, 0]), float(cov[0, 1])), (float(cov[1, 0]), float(cov[1, 1]))),
-                c.weight,
-                Box(mx - half_w, my - half_h, 2.0 * half_w, 2.0 * half_h),
-                Orientation(float(pose.table2map_yaw(c.orientation.mean)), c.orientation.variance),
-            )
-        )
+    cos, sin = math.cos(pose.yaw), math.sin(pose.yaw)
     return CostmapAnswer(
         object_type=answer.object_type,
         group=answer.group,
         step=answer.step,
-        components=tuple(components),
+        components=tuple(_component_in_map(c, cos, sin, pose) for c in answer.components),
         relations=answer.relations,
         ignored=tuple(_ignored_in_map(i, pose) for i in answer.ignored),
         model_version=answer.model_version,
@@ -175,6 +214,7 @@ class TableFramePlacements:
         self.poses: dict[str, TablePose] = dict(poses)
         self.follow: dict[str, Callable[[], TablePose]] = dict(follow or {})
         self.model_frames: dict[str, TablePose] = dict(model_frames or {})
+        self._memo: dict[tuple[Any, ...], CostmapAnswer] = {}
 
     # -- what needs no frame -------------------------------------------------------------------------------
 
@@ -255,7 +295,21 @@ class TableFramePlacements:
         """Like :meth:`Placements.costmap`, with ``placed`` and the answer in the map frame."""
         names = {k: kwargs[k] for k in ("kitchen", "human", "table", "context") if k in kwargs}
         pose = self.pose_of(**names)
-        return answer_in_map(self.in_table(object_type, placed=placed, pose=pose, **kwargs), pose)
+        objects = parse_placed(placed, max_abs_coordinate=self.placements.max_abs_coordinate)
+        # The wrapped model never changes: an answer is memoised by its request and the table's pose, as
+        # Placements memoises its own (short names only, so distinct long names do not accumulate).
+        key = (object_type, objects, tuple(sorted(kwargs.items())), pose)
+        short = _short(key)
+        if short:
+            hit = self._memo.get(key)
+            if hit is not None:
+                return hit
+        answer = answer_in_map(self.in_table(object_type, placed=objects, pose=pose, **kwargs), pose)
+        if short:
+            if len(self._memo) >= _MEMO_ENTRIES:
+                self._memo.clear()
+            self._memo[key] = answer
+        return answer
 
     def set_table(self, *, seed: int = 0, **names: str) -> TableSetting:
         """The demo (:func:`~costmap_learning.query.table_setting.set_table`) set in the table's frame, in the map."""
