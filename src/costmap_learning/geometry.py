@@ -17,15 +17,19 @@ touch do not overlap); a footprint *hangs off* a table when any part of it lies 
 more than the tolerance.
 
 All functions are vectorised over candidate poses: ``poses`` is an ``(n, 3)`` array of (x, y, yaw) in one
-frame, and the answer is an ``(n,)`` boolean array.
+frame, and the answer is an ``(n,)`` boolean array. :func:`overlap_matrix` and :func:`overlaps_any` test
+every pose against every footprint of a :class:`FootprintSet` (the placed objects) at once, in numpy arrays;
+:func:`footprints_overlap` is the same test against one footprint.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -36,12 +40,15 @@ from costmap_learning.objects import Footprint
 
 __all__ = [
     "TOUCH_TOLERANCE",
+    "FootprintSet",
     "TableFrame",
     "TablePose",
     "demonstrations_in_table_frame",
     "footprint_half_extents",
     "footprints_overlap",
     "hangs_off",
+    "overlap_matrix",
+    "overlaps_any",
 ]
 
 TOUCH_TOLERANCE = 1e-6
@@ -49,6 +56,8 @@ TOUCH_TOLERANCE = 1e-6
 touching: floating-point noise, not an overlap."""
 
 FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+ComplexArray = npt.NDArray[np.complex128]
 
 
 def _finite(value: object, what: str) -> float:
@@ -154,6 +163,11 @@ class TableFrame:
     pose: TablePose
     length: float
     width: float
+    # What :func:`hangs_off` needs of the table, worked out once: the map-to-table turn e^{-i yaw}, the centre
+    # as x + iy, and the half sides widened by the tolerance.
+    _map2table: complex = field(init=False, repr=False, compare=False)
+    _centre: complex = field(init=False, repr=False, compare=False)
+    _limits: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("length", "width"):
@@ -161,6 +175,11 @@ class TableFrame:
             if value <= 0.0:
                 raise ConfigError(f"table {self.name!r} {name} must be a positive number of metres, got {value}")
             object.__setattr__(self, name, value)
+        object.__setattr__(self, "_map2table", complex(math.cos(self.pose.yaw), -math.sin(self.pose.yaw)))
+        object.__setattr__(self, "_centre", complex(self.pose.x, self.pose.y))
+        limits = np.array([self.length / 2.0, self.width / 2.0]) + TOUCH_TOLERANCE
+        limits.setflags(write=False)
+        object.__setattr__(self, "_limits", limits)
 
     @classmethod
     def from_bounds(cls, name: str, x_min: float, x_max: float, y_min: float, y_max: float) -> TableFrame:
@@ -208,25 +227,222 @@ def footprint_half_extents(footprint: Footprint | None, yaw: npt.ArrayLike) -> F
     return np.column_stack([c * hl + s * hw, s * hl + c * hw])
 
 
-def hangs_off(footprint: Footprint | None, poses: npt.ArrayLike, table: TableFrame) -> npt.NDArray[np.bool_]:
-    """Whether footprints at map ``poses`` (n, 3) reach beyond the table's top by more than the tolerance."""
-    p = np.atleast_2d(np.asarray(poses, dtype=np.float64))
-    local = table.pose.map2table_poses(p)
-    half = footprint_half_extents(footprint, local[:, 2])
-    limit = np.array([table.length / 2.0, table.width / 2.0]) + TOUCH_TOLERANCE
-    return np.asarray(np.any(np.abs(local[:, :2]) + half > limit, axis=1))
-
-
-def _rect_axes(yaw: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Unit x and y axes of objects at ``yaw`` (n,): two (n, 2) arrays."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.column_stack([c, s]), np.column_stack([-s, c])
-
-
 def _half_sizes(footprint: Footprint | None) -> tuple[float, float]:
     if footprint is None:
         return 0.0, 0.0
     return footprint.length / 2.0, footprint.width / 2.0
+
+
+def _reach(footprint: Footprint | None) -> float:
+    """The radius of the smallest disc about the object's centre that holds its footprint (0 for a point)."""
+    if footprint is None:
+        return 0.0
+    if footprint.shape == "disc":
+        return footprint.length / 2.0
+    # Widened by a part in 1e9 so that rounding never puts a corner outside it.
+    return math.hypot(footprint.length, footprint.width) / 2.0 * (1.0 + 1e-9)
+
+
+# Positions are handled as complex numbers x + iy, and a heading yaw as e^{i yaw}: turning a map vector into
+# an object's frame is then one multiplication by the conjugate heading, and few numpy calls per test keep a
+# query fast. A query tests few poses (the means of an answer's components) against few placed objects; for
+# so few pairs a broad phase in plain Python (centres farther apart than the sum of the circumradii cannot
+# overlap; a footprint whose circumradius stays inside the table's top does not hang off) decides most
+# pairs, and only the pairs it leaves go to the exact vectorised test.
+
+_SMALL = 64
+"""Up to this many pose-footprint pairs (or poses against a table), the broad phase runs in plain Python."""
+
+_CHUNK = 1 << 16
+"""Pose-footprint pairs tested per block of poses, so that a raster of millions of cells stays in memory."""
+
+
+def _as_poses(poses: npt.ArrayLike) -> FloatArray:
+    """``poses`` as an (n, 3) float array whose rows are contiguous (so x, y can be viewed as complex)."""
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim < 2:
+        p = p.reshape(1, -1)
+    if p.strides[-1] != p.itemsize:
+        p = np.ascontiguousarray(p)
+    return p
+
+
+def _positions(p: FloatArray) -> ComplexArray:
+    """x + iy of poses ``p`` (n, 3) from :func:`_as_poses`: shape (n,), a view."""
+    return p[:, :2].view(np.complex128)[:, 0]
+
+
+class _Arrays(NamedTuple):
+    centres: ComplexArray
+    heading: ComplexArray
+    half_length: FloatArray
+    half_width: FloatArray
+    reach: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class FootprintSet:
+    """``m`` footprints at poses of one frame, held for the tests of many poses against all of them at once.
+
+    Make it with :meth:`of`. Discs (and points, radius 0) come first, then rectangles, since the two are
+    tested differently: footprint ``j`` given to :meth:`of` is entry ``position[j]`` here.
+
+    Attributes
+    ----------
+    rows : tuple of (complex, complex, complex, float)
+        Per footprint: its centre x + iy, its heading e^{i yaw} (1 for discs and points), its half sides
+        (half length + i half width; a disc's radius in both, 0 for a point), its circumradius.
+    discs : int
+        How many of the rows are discs or points.
+    position : tuple of int
+        The row of footprint ``j`` given to :meth:`of`.
+    """
+
+    rows: tuple[tuple[complex, complex, complex, float], ...]
+    discs: int
+    position: tuple[int, ...]
+
+    @classmethod
+    def of(cls, footprints: Sequence[Footprint | None], poses: Sequence[Sequence[float]]) -> FootprintSet:
+        """The ``footprints`` (m; ``None`` is a point) at ``poses`` (m of (x, y, yaw))."""
+        if len(poses) != len(footprints):
+            raise ValueError(f"{len(footprints)} footprints but {len(poses)} poses")
+        discs: list[tuple[complex, complex, complex, float]] = []
+        rects: list[tuple[complex, complex, complex, float]] = []
+        where: list[int] = []
+        for footprint, (x, y, yaw) in zip(footprints, poses, strict=True):
+            if footprint is None or footprint.shape == "disc":
+                r = 0.0 if footprint is None else footprint.length / 2.0
+                where.append(len(discs))
+                discs.append((complex(x, y), 1.0 + 0.0j, complex(r, r), r))
+            else:
+                where.append(-1 - len(rects))
+                half = complex(footprint.length / 2.0, footprint.width / 2.0)
+                rects.append((complex(x, y), complex(math.cos(yaw), math.sin(yaw)), half, _reach(footprint)))
+        d = len(discs)
+        return cls(tuple(discs + rects), d, tuple(i if i >= 0 else d - 1 - i for i in where))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    @functools.cached_property
+    def arrays(self) -> _Arrays:
+        """The rows as arrays, shape (m,) each: centres, headings, half lengths, half widths, circumradii."""
+        centres, heading, halves, reach = np.array(self.rows, dtype=np.complex128).reshape(-1, 4).T
+        return _Arrays(centres, heading, halves.real, halves.imag, reach.real)
+
+
+def _disc_against(radius: float, z: ComplexArray, others: FootprintSet) -> BoolArray:
+    """A disc (a point, radius 0) at positions ``z`` (n,) against ``others``: (n, m) overlaps."""
+    d, a = others.discs, others.arrays
+    out = np.empty((z.shape[0], len(others)), dtype=bool)
+    if d:
+        gap = np.abs(z[:, None] - a.centres[:d])
+        np.less(gap, (radius + a.half_length[:d]) - TOUCH_TOLERANCE, out=out[:, :d])
+    if d < len(others):
+        # The disc's centre in each rectangle's frame, folded into its first quadrant.
+        local = (z[:, None] - a.centres[d:]) * np.conj(a.heading[d:])
+        ax, ay = np.abs(local.real), np.abs(local.imag)
+        hl, hw = a.half_length[d:], a.half_width[d:]
+        if radius == 0.0:
+            # A point overlaps a rectangle only when it lies strictly inside, beyond the tolerance.
+            out[:, d:] = (ax < hl - TOUCH_TOLERANCE) & (ay < hw - TOUCH_TOLERANCE)
+        else:
+            gap = np.hypot(np.maximum(ax - hl, 0.0), np.maximum(ay - hw, 0.0))
+            out[:, d:] = ((ax < hl) & (ay < hw)) | (gap < radius - TOUCH_TOLERANCE)
+    return out
+
+
+def _rectangle_against(
+    half_length: float, half_width: float, z: ComplexArray, yaw: FloatArray, others: FootprintSet
+) -> BoolArray:
+    """A rectangle at positions ``z`` (n,) and yaws ``yaw`` (n,) against ``others``: (n, m) overlaps."""
+    d, a = others.discs, others.arrays
+    out = np.empty((z.shape[0], len(others)), dtype=bool)
+    unturn = np.exp(-1j * yaw)[:, None]
+    if d:
+        # The discs' centres in the rectangle's frame, folded into its first quadrant.
+        local = (a.centres[:d] - z[:, None]) * unturn
+        ax, ay = np.abs(local.real), np.abs(local.imag)
+        radius = a.half_length[:d]
+        strict = np.where(radius == 0.0, TOUCH_TOLERANCE, 0.0)  # a point: strictly inside
+        inside = (ax < half_length - strict) & (ay < half_width - strict)
+        gap = np.hypot(np.maximum(ax - half_length, 0.0), np.maximum(ay - half_width, 0.0))
+        out[:, :d] = inside | (gap < radius - TOUCH_TOLERANCE)
+    if d < len(others):
+        # Two rectangles: the separating-axis test over the edge normals of both.
+        delta = a.centres[d:] - z[:, None]
+        heading = a.heading[d:]
+        in_a = delta * unturn
+        in_b = delta * np.conj(heading)
+        relative = heading * unturn  # e^{i (yaw_b - yaw_a)}
+        c, s = np.abs(relative.real), np.abs(relative.imag)
+        bl, bw = a.half_length[d:], a.half_width[d:]
+        separated = (
+            (np.abs(in_a.real) >= half_length + (bl * c + bw * s) - TOUCH_TOLERANCE)
+            | (np.abs(in_a.imag) >= half_width + (bl * s + bw * c) - TOUCH_TOLERANCE)
+            | (np.abs(in_b.real) >= (half_length * c + half_width * s) + bl - TOUCH_TOLERANCE)
+            | (np.abs(in_b.imag) >= (half_length * s + half_width * c) + bw - TOUCH_TOLERANCE)
+        )
+        np.logical_not(separated, out=out[:, d:])
+    return out
+
+
+def _pair_overlaps(footprint: Footprint | None, p: FloatArray, others: FootprintSet) -> BoolArray:
+    """The (n, m) overlaps of ``footprint`` at poses ``p`` (n, 3) with ``others``, in ``others``' row order."""
+    z = _positions(p)
+    if footprint is None or footprint.shape == "disc":
+        return _disc_against(_half_sizes(footprint)[0], z, others)
+    return _rectangle_against(*_half_sizes(footprint), z, p[:, 2], others)
+
+
+def overlap_matrix(footprint: Footprint | None, poses: npt.ArrayLike, others: FootprintSet) -> BoolArray:
+    """Whether ``footprint`` at each of ``poses`` (n, 3) overlaps each of ``others`` (m): shape (n, m).
+
+    Vectorised over all the pairs. Discs against discs compare the centres' distance with the radii; a disc
+    against a rectangle measures the distance from the disc's centre to the rectangle, in the rectangle's
+    frame; two rectangles use the separating-axis test over the four edge normals. An object without a
+    footprint is a point. Column ``j`` is the ``j``-th footprint given to :meth:`FootprintSet.of`.
+    """
+    p = _as_poses(poses)
+    n, m = p.shape[0], len(others)
+    if m == 0 or n == 0:
+        return np.zeros((n, m), dtype=bool)
+    step = max(1, _CHUNK // m)
+    if n <= step:
+        out = _pair_overlaps(footprint, p, others)
+    else:
+        out = np.concatenate([_pair_overlaps(footprint, p[i : i + step], others) for i in range(0, n, step)])
+    return out[:, list(others.position)]
+
+
+def overlaps_any(footprint: Footprint | None, poses: npt.ArrayLike, others: FootprintSet) -> BoolArray:
+    """Whether ``footprint`` at each of ``poses`` (n, 3) overlaps any of ``others``: shape (n,).
+
+    The test of :func:`overlap_matrix`, done only for the poses within reach of another footprint (centres
+    closer than the sum of the circumradii, as two overlapping footprints always are).
+    """
+    p = _as_poses(poses)
+    n, m = p.shape[0], len(others)
+    out = np.zeros(n, dtype=bool)
+    if m == 0 or n == 0:
+        return out
+    reach = _reach(footprint)
+    if n * m <= _SMALL:
+        reaches = [(row[0], reach + row[3]) for row in others.rows]
+        near = [i for i, (x, y, _) in enumerate(p.tolist()) if any(abs(complex(x, y) - c) < r for c, r in reaches)]
+        if near:
+            out[near] = _pair_overlaps(footprint, p[near], others).any(axis=1)
+        return out
+    step = max(1, _CHUNK // m)
+    a = others.arrays
+    for i in range(0, n, step):
+        block = p[i : i + step]
+        close = (np.abs(_positions(block)[:, None] - a.centres) < reach + a.reach).any(axis=1)
+        if close.any():
+            rows = np.flatnonzero(close)
+            out[i + rows] = _pair_overlaps(footprint, block[rows], others).any(axis=1)
+    return out
 
 
 def footprints_overlap(
@@ -234,61 +450,57 @@ def footprints_overlap(
     poses: npt.ArrayLike,
     other: Footprint | None,
     other_pose: tuple[float, float, float],
-) -> npt.NDArray[np.bool_]:
+) -> BoolArray:
     """Whether ``footprint`` at each of ``poses`` (n, 3) overlaps ``other`` at ``other_pose`` (x, y, yaw).
 
-    Both poses are in the same frame. Discs against discs compare centre distance with the radii; a disc
-    against a rectangle clamps the disc's centre into the rectangle; two rectangles use the separating-axis
-    test over the four edge normals. An object without a footprint is a point.
+    Both poses are in the same frame; the test is that of :func:`overlap_matrix`.
 
     Returns
     -------
     ndarray of bool, shape (n,)
     """
-    p = np.atleast_2d(np.asarray(poses, dtype=np.float64))
+    return overlap_matrix(footprint, poses, FootprintSet.of([other], [other_pose]))[:, 0]
+
+
+def hangs_off(footprint: Footprint | None, poses: npt.ArrayLike, table: TableFrame) -> BoolArray:
+    """Whether footprints at map ``poses`` (n, 3) reach beyond the table's top by more than the tolerance.
+
+    A disc reaches its radius from its centre along both of the table's axes; a rectangle its half extents
+    along them at its yaw. Only poses whose circumradius reaches the edge are tested exactly.
+    """
+    p = _as_poses(poses)
     n = p.shape[0]
-    ox, oy, oyaw = (float(v) for v in other_pose)
-    a_disc = footprint is None or footprint.shape == "disc"
-    b_disc = other is None or other.shape == "disc"
-    if a_disc and b_disc:
-        ra = _half_sizes(footprint)[0]
-        rb = _half_sizes(other)[0]
-        d = np.hypot(p[:, 0] - ox, p[:, 1] - oy)
-        return np.asarray(d < ra + rb - TOUCH_TOLERANCE)
-    if a_disc or b_disc:
-        # One disc (radius r) against one rectangle: the distance from the disc's centre to the rectangle.
-        if b_disc:
-            r = _half_sizes(other)[0]
-            hl, hw = _half_sizes(footprint)
-            centre = np.array([ox, oy]) - p[:, :2]
-            ux, uy = _rect_axes(p[:, 2])
-        else:
-            r = _half_sizes(footprint)[0]
-            hl, hw = _half_sizes(other)
-            centre = p[:, :2] - np.array([ox, oy])
-            ux, uy = _rect_axes(np.full(n, oyaw))
-        lx = np.einsum("ij,ij->i", centre, ux)
-        ly = np.einsum("ij,ij->i", centre, uy)
-        dx = np.maximum(np.abs(lx) - hl, 0.0)
-        dy = np.maximum(np.abs(ly) - hw, 0.0)
-        inside = (np.abs(lx) < hl) & (np.abs(ly) < hw)
-        if r == 0.0:
-            # A point overlaps a rectangle only when it lies strictly inside, beyond the tolerance.
-            return np.asarray((np.abs(lx) < hl - TOUCH_TOLERANCE) & (np.abs(ly) < hw - TOUCH_TOLERANCE))
-        return np.asarray(inside | (np.hypot(dx, dy) < r - TOUCH_TOLERANCE))
-    # Two rectangles: separating axes are the edge normals of both.
-    ahl, ahw = _half_sizes(footprint)
-    bhl, bhw = _half_sizes(other)
-    aux, auy = _rect_axes(p[:, 2])
-    bux, buy = _rect_axes(np.full(n, oyaw))
-    delta = np.array([ox, oy]) - p[:, :2]
-    separated = np.zeros(n, dtype=bool)
-    for axis in (aux, auy, bux, buy):
-        ra = ahl * np.abs(np.einsum("ij,ij->i", aux, axis)) + ahw * np.abs(np.einsum("ij,ij->i", auy, axis))
-        rb = bhl * np.abs(np.einsum("ij,ij->i", bux, axis)) + bhw * np.abs(np.einsum("ij,ij->i", buy, axis))
-        dist = np.abs(np.einsum("ij,ij->i", delta, axis))
-        separated |= dist >= ra + rb - TOUCH_TOLERANCE
-    return np.asarray(~separated)
+    reach = _reach(footprint)
+    if n <= _SMALL:
+        # Clearly on the table: the circumradius stays inside the top (without the tolerance).
+        inner_x, inner_y = table.length / 2.0 - reach, table.width / 2.0 - reach
+        rows = []
+        for i, (x, y, _) in enumerate(p.tolist()):
+            local = (complex(x, y) - table._centre) * table._map2table
+            if abs(local.real) > inner_x or abs(local.imag) > inner_y:
+                rows.append(i)
+        out = np.zeros(n, dtype=bool)
+        if rows:
+            out[rows] = _hangs_off(footprint, p[rows], table)
+        return out
+    return _hangs_off(footprint, p, table)
+
+
+def _hangs_off(footprint: Footprint | None, p: FloatArray, table: TableFrame) -> BoolArray:
+    """:func:`hangs_off` for poses ``p`` (n, 3) from :func:`_as_poses`, vectorised."""
+    local = (_positions(p) - table._centre) * table._map2table
+    offsets = np.abs(local.view(np.float64).reshape(-1, 2))  # |x|, |y| in the table's frame
+    limits = table._limits
+    out: BoolArray = np.any(offsets + _reach(footprint) > limits, axis=1)
+    if footprint is None or footprint.shape == "disc" or not out.any():
+        return out
+    rows = np.flatnonzero(out)
+    turn = np.exp(1j * (p[rows, 2] - table.pose.yaw))  # the rectangle's heading in the table's frame
+    c, s = np.abs(turn.real), np.abs(turn.imag)
+    hl, hw = _half_sizes(footprint)
+    half = np.column_stack([c * hl + s * hw, s * hl + c * hw])
+    out[rows] = (offsets[rows] + half > limits).any(axis=1)
+    return out
 
 
 def demonstrations_in_table_frame(demos: Demonstrations, poses: Mapping[str, TablePose]) -> Demonstrations:

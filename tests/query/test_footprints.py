@@ -9,6 +9,8 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from costmap_learning.errors import NoFreePlacementError
 from costmap_learning.geometry import TableFrame, TablePose, footprints_overlap, hangs_off
@@ -184,3 +186,114 @@ def test_the_demo_on_the_real_data_has_no_overlap_and_stays_on_the_table(real_pl
         assert setting.complete
         assert _overlaps_and_off(real_placements, setting) == (0, 0)
         assert math.isfinite(sum(s.x + s.y for s in setting.steps))
+
+
+# --- The vectorised exclusion against a simple per-pose, per-object reference ----------------------------------
+
+
+def _reference_blocked(exclusion: FootprintExclusion, pose: tuple[float, float, float]) -> bool:
+    """One pose, one placed object at a time: overlaps a placed object it may not rest on, or hangs off."""
+    for other in exclusion.placed:
+        if (
+            not other.stacks
+            and footprints_overlap(exclusion.footprint, [pose], other.footprint, (other.x, other.y, other.yaw))[0]
+        ):
+            return True
+    return exclusion.table is not None and bool(hangs_off(exclusion.footprint, [pose], exclusion.table)[0])
+
+
+def _reference_dropped(answer: CostmapAnswer, exclusion: FootprintExclusion) -> list[int]:
+    """The components whose mean and every core pose are blocked, one pose at a time."""
+    return [
+        c.index
+        for c in answer.components
+        if all(_reference_blocked(exclusion, (float(x), float(y), float(yaw))) for x, y, yaw in core_poses(c))
+    ]
+
+
+TYPES = ["PlateClassic28", "BowlLarge", "Cup", "SpoonSoup", "KnifeTable", "JaNougatBits", "Unknown"]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    requested=st.sampled_from(TYPES),
+    placed=st.lists(
+        st.tuples(st.sampled_from(TYPES), st.floats(-0.4, 0.4), st.floats(-0.4, 0.4), st.floats(-math.pi, math.pi)),
+        max_size=8,
+    ),
+    means=st.lists(st.tuples(st.floats(-0.4, 0.4), st.floats(-0.4, 0.4)), min_size=1, max_size=5),
+    sigma=st.floats(0.002, 0.08),
+    table=st.booleans(),
+    seed=st.integers(0, 2**16),
+)
+def test_the_exclusion_agrees_with_the_per_pose_reference(
+    requested: str,
+    placed: list[tuple[str, float, float, float]],
+    means: list[tuple[float, float]],
+    sigma: float,
+    table: bool,
+    seed: int,
+) -> None:
+    info = CATALOGUE.get(requested)
+    objects = tuple(
+        PlacedFootprint(t, CATALOGUE.get(t).footprint, x, y, yaw, may_stack(info, CATALOGUE.get(t)))
+        for t, x, y, yaw in placed
+    )
+    top = TableFrame("T", TablePose(0.02, -0.01, 0.2), 0.8, 0.7) if table else None
+    exclusion = FootprintExclusion(requested, info.footprint, objects, top)
+    rng = np.random.default_rng(seed)
+    poses = np.column_stack([rng.uniform(-0.45, 0.45, (120, 2)), rng.uniform(-math.pi, math.pi, 120)])
+    expected = [_reference_blocked(exclusion, (float(x), float(y), float(yaw))) for x, y, yaw in poses]
+    assert exclusion.blocked(poses).tolist() == expected
+    components = tuple(
+        Component(
+            j,
+            m,
+            ((sigma**2, 0.0), (0.0, (1.5 * sigma) ** 2)),
+            1.0 / len(means),
+            Box(0, 0, 1, 1),
+            Orientation(float(rng.uniform(-3, 3)), 0.01),
+        )
+        for j, m in enumerate(means)
+    )
+    answer = CostmapAnswer(requested, ("K", "H", "T", "C"), Step.ALL, components)
+    dropped = _reference_dropped(answer, exclusion)
+    if len(dropped) == len(components):
+        with pytest.raises(NoFreePlacementError, match="every component's 3-sigma core is blocked"):
+            exclude_blocked(answer, exclusion)
+        return
+    out = exclude_blocked(answer, exclusion)
+    assert [d.component for d in out.dropped] == dropped
+    assert out.indices == tuple(c.index for c in components if c.index not in dropped)
+    assert sum(c.weight for c in out.components) == pytest.approx(1.0)
+    for d in out.dropped:
+        # The reason names the first placed object (in the given order) that the mean overlaps, else the edge.
+        c = components[d.component]
+        mean = (c.mean[0], c.mean[1], c.orientation.mean)
+        first = next(
+            (
+                o
+                for o in objects
+                if not o.stacks and footprints_overlap(info.footprint, [mean], o.footprint, (o.x, o.y, o.yaw))[0]
+            ),
+            None,
+        )
+        if first is not None:
+            assert f"overlaps the {first.object_type} placed at ({first.x:.3f}, {first.y:.3f})" in d.reason
+        else:
+            assert "hangs off the table T" in d.reason
+
+
+def test_a_component_is_kept_when_one_core_pose_is_free() -> None:
+    # A plate's component of sigma 1 cm centred on a placed plate: its core reaches 3 cm out, all under the
+    # placed plate (28 cm). Moved 26 cm away, its mean is blocked but its outer ring is not: it stays.
+    comp = _component(0, (0.0, 0.0), 0.01, 1.0)
+    answer = CostmapAnswer(
+        "PlateClassic28", ("K", "H", "T", "C"), Step.ALL, (comp, _component(1, (1.0, 0.0), 0.01, 1.0))
+    )
+    under = FootprintExclusion("PlateClassic28", PLATE, (_plate_at(0.0, 0.0),))
+    assert exclude_blocked(answer, under).indices == (1,)
+    beside = FootprintExclusion("PlateClassic28", PLATE, (_plate_at(0.26, 0.0),))
+    assert beside.blocked(np.array([[0.0, 0.0, 0.0]]))[0]
+    assert not beside.blocked(core_poses(comp)).all()
+    assert exclude_blocked(answer, beside).indices == (0, 1)

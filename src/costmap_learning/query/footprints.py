@@ -28,13 +28,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
 from costmap_learning.errors import NoFreePlacementError
-from costmap_learning.geometry import TableFrame, footprint_half_extents, footprints_overlap, hangs_off
+from costmap_learning.geometry import (
+    FootprintSet,
+    TableFrame,
+    footprint_half_extents,
+    hangs_off,
+    overlap_matrix,
+    overlaps_any,
+)
 from costmap_learning.objects import Footprint, ObjectInfo
 from costmap_learning.query.answer import Component, CostmapAnswer, Dropped
 
@@ -111,41 +118,59 @@ class FootprintExclusion:
     footprint: Footprint | None
     placed: tuple[PlacedFootprint, ...] = ()
     table: TableFrame | None = None
+    _blocking: tuple[PlacedFootprint, ...] = field(init=False, repr=False)
+    _shapes: FootprintSet = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # The placed objects that block (not those the requested one may rest on or under), as one set for
+        # the vectorised tests.
+        blocking = tuple(other for other in self.placed if not other.stacks)
+        object.__setattr__(self, "_blocking", blocking)
+        shapes = FootprintSet.of([o.footprint for o in blocking], [(o.x, o.y, o.yaw) for o in blocking])
+        object.__setattr__(self, "_shapes", shapes)
 
     def blocked(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
-        """Whether each pose (x, y, yaw) of ``poses`` (n, 3) is blocked: shape (n,)."""
-        p = np.atleast_2d(np.asarray(poses, dtype=np.float64))
-        out = np.zeros(p.shape[0], dtype=bool)
+        """Whether each pose (x, y, yaw) of ``poses`` (n, 3) is blocked: shape (n,).
+
+        One vectorised test of every pose against every blocking placed object
+        (:func:`~costmap_learning.geometry.overlaps_any`), and one against the table's edge.
+        """
+        out = overlaps_any(self.footprint, poses, self._shapes)
         if self.table is not None:
-            out |= hangs_off(self.footprint, p, self.table)
-        for other in self.placed:
-            if other.stacks:
-                continue
-            out |= footprints_overlap(self.footprint, p, other.footprint, (other.x, other.y, other.yaw))
+            out |= hangs_off(self.footprint, poses, self.table)
         return out
 
     def why(self, pose: Sequence[float]) -> str:
         """What blocks ``pose`` (x, y, yaw): the first placed object it overlaps, or the table's edge."""
         p = np.asarray([pose], dtype=np.float64)
-        for other in self.placed:
-            if (
-                not other.stacks
-                and footprints_overlap(self.footprint, p, other.footprint, (other.x, other.y, other.yaw))[0]
-            ):
-                return f"overlaps the {other.object_type} placed at ({other.x:.3f}, {other.y:.3f})"
+        hits = np.flatnonzero(overlap_matrix(self.footprint, p, self._shapes)[0])
+        if hits.size:
+            other = self._blocking[int(hits[0])]
+            return f"overlaps the {other.object_type} placed at ({other.x:.3f}, {other.y:.3f})"
         if self.table is not None and hangs_off(self.footprint, p, self.table)[0]:
             return f"hangs off the table {self.table.name}"
         return "free"
 
 
+_ANGLE_STEPS = np.arange(_ANGLES) * (2.0 * math.pi / _ANGLES)
+_CORE_OFFSETS = np.vstack(
+    [np.zeros((1, 2)), *[r * np.column_stack([np.cos(_ANGLE_STEPS), np.sin(_ANGLE_STEPS)]) for r in _RINGS]]
+)
+"""The core's points for a unit covariance, shape (CORE_POINTS, 2): the origin, then the rings."""
+
+
+def _cores(components: Sequence[Component]) -> npt.NDArray[np.float64]:
+    """The :data:`CORE_POINTS` core poses of each of ``components`` (k), shape (k, CORE_POINTS, 3)."""
+    chol = np.linalg.cholesky(np.array([c.covariance for c in components], dtype=np.float64))
+    means = np.array([c.mean for c in components], dtype=np.float64)
+    xy = means[:, None, :] + np.einsum("pj,kij->kpi", _CORE_OFFSETS, chol)
+    yaw = np.broadcast_to(np.array([c.orientation.mean for c in components])[:, None, None], (*xy.shape[:2], 1))
+    return np.concatenate([xy, yaw], axis=2)
+
+
 def core_poses(component: Component) -> npt.NDArray[np.float64]:
     """The :data:`CORE_POINTS` poses of a component's 3-sigma core that are tested, shape (CORE_POINTS, 3)."""
-    chol = np.linalg.cholesky(np.asarray(component.covariance, dtype=np.float64))
-    angles = np.arange(_ANGLES) * (2.0 * math.pi / _ANGLES)
-    unit = np.column_stack([np.cos(angles), np.sin(angles)])
-    offsets = np.vstack([np.zeros((1, 2)), *[r * unit for r in _RINGS]]) @ chol.T
-    xy = np.asarray(component.mean, dtype=np.float64) + offsets
-    return np.column_stack([xy, np.full(xy.shape[0], component.orientation.mean)])
+    return np.asarray(_cores([component])[0], dtype=np.float64)
 
 
 def exclude_blocked(answer: CostmapAnswer, exclusion: FootprintExclusion, *, drop: bool = True) -> CostmapAnswer:
@@ -156,15 +181,23 @@ def exclude_blocked(answer: CostmapAnswer, exclusion: FootprintExclusion, *, dro
     NoFreePlacementError
         If every component of the answer is dropped.
     """
-    kept: list[Component] = []
-    dropped: list[Dropped] = list(answer.dropped)
-    for c in answer.components:
-        # The mean first: a component whose mean is free is not fully blocked (the common case).
-        mean = np.array([[c.mean[0], c.mean[1], c.orientation.mean]])
-        if drop and bool(exclusion.blocked(mean)[0]) and bool(exclusion.blocked(core_poses(c)[1:]).all()):
-            dropped.append(Dropped(c.index, f"its 3-sigma core is blocked: the mean {exclusion.why(mean[0])}"))
-            continue
-        kept.append(c)
+    components = answer.components
+    kept = list(components)
+    dropped = list(answer.dropped)
+    if drop and components:
+        # The means first, all at once: a component whose mean is free is not fully blocked (the common case).
+        means = np.array([(c.mean[0], c.mean[1], c.orientation.mean) for c in components], dtype=np.float64)
+        at_mean = exclusion.blocked(means)
+        if at_mean.any():
+            suspects = np.flatnonzero(at_mean)
+            cores = _cores([components[j] for j in suspects])[:, 1:]
+            whole = exclusion.blocked(cores.reshape(-1, 3)).reshape(cores.shape[:2]).all(axis=1)
+            for j in suspects[whole].tolist():
+                c = components[j]
+                reason = f"its 3-sigma core is blocked: the mean {exclusion.why(means[j].tolist())}"
+                dropped.append(Dropped(c.index, reason))
+            gone = set(suspects[whole].tolist())
+            kept = [c for j, c in enumerate(components) if j not in gone]
     if not kept:
         reasons = "; ".join(f"component {d.component} {d.reason.split(': ', 1)[-1]}" for d in dropped)
         raise NoFreePlacementError(
