@@ -13,11 +13,15 @@ Prints, one line per figure:
 - the log-log slopes of wall time and peak memory against N between the smallest and largest size
   (1.0 is linear).
 
+The method is the config's default (``place_settings``) unless ``--method`` says otherwise.
+
 With ``--dask`` the fits run on a local Dask cluster (2 worker processes of one thread each, started by this
 script) through ``fit --scheduler``, by default at 1,000 and 10,000 groups; the workers' memory is printed
-apart.
+apart. A fit that has not finished within its time budget (``--budget``; with ``--dask`` 1,200 s above 1,000
+groups) is interrupted, and the line says how many groups it had fitted by then.
 
-Run: ``.venv/bin/python benchmarks/fit.py [--sizes 100 300 1000 3000] [--method regularised] [--dask]``.
+Run: ``.venv/bin/python benchmarks/fit.py [--sizes 100 300 1000 3000] [--method regularised] [--dask]
+[--budget SECONDS]``.
 Timings on a shared machine are pessimistic: the script prints the load average next to them.
 """
 
@@ -26,6 +30,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
+import signal
 import statistics
 import subprocess
 import sys
@@ -47,6 +53,9 @@ from costmap_learning.demonstrations.generator import generate_demonstrations, l
 from costmap_learning.model.cache import fit_from_file
 
 CLI = Path(sys.executable).with_name("costmap-learning")
+
+DASK_BUDGET_S = 1200.0
+"""Seconds a ``--dask`` fit above 1,000 groups may take before it is stopped and the groups it reached printed."""
 
 
 def tree_memory(pid: int, cpu: dict[int, float]) -> tuple[int, int]:
@@ -111,7 +120,11 @@ class PeakSampler:
 
 
 class FitRun(NamedTuple):
-    """What one ``fit`` command took: seconds, its first stderr line and when, peak bytes, CPU seconds."""
+    """What one ``fit`` command took: seconds, its first stderr line and when, peak bytes, CPU seconds.
+
+    ``reached`` is ``(groups done, seconds)`` of the last progress line when the run was stopped at its time
+    budget, else ``None``.
+    """
 
     wall: float
     first: float
@@ -119,10 +132,20 @@ class FitRun(NamedTuple):
     rss: int
     pss: int
     cpu: float
+    reached: tuple[int, float] | None = None
 
 
-def run_fit_cli(csv: Path, method: str, cache: Path, scheduler: str | None = None) -> FitRun:
-    """Run ``costmap-learning fit CSV --no-cache`` as a user would, and what it took."""
+_PROGRESS = re.compile(r"fitting: (\d+) of (\d+) groups")
+
+
+def run_fit_cli(
+    csv: Path, method: str, cache: Path, scheduler: str | None = None, budget: float | None = None
+) -> FitRun:
+    """Run ``costmap-learning fit CSV --no-cache`` as a user would, and what it took.
+
+    With a ``budget`` (seconds), a fit still running then is interrupted (SIGINT, as a Ctrl-C: it stops its
+    workers) and the run reports the groups its last progress line had reached.
+    """
     argv = [str(CLI), "fit", str(csv), "--no-cache", "--method", method]
     if scheduler:
         argv += ["--scheduler", scheduler]
@@ -131,14 +154,32 @@ def run_fit_cli(csv: Path, method: str, cache: Path, scheduler: str | None = Non
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True)
     first_at = math.nan
     first_line = ""
+    stopped = threading.Event()
+
+    def stop() -> None:
+        if proc.poll() is None:
+            stopped.set()
+            proc.send_signal(signal.SIGINT)
+
+    timer = threading.Timer(budget, stop) if budget else None
+    last: tuple[int, float] = (0, 0.0)
     with PeakSampler([proc.pid]) as sampler:
+        if timer is not None:
+            timer.start()
         assert proc.stderr is not None
         for line in proc.stderr:
+            now = time.perf_counter() - start
             if not first_line:
-                first_at = time.perf_counter() - start
+                first_at = now
                 first_line = line.strip()
+            if match := _PROGRESS.search(line):
+                last = (int(match.group(1)), now)
         code = proc.wait()
+    if timer is not None:
+        timer.cancel()
     wall = time.perf_counter() - start
+    if stopped.is_set():
+        return FitRun(wall, first_at, first_line, sampler.peak, sampler.peak_pss, sampler.cpu_seconds, last)
     if code != 0:
         raise SystemExit(f"fit of {csv} failed with exit code {code}")
     return FitRun(wall, first_at, first_line, sampler.peak, sampler.peak_pss, sampler.cpu_seconds)
@@ -179,7 +220,7 @@ def fit_real_data() -> None:
     if not REAL_DATA.is_file():
         print(f"fit real data: skipped, {REAL_DATA} not found")
         return
-    for method in ("regularised", "thesis"):
+    for method in dict.fromkeys((FitConfig().method, "regularised", "thesis")):
         runs = []
         for _ in range(5):
             start = time.perf_counter()
@@ -196,8 +237,16 @@ def main() -> None:
     parser.add_argument(
         "--sizes", type=int, nargs="+", help="group counts (default 100 300 1000 3000; --dask: 1000 10000)"
     )
-    parser.add_argument("--method", default="regularised", help="fitting method (default regularised)")
+    parser.add_argument(
+        "--method", default=FitConfig().method, help=f"fitting method (default {FitConfig().method}, the config's)"
+    )
     parser.add_argument("--dask", action="store_true", help="fit on a local Dask cluster through fit --scheduler")
+    parser.add_argument(
+        "--budget",
+        type=float,
+        help="seconds a fit may take; one still running then is interrupted and the groups it reached are "
+        "printed (default: none; with --dask, 1200 s for sizes above 1,000)",
+    )
     parser.add_argument("--skip-real", action="store_true", help="do not time the real data")
     args = parser.parse_args()
     sizes = args.sizes or ([1000, 10000] if args.dask else [100, 300, 1000, 3000])
@@ -225,9 +274,22 @@ def main() -> None:
             print(parse_line(csv))
             address = cluster.scheduler_address if cluster is not None else None
             worker_pids = [w.process.pid for w in cluster.workers.values()] if cluster is not None else []
+            budget = args.budget if args.budget or not args.dask or n <= 1000 else DASK_BUDGET_S
             with PeakSampler(worker_pids) as workers:
-                r = run_fit_cli(csv, args.method, Path(tmp) / "cache", address)
+                r = run_fit_cli(csv, args.method, Path(tmp) / "cache", address, budget)
             wall, cpu = r.wall, r.cpu + workers.cpu_seconds
+            if r.reached is not None:
+                done, at = r.reached
+                print(
+                    f"fit {groups} groups ({rows} rows, {args.method}{', on Dask' if cluster else ''}): NOT FINISHED "
+                    f"within the {budget:.0f} s budget: {done} of {groups} groups fitted after {at:.0f} s "
+                    f"({at / max(done, 1) * 1e3:.0f} ms per group; all {groups} would take about "
+                    f"{at / max(done, 1) * groups:.0f} s); CPU {cpu:.1f} s; peak memory RSS {r.rss / 2**20:.0f} MiB, "
+                    f"PSS {r.pss / 2**20:.0f} MiB"
+                    + (f"; Dask workers RSS {workers.peak / 2**20:.0f} MiB" if cluster is not None else "")
+                )
+                csv.unlink()
+                continue
             walls.append(wall)
             peaks.append(float(r.pss))
             cpus.append(cpu)

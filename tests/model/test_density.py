@@ -132,3 +132,22 @@ def test_new_fields_are_saved_and_old_files_load_with_defaults(tmp_path: Path) -
     item["destination"]["background_weight"] = "x"
     with pytest.raises(ModelFileError, match=r"destination\.background_weight: expected a finite"):
         model_from_dict(payload)
+
+
+@pytest.mark.parametrize("variance", [1e-4, 0.04, 0.9, 3.0, 41.0, 400.0])
+def test_wrapped_normal_log_pdf_is_the_many_wrap_sum(variance: float) -> None:
+    # Few wraps are summed, as many as the largest variance needs: the result is the sum over 121 wraps,
+    # in log space, to about double precision, for scalar and per-element variances alike.
+    rng = np.random.default_rng(4)
+    angles, means = rng.uniform(-10.0, 10.0, 500), rng.uniform(-4.0, 4.0, 500)
+    d = np.remainder(angles - means + math.pi, 2.0 * math.pi) - math.pi
+    z = -((d[:, None] + 2.0 * math.pi * np.arange(-60, 61)[None, :]) ** 2) / (2.0 * variance)
+    peak = z.max(axis=1)
+    reference = peak + np.log(np.exp(z - peak[:, None]).sum(axis=1)) - 0.5 * math.log(2.0 * math.pi * variance)
+    np.testing.assert_allclose(wrapped_normal_log_pdf(angles, means, variance), reference, rtol=1e-12, atol=1e-12)
+    mixed = np.where(np.arange(500) % 2 == 0, variance, np.inf)
+    got = wrapped_normal_log_pdf(angles, means, mixed)
+    np.testing.assert_allclose(got[::2], reference[::2], rtol=1e-12, atol=1e-12)
+    assert np.all(got[1::2] == -math.log(2.0 * math.pi))
+    # pi and -pi are the same angle
+    assert wrapped_normal_log_pdf(math.pi, 0.0, variance) == wrapped_normal_log_pdf(-math.pi, 0.0, variance)

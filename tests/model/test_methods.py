@@ -11,10 +11,10 @@ import pytest
 from costmap_learning.config import Config, FitConfig, TableRect
 from costmap_learning.demonstrations.csv_loader import load_demonstrations
 from costmap_learning.demonstrations.generator import GeneratorConfig, generate_demonstrations
-from costmap_learning.errors import ConfigError, NotFittedError
+from costmap_learning.errors import ConfigError, NotFittedError, QueryError
 from costmap_learning.model.cache import fit_from_file
 from costmap_learning.model.costmap import CostmapEstimator
-from costmap_learning.model.density import position_log_density, yaw_log_density
+from costmap_learning.model.density import gaussian_log_densities, logsumexp, position_log_density, yaw_log_density
 from costmap_learning.model.fitting import fit_model
 from costmap_learning.model.methods import (
     METHODS,
@@ -35,7 +35,7 @@ def _blobs(rng: np.random.Generator, centres: list[tuple[float, float]], n: int,
 
 def test_methods_and_default() -> None:
     assert METHODS[:2] == ("thesis", "regularised")
-    assert FitConfig().method == "regularised"
+    assert FitConfig().method == "place_settings"
     with pytest.raises(ConfigError, match=r"method must be one of \['thesis', 'regularised'.*\], got 'bayes'"):
         FitConfig(method="bayes")
     assert FitConfig(method="thesis").fingerprint() != FitConfig().fingerprint()  # the method is in the cache key
@@ -179,7 +179,7 @@ def test_cli_method_flag_selects_the_fit(tmp_path: Path, monkeypatch: pytest.Mon
     assert all(it.destination.background_weight == 0.0 for g in model.groups.values() for it in g.items.values())
     default = tmp_path / "default.json"
     assert main(["-q", "fit", "-o", str(default), "--no-cache"]) == 0
-    assert load_model(default).fit_config.method == "regularised"
+    assert load_model(default).fit_config.method == "place_settings"
 
 
 def test_cli_rejects_an_unknown_method(capsys: pytest.CaptureFixture[str]) -> None:
@@ -197,7 +197,7 @@ def test_node_method_parameter() -> None:
 
     params = params_from_mapping({"method": "thesis"})
     assert params.method == "thesis" and build_config(params).fit.method == "thesis"
-    assert build_config(params_from_mapping({})).fit.method == "regularised"
+    assert build_config(params_from_mapping({})).fit.method == "place_settings"
     with pytest.raises(ConfigError, match=r"parameter ~method must be one of \['thesis', 'regularised'"):
         params_from_mapping({"method": "silhouette"})
     flags, _ = split_arguments(node_argument_parser().parse_args(["--method", "thesis"]))
@@ -233,3 +233,103 @@ def circular_mean_variance_of(yaws: np.ndarray) -> float:
     from costmap_learning.circular import circular_mean_variance
 
     return circular_mean_variance(yaws)[1]
+
+
+# -- the numpy EM, k-means and folds behind the regularised fit (issue 12: fitting fast) --------------------
+
+
+def test_numpy_mixture_fits_as_well_as_scikit_learn(rng: np.random.Generator) -> None:
+    from sklearn.mixture import GaussianMixture
+
+    from costmap_learning.model.methods import _em
+
+    xy = _blobs(rng, [(0.0, 0.0), (0.5, 0.0), (0.0, 0.5)], 12, 0.03)
+    for k in (1, 2, 3, 4):
+        weights, means, covariances, converged = _em(xy, k, 0, 1e-4)
+        assert converged and weights.shape == (k,) and means.shape == (k, 2) and covariances.shape == (k, 2, 2)
+        assert weights.sum() == pytest.approx(1.0)
+        ours = float(logsumexp(np.log(weights) + gaussian_log_densities(means, covariances, xy), axis=1).sum())
+        theirs = GaussianMixture(k, covariance_type="full", reg_covar=1e-4, random_state=0).fit(xy)
+        # the same algorithm (k-means start, EM to tol 1e-3): a likelihood as high, up to the tolerance, where
+        # the optimum is clear (one Gaussian; the three blobs); k = 2 or 4 split a blob, a local optimum either
+        # fit may land in differently (a few percent of the likelihood)
+        if k in (1, 3):
+            assert ours >= float(theirs.score(xy)) * len(xy) - 0.05
+        else:
+            assert ours >= 0.95 * float(theirs.score(xy)) * len(xy)
+    _, means, _, _ = _em(xy, 3, 0, 1e-4)
+    assert sorted(np.round(means, 1).tolist()) == [[0.0, 0.0], [0.0, 0.5], [0.5, 0.0]]
+    # one component is the closed form: the rows' mean and (biased) covariance plus reg_covar
+    _, mean, cov, _ = _em(xy, 1, 0, 1e-6)
+    np.testing.assert_allclose(mean[0], xy.mean(axis=0))
+    np.testing.assert_allclose(cov[0], np.cov(xy.T, bias=True) + 1e-6 * np.eye(2), rtol=1e-9)
+
+
+def test_kmeans_labels_and_distinct_rows(rng: np.random.Generator) -> None:
+    from costmap_learning.model.methods import _kmeans_labels, _n_distinct
+
+    xy = _blobs(rng, [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)], 10, 0.02)
+    labels = _kmeans_labels(xy, 4, np.random.RandomState(0))
+    assert sorted(np.bincount(labels).tolist()) == [10, 10, 10, 10]
+    assert all(len(set(labels[i * 10 : (i + 1) * 10].tolist())) == 1 for i in range(4))
+    # fewer distinct positions than k: every cluster still holds a row
+    few = np.array([[0.0, 0.0]] * 5 + [[1.0, 1.0]] * 5)
+    assert _n_distinct(few) == 2 and set(_kmeans_labels(few, 2, np.random.RandomState(1)).tolist()) == {0, 1}
+    for _ in range(50):
+        grid = rng.integers(0, 3, size=(int(rng.integers(1, 20)), 2)).astype(float)
+        assert _n_distinct(grid) == len(np.unique(grid, axis=0))
+
+
+@pytest.mark.parametrize("n", [6, 7, 8, 29, 100])
+def test_inner_folds_are_scikit_learns(n: int) -> None:
+    from sklearn.model_selection import KFold
+
+    from costmap_learning.model.methods import _kfold
+
+    for seed in (0, 3):
+        ours = _kfold(n, 3, seed)
+        theirs = list(KFold(3, shuffle=True, random_state=seed).split(np.zeros(n)))
+        assert len(ours) == 3
+        for (a_train, a_test), (b_train, b_test) in zip(ours, theirs, strict=True):
+            np.testing.assert_array_equal(a_train, b_train)
+            np.testing.assert_array_equal(a_test, b_test)
+
+
+def test_inner_folds_never_see_their_held_out_rows(rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Each inner fold's mixture is fitted from the fold's training rows alone (no warm start from the fit on
+    # all rows, which saw the held-out ones): every mixture fit gets either all rows (the k search) or
+    # exactly one fold's training rows.
+    from costmap_learning.model import methods
+
+    xy = _blobs(rng, [(0.0, 0.0), (0.4, 0.0)], 15, 0.03)
+    calls: list[np.ndarray] = []
+    real = methods._mixture
+
+    def spy(points: np.ndarray, k: int, random_state: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        calls.append(points.copy())
+        return real(points, k, random_state)
+
+    monkeypatch.setattr(methods, "_mixture", spy)
+    RegularisedCostmapEstimator().fit(xy, rng.normal(0.0, 0.1, 30))
+    trains = [xy[train] for train, _ in methods._kfold(30, methods.INNER_FOLDS, 0)]
+    folds = [c for c in calls if c.shape[0] != 30]
+    assert len(folds) == methods.INNER_FOLDS
+    for c, train in zip(folds, trains, strict=True):
+        np.testing.assert_array_equal(c, train)
+
+
+def test_storage_costmap_is_the_thesis_estimators(rng: np.random.Generator) -> None:
+    from costmap_learning.model.methods import fit_storage
+
+    xy = _blobs(rng, [(1.0, 2.0)], 25, 0.05)
+    yaw = rng.normal(0.5, 0.2, 25)
+    ours = fit_storage(xy, yaw, 1, 0)
+    theirs = CostmapEstimator(n_components=1, random_state=0).fit(xy, yaw).params()
+    for name in ("means", "covariances", "weights", "orientation_means", "orientation_variances"):
+        np.testing.assert_allclose(getattr(ours, name), getattr(theirs, name), rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(ours.labels, theirs.labels)
+    assert ours.converged and ours.silhouette == {} and ours.background_weight == 0.0
+    two = fit_storage(_blobs(rng, [(0.0, 0.0), (1.0, 0.0)], 10, 0.02), np.zeros(20), 2, 0)
+    assert sorted(np.round(two.means[:, 0], 1).tolist()) == [0.0, 1.0]
+    with pytest.raises(QueryError, match=r"expected positions of shape \(n, 2\)"):
+        fit_storage(np.zeros(3), np.zeros(3), 1, 0)

@@ -22,7 +22,6 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from costmap_learning.circular import circular_difference
 from costmap_learning.errors import QueryError
 from costmap_learning.model.records import CostmapParams
 
@@ -38,6 +37,7 @@ __all__ = [
 ]
 
 LOG_2PI = math.log(2.0 * math.pi)
+_TWO_PI = 2.0 * math.pi
 
 
 def logsumexp(a: npt.NDArray[np.float64], axis: int = -1) -> npt.NDArray[np.float64]:
@@ -155,6 +155,20 @@ def most_probable_component(params: CostmapParams, xy: npt.ArrayLike) -> npt.NDA
     return np.asarray(np.argmax(component_log_densities(params, xy), axis=1), dtype=np.int64)
 
 
+def _wraps(max_variance: float) -> int:
+    """Wraps summed on each side so that the first one left out is below double precision (``e**-40``).
+
+    For ``d`` in (-pi, pi] the term of wrap ``j`` relative to the central one is at most
+    ``exp(-2 pi^2 (j - 1) j / s2)``; the first left out, ``j = T + 1``, is below ``e**-40`` once
+    ``T (T + 1) >= 40 s2 / (2 pi^2)``. One wrap suffices for ``s2 < 1``.
+    """
+    need = 40.0 * max_variance / (2.0 * math.pi * math.pi)
+    t = 1
+    while t * (t + 1) < need:
+        t += 1
+    return t
+
+
 def wrapped_normal_log_pdf(
     angles: npt.ArrayLike, means: npt.ArrayLike, variances: npt.ArrayLike
 ) -> npt.NDArray[np.float64]:
@@ -168,18 +182,42 @@ def wrapped_normal_log_pdf(
     Returns
     -------
     ndarray
-        ``log sum_k N(d + 2 pi k; 0, s2)`` with ``d`` the circular difference, enough wraps summed for the
-        largest finite variance.
+        ``log sum_j N(d + 2 pi j; 0, s2)`` with ``d`` the circular difference in (-pi, pi]: the central term
+        ``j = 0`` is the largest, so the sum is ``-d^2 / (2 s2) + log(1 + sum_{j != 0} e^(z_j - z_0))`` with
+        every exponent at most 0, and as many wraps as the largest finite variance needs for double
+        precision (one for variances below 1 rad^2).
     """
-    d, var = np.broadcast_arrays(circular_difference(angles, means), np.asarray(variances, dtype=np.float64))
+    d = np.asarray(
+        np.remainder(np.asarray(angles, dtype=np.float64) - np.asarray(means, dtype=np.float64) + math.pi, _TWO_PI)
+        - math.pi
+    )
+    d[d <= -math.pi] = math.pi  # the circular difference, in (-pi, pi]
+    var = np.asarray(variances, dtype=np.float64)
+    if var.ndim == 0:  # one variance for every angle: scalar arithmetic, no broadcast copies
+        v0 = float(var)
+        if not math.isfinite(v0):
+            return np.full(d.shape, -LOG_2PI, dtype=np.float64)
+        rest = np.ones(d.shape)
+        for j in range(1, _wraps(v0) + 1):
+            step = 2.0 * math.pi * j / v0
+            rest += np.exp(-step * (math.pi * j + d)) + np.exp(-step * (math.pi * j - d))
+        return np.asarray(-(d * d) / (2.0 * v0) + np.log(rest) - 0.5 * (LOG_2PI + math.log(v0)), dtype=np.float64)
+    if d.shape != var.shape:
+        d, var = np.broadcast_arrays(d, var)
     finite = np.isfinite(var)
+    every = bool(finite.all())
+    if not every and not finite.any():
+        return np.full(d.shape, -LOG_2PI, dtype=np.float64)
+    dd, v = (d, var) if every else (d[finite], var[finite])
+    rest = np.ones(dd.shape)
+    for j in range(1, _wraps(float(v.max())) + 1):
+        step = 2.0 * math.pi * j
+        rest += np.exp(-step * (math.pi * j + dd) / v) + np.exp(-step * (math.pi * j - dd) / v)
+    values = -(dd * dd) / (2.0 * v) + np.log(rest) - 0.5 * (LOG_2PI + np.log(v))
+    if every:
+        return np.asarray(values, dtype=np.float64)
     out = np.full(d.shape, -LOG_2PI, dtype=np.float64)
-    if finite.any():
-        v = var[finite]
-        terms = max(4, math.ceil(4.0 * math.sqrt(float(v.max())) / (2.0 * math.pi)) + 1)
-        k = np.arange(-terms, terms + 1, dtype=np.float64) * 2.0 * math.pi
-        z = -((d[finite][:, None] + k[None, :]) ** 2) / (2.0 * v[:, None])
-        out[finite] = logsumexp(z, axis=1) - 0.5 * (LOG_2PI + np.log(v))
+    out[finite] = values
     return out
 
 

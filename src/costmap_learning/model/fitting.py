@@ -33,7 +33,7 @@ from costmap_learning.config import FitConfig, TableRect
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey
 from costmap_learning.errors import DataFileError, SchedulerError
 from costmap_learning.model.costmap import CostmapEstimator
-from costmap_learning.model.methods import TABLE_PADDING, fit_destination
+from costmap_learning.model.methods import TABLE_PADDING, fit_destination, fit_storage
 from costmap_learning.model.records import Group, Item, PlacementModel
 from costmap_learning.model.relations import nearest_components
 from costmap_learning.model.seats import PLACE_SETTINGS, fit_place_settings, seat_table
@@ -84,26 +84,32 @@ def _fit_group(
     # The background of a regularised costmap covers the group's table: the padded rectangle of all its
     # destinations, of every type.
     table = TableRect(key[2], *_padded_bounds(demos.to_xy)) if demos.n_rows else None
-    with threadpool_limits(limits=1):
-        for otype in sorted(set(str(t) for t in demos.object_type)):
-            rows = demos.object_type == otype
-            n = int(rows.sum())
-            if n < config.minimum_sample_size:
-                left_out[otype] = n
-                continue
-            destination = fit_destination(
-                demos.to_xy[rows], demos.to_yaw[rows], config, object_type=otype, catalogue=catalogue, table=table
+    for otype in sorted(set(str(t) for t in demos.object_type)):
+        rows = demos.object_type == otype
+        n = int(rows.sum())
+        if n < config.minimum_sample_size:
+            left_out[otype] = n
+            continue
+        destination = fit_destination(
+            demos.to_xy[rows], demos.to_yaw[rows], config, object_type=otype, catalogue=catalogue, table=table
+        )
+        if config.method == "thesis":  # the seed procedure's scikit-learn estimator, kept as it was
+            store = (
+                CostmapEstimator(n_components=config.storage_components, random_state=config.random_state)
+                .fit(demos.from_xy[rows], demos.from_yaw[rows])
+                .params()
             )
-            store = CostmapEstimator(n_components=config.storage_components, random_state=config.random_state).fit(
-                demos.from_xy[rows], demos.from_yaw[rows]
+        else:
+            store = fit_storage(
+                demos.from_xy[rows], demos.from_yaw[rows], config.storage_components, config.random_state
             )
-            items[otype] = Item(
-                object_type=otype,
-                storage=store.params(),
-                destination=destination,
-                storage_location=storage[(key[0], otype)],
-                destination_location=most_frequent(str(v) for v in demos.to_location[rows]),
-            )
+        items[otype] = Item(
+            object_type=otype,
+            storage=store,
+            destination=destination,
+            storage_location=storage[(key[0], otype)],
+            destination_location=most_frequent(str(v) for v in demos.to_location[rows]),
+        )
     if not items:
         logger.warning(
             "group %s left out of the model: no object type has minimum_sample_size=%d rows (%s)",
@@ -114,8 +120,7 @@ def _fit_group(
         return None
     seats = None
     if config.method == PLACE_SETTINGS:  # seats learned jointly from all setting items of the group
-        with threadpool_limits(limits=1):
-            items, seats = fit_place_settings(demos, items, config, catalogue=catalogue, table=seat_table(demos.to_xy))
+        items, seats = fit_place_settings(demos, items, config, catalogue=catalogue, table=seat_table(demos.to_xy))
     relations = {
         (a, b): nearest_components(items[a].destination.means, items[b].destination.means)
         for a in items
@@ -138,6 +143,7 @@ def _ignore_interrupts(parent: int | None = None) -> None:
     child of the forkserver, not of the parent, and would otherwise wait for work for ever.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _single_threaded()
     if parent is None:
         return
 
@@ -217,6 +223,21 @@ Job = tuple[GroupKey, Demonstrations, dict[tuple[str, str], str], FitConfig, Obj
 """One group's fit: (key, rows, storage locations, config, object catalogue)."""
 
 
+_LIMITED: list[object] = []
+"""The threadpoolctl limit of this process once :func:`_single_threaded` has set it (kept for its lifetime)."""
+
+
+def _single_threaded() -> None:
+    """Limit this worker process's BLAS and OpenMP pools to one thread, once for its lifetime.
+
+    The group fits are single-threaded by design (the parallelism is across groups), and numpy on a few dozen
+    rows gains nothing from threads. Setting the limit costs a few milliseconds (threadpoolctl scans the
+    loaded libraries), as much as a small group's fit, so it is set once per worker, not per group.
+    """
+    if not _LIMITED:
+        _LIMITED.append(threadpool_limits(limits=1))
+
+
 def _fit_job(job: Job) -> Group | None:
     """:func:`_fit_group` of one (key, rows, storage locations, config, catalogue) job, as a worker runs it.
 
@@ -226,6 +247,12 @@ def _fit_job(job: Job) -> Group | None:
     """
     with sklearn_config_context(assume_finite=True, skip_parameter_validation=True):
         return _fit_group(*job)
+
+
+def _cluster_fit_job(job: Job) -> Group | None:
+    """:func:`_fit_job` on a Dask worker: the worker process is limited to one BLAS thread first (once)."""
+    _single_threaded()
+    return _fit_job(job)
 
 
 def group_rows(demos: Demonstrations) -> tuple[list[GroupKey], list[npt.NDArray[np.intp]]]:
@@ -343,14 +370,15 @@ def fit_model(
     if address:
         from costmap_learning.model.cluster import fit_on_cluster  # dask is imported only when used
 
-        collect(fit_on_cluster(address, _fit_job, jobs))
+        collect(fit_on_cluster(address, _cluster_fit_job, jobs))
     elif parallel:
         # Leaving the block terminates the workers, also on KeyboardInterrupt; imap keeps the group order and
         # draws the jobs lazily, so only a few groups' rows are copied at a time.
         with _worker_pool(n_jobs) as pool:
             collect(_watched(pool, pool.imap(_fit_job, jobs)))
     else:
-        collect(_fit_job(job) for job in jobs)
+        with threadpool_limits(limits=1):  # once for the whole serial fit, not per group
+            collect(_fit_job(job) for job in jobs)
     if not groups:
         raise DataFileError(
             f"{source or 'the data'}: no object type has at least minimum_sample_size="

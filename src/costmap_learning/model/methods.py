@@ -5,7 +5,7 @@
     restarts, a full-covariance Gaussian mixture (scikit-learn's ``reg_covar`` of 1e-6), one wrapped normal
     per component from the yaws of the rows it is most probable for, no background.
 
-``regularised`` (the default)
+``regularised``
     Fixes what makes the thesis model score badly on held-out demonstrations (issue 10):
 
     - k from 1 upward, by BIC of the mixture floored at 2 cm (:data:`SELECTION_FLOOR`; a shared item has
@@ -35,16 +35,11 @@ from __future__ import annotations
 
 import logging
 import math
-import warnings
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.mixture import GaussianMixture
-from sklearn.model_selection import KFold
 
-from costmap_learning.circular import circular_mean_variance
+from costmap_learning.circular import MIN_RESULTANT, MIN_VARIANCE
 from costmap_learning.config import FIT_METHODS, FitConfig, TableRect
 from costmap_learning.errors import ConfigError, NotFittedError, QueryError
 from costmap_learning.model.costmap import CostmapEstimator
@@ -66,6 +61,7 @@ __all__ = [
     "YAW_FLOORS",
     "RegularisedCostmapEstimator",
     "fit_destination",
+    "fit_storage",
     "floor_covariances",
     "placement_area",
 ]
@@ -73,7 +69,7 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 METHODS: tuple[str, ...] = FIT_METHODS
-"""The names ``FitConfig.method`` accepts, the default ``regularised`` among them."""
+"""The names ``FitConfig.method`` accepts (the default is ``place_settings``: ``regularised`` per type, then seats)."""
 
 COVARIANCE_FLOORS: tuple[float, ...] = (0.02, 0.03, 0.05, 0.08)
 """Candidate position spread floors, metres (a standard deviation): the placement noise of a person in VR."""
@@ -104,6 +100,9 @@ INNER_FOLDS = 3
 
 BASE_REG_COVAR = 1e-4
 """``reg_covar`` of the regularised mixture fit, m^2: (1 cm)^2, the smallest floor."""
+
+STORAGE_REG_COVAR = 1e-6
+"""``reg_covar`` of the storage costmaps, m^2: scikit-learn's default, which the ``thesis`` estimator uses."""
 
 TABLE_PADDING = 0.1
 """Metres added on every side of the placements' rectangle when no table is given."""
@@ -197,37 +196,196 @@ def placement_area(xy: npt.NDArray[np.float64], table: TableRect | None) -> floa
 Mixture = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]
 """(weights (k,), means (k, 2), covariances (k, 2, 2)) of a Gaussian mixture."""
 
+EM_TOL = 1e-3
+"""Stop EM once the mean log-likelihood per row changes by less than this (scikit-learn's ``tol``)."""
+
+EM_MAX_ITER = 100
+"""At most this many EM steps (scikit-learn's ``max_iter``)."""
+
+KMEANS_MAX_ITER = 300
+"""At most this many Lloyd steps of the k-means initialisation."""
+
+_TINY = 10.0 * float(np.finfo(np.float64).eps)
+"""Added to every component's responsibility total, as scikit-learn does, so an empty component divides by it."""
+
+
+def _kmeans_labels(xy: npt.NDArray[np.float64], k: int, rng: np.random.RandomState) -> npt.NDArray[np.intp]:
+    """Labels of k-means on ``xy``: greedy k-means++ seeding (``2 + ln k`` candidates a centre), then Lloyd.
+
+    Numpy on the few rows of one object type: scikit-learn's ``KMeans`` does the same, but its validation
+    and thread pools cost more than the clustering itself on a few dozen rows. A cluster that empties keeps
+    the row farthest from its centre.
+    """
+    n = xy.shape[0]
+    labels = np.zeros(n, dtype=np.intp)
+    if k <= 1:
+        return labels
+    centres = np.empty((k, 2))
+    centres[0] = xy[rng.randint(n)]
+    closest = ((xy - centres[0]) ** 2).sum(axis=1)
+    trials = 2 + int(math.log(k))
+    for c in range(1, k):
+        total = float(closest.sum())
+        if total <= 0.0:  # every row sits on a centre: fewer distinct positions than k
+            centres[c:] = centres[0]
+            break
+        picks = np.minimum(np.searchsorted(np.cumsum(closest), rng.uniform(size=trials) * total), n - 1)
+        candidates = np.minimum(closest[None, :], ((xy[None, :, :] - xy[picks][:, None, :]) ** 2).sum(axis=2))
+        best = int(np.argmin(candidates.sum(axis=1)))
+        centres[c] = xy[picks[best]]
+        closest = candidates[best]
+    for step in range(KMEANS_MAX_ITER):
+        distances = ((xy[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
+        new = np.argmin(distances, axis=1)
+        if step and np.array_equal(new, labels):
+            break
+        labels = new
+        counts = np.bincount(labels, minlength=k)
+        for j in np.flatnonzero(counts == 0):  # an emptied cluster takes the row farthest from its centre
+            far = int(np.argmax(distances[np.arange(n), labels]))
+            labels[far] = j
+            distances[far, :] = 0.0
+            counts = np.bincount(labels, minlength=k)
+        centres[:, 0] = np.bincount(labels, weights=xy[:, 0], minlength=k) / counts
+        centres[:, 1] = np.bincount(labels, weights=xy[:, 1], minlength=k) / counts
+    return labels
+
+
+def _m_step(xy: npt.NDArray[np.float64], resp: npt.NDArray[np.float64], reg_covar: float) -> Mixture:
+    """(weights, means, covariances) maximising the expected log-likelihood under ``resp`` (n, k)."""
+    nk = resp.sum(axis=0) + _TINY
+    means = (resp.T @ xy) / nk[:, None]
+    dx = xy[:, None, 0] - means[None, :, 0]
+    dy = xy[:, None, 1] - means[None, :, 1]
+    covariances = np.empty((nk.shape[0], 2, 2))
+    covariances[:, 0, 0] = (resp * dx * dx).sum(axis=0) / nk + reg_covar
+    covariances[:, 1, 1] = (resp * dy * dy).sum(axis=0) / nk + reg_covar
+    covariances[:, 0, 1] = covariances[:, 1, 0] = (resp * dx * dy).sum(axis=0) / nk
+    return nk / xy.shape[0], means, covariances
+
+
+def _log_responsibilities(xy: npt.NDArray[np.float64], mixture: Mixture) -> tuple[float, npt.NDArray[np.float64]]:
+    """(mean log-likelihood per row, log responsibilities (n, k)) of ``xy`` under ``mixture``."""
+    logs = _component_logs(*mixture, xy)
+    norm = logsumexp(logs, axis=1)
+    return float(norm.mean()), logs - norm[:, None]
+
+
+def _em(
+    xy: npt.NDArray[np.float64], k: int, random_state: int, reg_covar: float = 0.0
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], bool]:
+    """(weights, means, covariances, converged) of a k-component full-covariance mixture fitted by EM.
+
+    scikit-learn's ``GaussianMixture(init_params="kmeans")`` algorithm, in closed-form numpy for 2-D rows:
+    responsibilities from k-means labels (seeded by ``random_state``), then EM steps until the mean
+    log-likelihood changes by less than :data:`EM_TOL`; ``reg_covar`` is added to every covariance's
+    diagonal. On the few dozen rows of one object type this costs a fraction of the scikit-learn fit, whose
+    input checks and thread pools dominate there.
+    """
+    n = xy.shape[0]
+    k = max(1, min(k, n))
+    resp = np.zeros((n, k))
+    resp[np.arange(n), _kmeans_labels(xy, k, np.random.RandomState(random_state))] = 1.0
+    mixture = _m_step(xy, resp, reg_covar)
+    if k == 1:  # the closed form: EM cannot move a single Gaussian from the rows' mean and covariance
+        return *mixture, True
+    previous = -math.inf
+    for _ in range(EM_MAX_ITER):
+        bound, log_resp = _log_responsibilities(xy, mixture)
+        mixture = _m_step(xy, np.exp(log_resp), reg_covar)
+        if abs(bound - previous) < EM_TOL:
+            return *mixture, True
+        previous = bound
+    return *mixture, False
+
 
 def _mixture(
-    xy: npt.NDArray[np.float64], k: int, random_state: int, start: Mixture | None = None
+    xy: npt.NDArray[np.float64], k: int, random_state: int
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], bool]:
-    """(weights, means, covariances, converged) of a k-component full-covariance mixture.
+    """(weights, means, covariances, converged) of the regularised method's k-component mixture."""
+    return _em(xy, k, random_state, BASE_REG_COVAR)
 
-    ``start``, a mixture of k components (the fit on all rows, for an inner fold), replaces the k-means
-    initialisation: the fold's EM starts where the full fit ended, which is faster and keeps the fold's
-    components matched to the full fit's.
+
+def fit_storage(xy: npt.ArrayLike, yaw: npt.ArrayLike, n_components: int, random_state: int) -> CostmapParams:
+    """The storage costmap of the regularised methods: a ``n_components`` mixture and a wrapped normal each.
+
+    What :class:`~costmap_learning.model.costmap.CostmapEstimator` with a fixed ``n_components`` fits
+    (scikit-learn's ``reg_covar`` of 1e-6, each yaw to its most probable component), with the numpy EM
+    of :func:`_em`; the ``thesis`` method keeps the scikit-learn estimator.
+
+    Parameters
+    ----------
+    xy : array_like, shape (n, 2)
+    yaw : array_like, shape (n,)
+    n_components : int
+        At most the number of distinct positions is used.
+    random_state : int
+
+    Returns
+    -------
+    CostmapParams
+
+    Raises
+    ------
+    QueryError
+        If the arrays are malformed.
     """
-    init: dict[str, Any] = {}
-    if start is not None and start[0].shape[0] == k:
-        init = {
-            "weights_init": start[0],
-            "means_init": start[1],
-            "precisions_init": np.linalg.inv(start[2]),
-        }
-    mixture = GaussianMixture(
-        n_components=k,
-        covariance_type="full",
-        init_params="kmeans",
-        reg_covar=BASE_REG_COVAR,
-        random_state=random_state,
-        **init,
+    points, yaws = _checked_rows(xy, yaw)
+    k = max(1, min(n_components, _n_distinct(points)))
+    weights, means, covariances, converged = _em(points, k, random_state, STORAGE_REG_COVAR)
+    logs = _component_logs(weights, means, covariances, points)
+    o_means, o_vars, labels = _orientations(yaws, logs)
+    return CostmapParams(
+        means=means,
+        covariances=covariances,
+        weights=weights,
+        orientation_means=o_means,
+        orientation_variances=o_vars,
+        points=points.copy(),
+        yaws=yaws.copy(),
+        labels=labels,
+        silhouette={},
+        converged=converged,
     )
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ConvergenceWarning)
-        mixture.fit(xy)
-    for w in caught:
-        logger.debug("Gaussian mixture with %d components: %s", k, w.message)
-    return mixture.weights_, mixture.means_, mixture.covariances_, bool(mixture.converged_)
+
+
+def _n_distinct(xy: npt.NDArray[np.float64]) -> int:
+    """Number of distinct rows of ``xy`` (n, 2), n >= 1: ``len(np.unique(xy, axis=0))`` by one lexsort."""
+    ordered = xy[np.lexsort((xy[:, 1], xy[:, 0]))]
+    return 1 + int(np.count_nonzero(np.any(ordered[1:] != ordered[:-1], axis=1)))
+
+
+def _kfold(n: int, folds: int, random_state: int) -> list[tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]]:
+    """(train, test) row indices of scikit-learn's ``KFold(folds, shuffle=True, random_state)``, the same folds.
+
+    The rows are shuffled by ``RandomState(random_state)``; the first ``n % folds`` folds hold one row more;
+    both index arrays are increasing.
+    """
+    order = np.arange(n)
+    np.random.RandomState(random_state).shuffle(order)
+    sizes = np.full(folds, n // folds)
+    sizes[: n % folds] += 1
+    out = []
+    start = 0
+    for size in sizes.tolist():
+        held = np.zeros(n, dtype=bool)
+        held[order[start : start + size]] = True
+        out.append((np.flatnonzero(~held), np.flatnonzero(held)))
+        start += size
+    return out
+
+
+def _checked_rows(xy: npt.ArrayLike, yaw: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Positions (n, 2) and yaws (n,) as float arrays; :class:`QueryError` if malformed, empty or not finite."""
+    points = np.asarray(xy, dtype=np.float64)
+    yaws = np.asarray(yaw, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 2:
+        raise QueryError(f"expected positions of shape (n, 2), got {points.shape}")
+    if yaws.shape != (points.shape[0],):
+        raise QueryError(f"expected {points.shape[0]} yaws to match the positions, got shape {yaws.shape}")
+    if points.shape[0] == 0 or not (np.isfinite(points).all() and np.isfinite(yaws).all()):
+        raise QueryError("expected at least one row and only finite positions and yaws")
+    return points, yaws
 
 
 def _component_logs(
@@ -236,8 +394,58 @@ def _component_logs(
     covariances: npt.NDArray[np.float64],
     xy: npt.NDArray[np.float64],
 ) -> npt.NDArray[np.float64]:
-    with np.errstate(divide="ignore"):
-        return np.asarray(gaussian_log_densities(means, covariances, xy) + np.log(weights)[None, :], dtype=np.float64)
+    # Weights are positive: every fit adds scikit-learn's 10 eps to each component's responsibility total.
+    return np.asarray(gaussian_log_densities(means, covariances, xy) + np.log(weights)[None, :], dtype=np.float64)
+
+
+def _circular_stats(
+    cos_sum: npt.NDArray[np.float64], sin_sum: npt.NDArray[np.float64], total: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """:func:`~costmap_learning.circular.circular_mean_variance`, element-wise, from weighted sums.
+
+    ``cos_sum``, ``sin_sum``: the weighted sums of the cosines and sines; ``total``: the weights' sum.
+    """
+    positive = total > 0.0
+    safe = np.where(positive, total, 1.0)
+    c, s = cos_sum / safe, sin_sum / safe
+    r = np.hypot(c, s)
+    uniform = r < MIN_RESULTANT
+    mean = np.arctan2(s, c)
+    mean = np.where(mean <= -math.pi, math.pi, mean)
+    variance = np.maximum(-2.0 * np.log(np.clip(r, MIN_RESULTANT, 1.0)), MIN_VARIANCE)
+    mean = np.where(uniform | ~positive, 0.0, mean)
+    variance = np.where(uniform, -2.0 * math.log(MIN_RESULTANT), variance)
+    return mean, np.where(positive, variance, math.inf)
+
+
+def _orientations_batch(
+    yaws: npt.NDArray[np.float64], logs: npt.NDArray[np.float64], backgrounds: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    """:func:`_orientations` under each of several yaw ``backgrounds`` at once: means and variances (c, k)."""
+    n, k = logs.shape
+    labels = np.argmax(logs, axis=1)
+    onehot = np.zeros((n, k))
+    onehot[np.arange(n), labels] = 1.0
+    counts = onehot.sum(axis=0)
+    cos, sin = np.cos(yaws), np.sin(yaws)
+    mean, variance = _circular_stats(cos @ onehot, sin @ onehot, counts)
+    empty = counts == 0
+    if empty.any():  # no row's most probable component: weigh every yaw by its responsibility
+        resp = np.exp(logs[:, empty] - logsumexp(logs, axis=1)[:, None])
+        mean[empty], variance[empty] = _circular_stats(cos @ resp, sin @ resp, resp.sum(axis=0))
+    c = np.asarray(backgrounds, dtype=np.float64)
+    means = np.tile(mean, (c.shape[0], 1))
+    variances = np.tile(variance, (c.shape[0], 1))
+    refit = (c > 0.0)[:, None] & (counts > 2)[None, :]
+    if refit.any():
+        for _ in range(YAW_EM_STEPS):
+            wrapped = np.exp(wrapped_normal_log_pdf(yaws[None, :], means[:, labels], variances[:, labels]))
+            wrapped *= (1.0 - c)[:, None]
+            keep = wrapped / (wrapped + (c / (2.0 * math.pi))[:, None])
+            m, v = _circular_stats((keep * cos) @ onehot, (keep * sin) @ onehot, keep @ onehot)
+            means = np.where(refit, m, means)
+            variances = np.where(refit, v, variances)
+    return means, variances, labels.astype(np.int64)
 
 
 def _orientations(
@@ -247,25 +455,11 @@ def _orientations(
 
     With a yaw ``background`` weight, the wrapped normal is fitted under the model it is scored with,
     ``(1 - c) WN + c / 2 pi``, by a few EM steps: a yaw the wrapped normal cannot explain (a spoon laid the
-    other way round) is mostly given to the background instead of widening the wrapped normal.
+    other way round) is mostly given to the background instead of widening the wrapped normal. A component
+    that is no row's most probable one weighs every yaw by its responsibility.
     """
-    k = logs.shape[1]
-    labels = np.argmax(logs, axis=1)
-    means = np.empty(k)
-    variances = np.empty(k)
-    for j in range(k):
-        mine = labels == j
-        if mine.any():
-            own = yaws[mine]
-            means[j], variances[j] = circular_mean_variance(own)
-            for _ in range(YAW_EM_STEPS if background > 0.0 and own.size > 2 else 0):
-                wrapped = np.exp(wrapped_normal_log_pdf(own, means[j], variances[j])) * (1.0 - background)
-                keep = wrapped / (wrapped + background / (2.0 * math.pi))
-                means[j], variances[j] = circular_mean_variance(own, keep)
-        else:  # no row's most probable component: weigh every yaw by its responsibility
-            resp = np.exp(logs[:, j] - logsumexp(logs, axis=1))
-            means[j], variances[j] = circular_mean_variance(yaws, resp)
-    return means, variances, labels.astype(np.int64)
+    means, variances, labels = _orientations_batch(yaws, logs, np.array([background]))
+    return means[0], variances[0], labels
 
 
 def _pooled_yaw(yaws: npt.NDArray[np.float64], background: float) -> tuple[float, float]:
@@ -335,15 +529,18 @@ def regularise_variances(
 ) -> npt.NDArray[np.float64]:
     """Yaw variances shrunk and widened as :func:`regularise_covariances` does, then at least ``floor**2``.
 
+    ``variances`` may have leading dimensions, shape (..., k): each row is regularised on its own.
+
     Returns
     -------
-    ndarray, shape (k,)
+    ndarray, shape (..., k)
     """
     v = np.asarray(variances, dtype=np.float64)
     if shrinkage > 0.0:
         c = np.asarray(counts, dtype=np.float64)
-        pooled = float(np.dot(c, v)) / max(float(c.sum()), 1e-12)
-        v = (c * v + shrinkage * pooled) / (c + shrinkage)
+        weighted = np.where(c > 0.0, c * v, 0.0)  # a component of no row (its variance may be inf) adds nothing
+        pooled = weighted.sum(axis=-1, keepdims=True) / max(float(c.sum()), 1e-12)
+        v = (weighted + shrinkage * pooled) / (c + shrinkage)
     v = v * _predictive_factor(counts)
     return np.asarray(np.maximum(v, floor * floor), dtype=np.float64)
 
@@ -352,6 +549,41 @@ def _predictive_factor(counts: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """``(n + 1) / max(n - 1, 1)`` per component of ``n`` rows (at most 3, for two rows): fit to predictive spread."""
     c = np.asarray(counts, dtype=np.float64)
     return np.asarray((c + 1.0) / np.maximum(c - 1.0, 1.0), dtype=np.float64)
+
+
+def _regularise_grid(
+    covariances: npt.NDArray[np.float64], counts: npt.NDArray[np.float64], pairs: list[tuple[float, float]]
+) -> npt.NDArray[np.float64]:
+    """:func:`regularise_covariances` for every (floor, shrinkage) of ``pairs``, shape (pairs, k, 2, 2).
+
+    One eigendecomposition per shrinkage, shared by its floors.
+    """
+    out = np.empty((len(pairs), *covariances.shape))
+    for shrinkage in dict.fromkeys(s for _, s in pairs):
+        shrunk = regularise_covariances(covariances, counts, 0.0, shrinkage)
+        values, vectors = np.linalg.eigh(0.5 * (shrunk + np.swapaxes(shrunk, 1, 2)))
+        for i, (floor, s) in enumerate(pairs):
+            if s == shrinkage:
+                floored = np.maximum(values, floor * floor)
+                out[i] = np.einsum("kij,kj,klj->kil", vectors, floored, vectors)
+    return out
+
+
+def _grid_component_logs(
+    weights: npt.NDArray[np.float64],
+    means: npt.NDArray[np.float64],
+    covariances: npt.NDArray[np.float64],
+    xy: npt.NDArray[np.float64],
+) -> npt.NDArray[np.float64]:
+    """:func:`_component_logs` under each of several covariance sets (g, k, 2, 2) at once: shape (g, n, k)."""
+    a = covariances[..., 0, 0][:, None, :]
+    b = (0.5 * (covariances[..., 0, 1] + covariances[..., 1, 0]))[:, None, :]
+    d = covariances[..., 1, 1][:, None, :]
+    det = a * d - b * b
+    dx = (xy[:, None, 0] - means[None, :, 0])[None]
+    dy = (xy[:, None, 1] - means[None, :, 1])[None]
+    m2 = np.maximum((d * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det, 0.0)
+    return np.asarray(-LOG_2PI - 0.5 * np.log(det) - 0.5 * m2 + np.log(weights), dtype=np.float64)
 
 
 class RegularisedCostmapEstimator:
@@ -404,7 +636,7 @@ class RegularisedCostmapEstimator:
         self, xy: npt.NDArray[np.float64]
     ) -> tuple[int, dict[int, float], tuple[npt.NDArray[np.float64], ...], bool]:
         """k by BIC over 1..k_max (at most half the rows, at most the distinct positions)."""
-        n_distinct = len(np.unique(xy, axis=0))
+        n_distinct = _n_distinct(xy)
         k_top = max(1, min(self.k_max, n_distinct, xy.shape[0] // 2))
         bics: dict[int, float] = {}
         best: tuple[int, tuple[npt.NDArray[np.float64], ...], bool] | None = None
@@ -425,14 +657,7 @@ class RegularisedCostmapEstimator:
 
     def fit(self, xy: npt.ArrayLike, yaw: npt.ArrayLike) -> RegularisedCostmapEstimator:
         """Fit to positions ``xy`` (shape (n, 2)) and yaws ``yaw`` (shape (n,)); returns ``self``."""
-        points = np.asarray(xy, dtype=np.float64)
-        yaws = np.asarray(yaw, dtype=np.float64)
-        if points.ndim != 2 or points.shape[1] != 2:
-            raise QueryError(f"expected positions of shape (n, 2), got {points.shape}")
-        if yaws.shape != (points.shape[0],):
-            raise QueryError(f"expected {points.shape[0]} yaws to match the positions, got shape {yaws.shape}")
-        if points.shape[0] == 0 or not (np.isfinite(points).all() and np.isfinite(yaws).all()):
-            raise QueryError("expected at least one row and only finite positions and yaws")
+        points, yaws = _checked_rows(xy, yaw)
         area = placement_area(points, self.table)
         k, bics, (weights, means, covariances), converged = self._select_k(points)
         floor, shrinkage, background, yaw_floor, yaw_shrinkage, yaw_background = self._cross_validate(
@@ -485,34 +710,39 @@ class RegularisedCostmapEstimator:
         log_background = np.log(np.asarray(backgrounds) / area)
         log_keep = np.log1p(-np.asarray(backgrounds))
         fits = []
-        for train, test in KFold(self.inner_folds, shuffle=True, random_state=self.random_state).split(xy):
-            kk = max(1, min(k, len(np.unique(xy[train], axis=0))))
-            weights, means, covariances, _ = _mixture(xy[train], kk, self.random_state, start)
+        for train, test in _kfold(n, self.inner_folds, self.random_state):
+            # Each fold's mixture is fitted from the fold's training rows alone (k-means initialised on them),
+            # so nothing of its held-out rows reaches it; only k comes from the fit on all rows.
+            kk = max(1, min(k, _n_distinct(xy[train])))
+            weights, means, covariances, _ = _mixture(xy[train], kk, self.random_state)
             fits.append((train, test, weights, means, covariances))
-            for i, (floor, shrinkage) in enumerate(pairs):
-                regular = regularise_covariances(covariances, weights * len(train), floor, shrinkage)
-                mix = logsumexp(_component_logs(weights, means, regular, xy[test]), axis=1)
-                position[i] += np.logaddexp(log_keep[None, :] + mix[:, None], log_background[None, :]).sum(axis=0)
+            regular = _regularise_grid(covariances, weights * len(train), pairs)
+            mix = logsumexp(_grid_component_logs(weights, means, regular, xy[test]), axis=-1)
+            position += np.logaddexp(log_keep[None, None, :] + mix[:, :, None], log_background).sum(axis=1)
         pi, bi = np.unravel_index(np.argmax(position), position.shape)
         floor, shrinkage = pairs[pi]
         if self.symmetric:
             return floor, shrinkage, backgrounds[bi], 0.0, 0.0, 0.0
+        c = np.asarray(yaw_backgrounds, dtype=np.float64)
         yaw = np.zeros((len(yaw_backgrounds), len(yaw_grid)))
         for train, test, weights, means, covariances in fits:
             regular = regularise_covariances(covariances, weights * len(train), floor, shrinkage)
             train_logs = _component_logs(weights, means, regular, xy[train])
             held_out = np.argmax(_component_logs(weights, means, regular, xy[test]), axis=1)
-            for ci, c in enumerate(yaw_backgrounds):
-                o_means, o_vars, labels = _orientations(yaws[train], train_logs, c)
-                counts = np.bincount(labels, minlength=len(weights)).astype(np.float64)
-                pooled = _pooled_yaw(yaws[train], c)
-                models = [_yaw_models(pooled, len(train), o_means, o_vars, counts, yf, yt) for yf, yt in yaw_grid]
-                wrapped = wrapped_normal_log_pdf(
-                    yaws[test][None, :],
-                    np.stack([m[held_out] for m, _ in models]),
-                    np.stack([v[held_out] for _, v in models]),
-                )
-                yaw[ci] += np.logaddexp(math.log1p(-c) + wrapped, math.log(c) - LOG_2PI).sum(axis=1)
+            o_means, o_vars, labels = _orientations_batch(yaws[train], train_logs, c)  # (c, k) each
+            counts = np.bincount(labels, minlength=len(weights)).astype(np.float64)
+            p_means, p_vars, _ = _orientations_batch(yaws[train], np.zeros((len(train), 1)), c)
+            grid_means = np.empty((len(c), len(yaw_grid), held_out.shape[0]))
+            grid_vars = np.empty_like(grid_means)
+            for g, (yf, yt) in enumerate(yaw_grid):
+                if math.isinf(yt):  # one yaw model for every component: the pooled one (see _yaw_models)
+                    grid_means[:, g, :] = p_means
+                    grid_vars[:, g, :] = regularise_variances(p_vars, [float(len(train))], yf, 0.0)
+                else:
+                    grid_means[:, g, :] = o_means[:, held_out]
+                    grid_vars[:, g, :] = regularise_variances(o_vars, counts, yf, yt)[:, held_out]
+            wrapped = wrapped_normal_log_pdf(yaws[test][None, None, :], grid_means, grid_vars)
+            yaw += np.logaddexp(np.log1p(-c)[:, None, None] + wrapped, (np.log(c) - LOG_2PI)[:, None, None]).sum(axis=2)
         best_c, best_g = (int(i) for i in np.unravel_index(np.argmax(yaw), yaw.shape))
         yaw_floor, yaw_shrinkage = yaw_grid[best_g]
         return floor, shrinkage, backgrounds[bi], yaw_floor, yaw_shrinkage, yaw_backgrounds[best_c]
