@@ -18,12 +18,14 @@ from costmap_learning.model.fitting import fit_model
 from costmap_learning.model.seats import (
     DEFAULT_SHIFT_PRIOR,
     DEFAULT_SHIFT_REACH,
+    NEIGHBOUR_BANDWIDTHS,
     SHIFT_PRIORS,
     SIDES,
     YAW_BACKGROUNDS,
     YAW_SPREAD_FLOORS,
     SeatEstimator,
     SeatFrame,
+    kernel_shift,
     nearest_side,
     seat_model_from_dict,
     seat_model_to_dict,
@@ -338,13 +340,19 @@ def _settings_with_shifts(setting_shift: float) -> tuple:  # type: ignore[type-a
 
 
 def test_how_the_next_object_follows_its_setting_is_chosen_by_inner_cross_validation() -> None:
-    still = SeatEstimator().fit(*_settings_with_shifts(0.0)[:3], table=TABLE, episodes=_settings_with_shifts(0.0)[3])
-    moving = SeatEstimator().fit(*_settings_with_shifts(0.04)[:3], table=TABLE, episodes=_settings_with_shifts(0.04)[3])
+    # The parametric shift alone (the setting kernel competes with it by default; tested below).
+    parametric = SeatEstimator(neighbour_bandwidths=())
+    still = parametric.fit(*_settings_with_shifts(0.0)[:3], table=TABLE, episodes=_settings_with_shifts(0.0)[3])
+    assert still.neighbour_bandwidth_ is None
+    still_prior = still.shift_prior_
+    moving = parametric.fit(*_settings_with_shifts(0.04)[:3], table=TABLE, episodes=_settings_with_shifts(0.04)[3])
     # Settings that never move as a whole: the placed items' residuals are noise, so they should barely count.
     # Settings moved by 4 cm at 4 mm noise: the next object should follow the placed items nearly all the way.
-    assert still.shift_prior_ > moving.shift_prior_
+    # (Each inner fold's seats are fitted on its own items, whose origins along the edge scatter by a few mm, so
+    # the still settings' residuals are not pure noise: their prior is large, not necessarily the largest.)
+    assert still_prior > moving.shift_prior_
     assert moving.shift_prior_ == min(SHIFT_PRIORS)
-    assert still.shift_prior_ == max(SHIFT_PRIORS)
+    assert still_prior >= 1.0
     model = moving.model()
     assert model is not None and (model.shift_prior, model.shift_reach) == (moving.shift_prior_, moving.shift_reach_)
     # Saved and read back, including an infinite reach (JSON null).
@@ -378,3 +386,107 @@ def test_heavy_tailed_placements_widen_the_seat_spreads_by_the_inner_cross_valid
     unscaled = SeatEstimator(spread_scales=(1.0,), **kw).fit(heavy, yaw, types, table=TABLE, episodes=episodes)  # type: ignore[arg-type]
     for t, offset in tailed.offsets_.items():
         assert np.allclose(offset.covariance, unscaled.offsets_[t].covariance * tailed.spread_scale_)
+
+
+def test_the_setting_kernel_by_hand() -> None:
+    # Two training items, one placed type. The placed item's residual equals the second item's mate's: weights
+    # exp(-0.1^2 / (2 * 0.05^2)) = e^-2 and 1.
+    residuals = np.array([[0.0, 0.0], [0.1, 0.0]])
+    mates = np.array([[[0.0, 0.0]], [[0.1, 0.0]]])
+    shift = kernel_shift(residuals, mates, np.array([[0.1, 0.0]]), 0.05)
+    assert shift == pytest.approx([0.1 / (math.exp(-2.0) + 1.0), 0.0], abs=1e-12)
+    # A missing mate (NaN) is charged the radius: weights exp(-0.35^2 / (2 * 0.1^2)) and 1.
+    shift = kernel_shift(
+        np.array([[0.0, 0.2], [0.0, -0.1]]), np.array([[[np.nan, np.nan]], [[0.0, 0.0]]]), np.zeros((1, 2)), 0.1
+    )
+    w = math.exp(-(0.35**2) / (2 * 0.1**2))
+    assert shift == pytest.approx([0.0, (0.2 * w - 0.1) / (w + 1.0)], abs=1e-12)
+    # Several bandwidths give one shift each; a huge one is the plain mean; no training item, no shift.
+    both = kernel_shift(residuals, mates, np.array([[0.1, 0.0]]), np.array([0.05, 1e6]))
+    assert both.shape == (2, 2) and both[1] == pytest.approx([0.05, 0.0])
+    assert kernel_shift(np.zeros((0, 2)), np.zeros((0, 1, 2)), np.zeros((1, 2)), 0.05).tolist() == [0.0, 0.0]
+
+
+def _mirrored_settings() -> tuple:  # type: ignore[type-arg]
+    """Two seats, 24 episodes; a left-handed setting (every third) mirrors the knife and the glass.
+
+    Where the knife lies says which side the glass goes: the opposite of where a shift of the setting by the
+    knife's residual would put it.
+    """
+    rng = np.random.default_rng(11)
+    seats = [
+        SeatFrame(-0.515, 1.0, SIDES["x_max"], "x_max", 0, 0.0),
+        SeatFrame(-1.32, 2.0, SIDES["x_min"], "x_min", 0, 0.0),
+    ]
+    xy, yaw, types, episodes = [], [], [], []
+    for e in range(24):
+        side = -1.0 if e % 3 == 0 else 1.0
+        layout = {"PlateClassic28": (0.14, 0.0), "KnifeTable": (0.12, -0.17 * side), "GlassRound": (0.3, 0.2 * side)}
+        for seat in seats:
+            for otype, (forward, left) in layout.items():
+                noise = rng.normal(0.0, 0.004, 2)
+                xy.append(seat.to_map(forward + noise[0], left + noise[1]))
+                yaw.append(seat.facing)
+                types.append(otype)
+                episodes.append(f"e{e}")
+    return np.array(xy), np.array(yaw), types, episodes, seats
+
+
+def test_the_setting_kernel_is_chosen_where_the_layout_is_no_shift_and_survives_saving() -> None:
+    xy, yaw, types, episodes, _frames = _mirrored_settings()
+    est = SeatEstimator().fit(xy, yaw, types, table=TABLE, episodes=episodes)
+    assert est.neighbour_bandwidth_ in NEIGHBOUR_BANDWIDTHS
+    model = est.model()
+    assert model is not None and model.neighbour_bandwidth == est.neighbour_bandwidth_
+    glass = model.offsets["GlassRound"]
+    assert glass.residuals is not None and glass.mates is not None
+    assert glass.residuals.shape == (48, 2) and glass.mates.shape == (48, 3)
+    names = list(model.offsets)
+    # Every glass has its episode's knife and plate as mates, none of its own type.
+    assert (glass.mates[:, names.index("GlassRound")] == -1).all()
+    assert (glass.mates[:, names.index("KnifeTable")] >= 0).all()
+    # A left-handed knife placed: the kernel puts the glass on the left-handed side, within 1 cm.
+    knife = model.offsets["KnifeTable"]
+    assert knife.residuals is not None
+    s = next(i for i, seat in enumerate(model.seats) if seat.side == "x_max")
+    left_knife = np.array([[0.12, 0.17]]) - knife.per_seat[s]
+    own = glass.mates[:, names.index("KnifeTable")]
+    shift = kernel_shift(glass.residuals, knife.residuals[own][:, None, :], left_knife, model.neighbour_bandwidth)
+    forward, left = glass.per_seat[s] + shift
+    assert math.hypot(forward - 0.3, left - (-0.2)) < 0.01
+    # Saved and read back exactly; a mate that is no training item is refused, naming the field.
+    data = json.loads(json.dumps(seat_model_to_dict(model)))
+    assert seat_model_from_dict(data).same_as(model)
+    data["offsets"]["GlassRound"]["mates"][0][0] = 999
+    with pytest.raises(ModelFileError, match="mate"):
+        seat_model_from_dict(data)
+    # A file written before the kernel reads with the parametric shift.
+    old = json.loads(json.dumps(seat_model_to_dict(model)))
+    del old["neighbour_bandwidth"]
+    for o in old["offsets"].values():
+        del o["residuals"], o["mates"]
+    legacy = seat_model_from_dict(old)
+    assert legacy.neighbour_bandwidth is None and legacy.offsets["GlassRound"].residuals is None
+
+
+def test_an_inner_fold_does_not_see_its_held_out_items() -> None:
+    xy, yaw, types, episodes = _settings_with_shifts(0.02)
+    est = SeatEstimator()
+    est.fit(xy, yaw, types, table=TABLE, episodes=episodes)
+    pts = xy
+    names = sorted(set(types))
+    t_idx = np.array([names.index(t) for t in types])
+    class_of = [est.offsets_[t].object_class for t in names]
+    anchor = names.index(est.anchor_)
+    eps = np.asarray(episodes)
+    best = est._fit_k(pts, t_idx, class_of, anchor, 2, [], TABLE)
+    assert best is not None
+    folds = est._fold_states(best, pts, t_idx, class_of, anchor, eps, TABLE)
+    assert len(folds) == 3
+    # Move the items the first fold holds out far away: that fold's seats stay exactly as they were.
+    moved = pts.copy()
+    moved[folds[0].held] += 0.3
+    again = est._fold_states(best, moved, t_idx, class_of, anchor, eps, TABLE)
+    assert np.array_equal(again[0].state.origins, folds[0].state.origins)
+    assert np.array_equal(again[0].state.labels, folds[0].state.labels)
+    assert not np.array_equal(again[1].state.origins, folds[1].state.origins)  # the others did use them

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from costmap_learning.config import FitConfig
+from costmap_learning.config import FitConfig, TableRect
 from costmap_learning.demonstrations.csv_loader import load_demonstrations
 from costmap_learning.demonstrations.generator import (
     SETTING_TYPES,
@@ -20,7 +20,10 @@ from costmap_learning.demonstrations.generator import (
 )
 from costmap_learning.errors import NoFreePlacementError, QueryError
 from costmap_learning.model.fitting import fit_model
+from costmap_learning.model.seats import SIDES, SeatEstimator, SeatFrame, kernel_shift
 from costmap_learning.query import Placements, Step
+from costmap_learning.query.answer import Box, Component, Orientation
+from costmap_learning.query.settings import PlacedInSeat, PreparedSeats, settings_answer
 from costmap_learning.query.table_setting import set_table
 
 
@@ -152,9 +155,11 @@ def test_a_seat_can_be_asked_for(placements: Placements, seats: tuple[Seat, ...]
     assert placements.costmap("MILK", seat=0) == placements.costmap("MILK")
 
 
-def test_a_model_without_seats_refuses_a_seat(bundled_placements: Placements) -> None:
+def test_a_model_without_seats_refuses_a_seat() -> None:
+    demos, _ = load_demonstrations(None)
+    regularised = Placements(fit_model(demos, FitConfig(method="regularised", n_jobs=1)))
     with pytest.raises(QueryError, match="has no seats: fit the model with method place_settings"):
-        bundled_placements.costmap("PLATE", human="ALICE", context="BREAKFAST", seat=0)
+        regularised.costmap("PLATE", human="ALICE", context="BREAKFAST", seat=0)
 
 
 def test_shared_items_go_beside_what_is_on_the_table(placements: Placements, seats: tuple[Seat, ...]) -> None:
@@ -249,3 +254,45 @@ def test_the_table_plot_shows_the_seats(placements: Placements) -> None:
     fig = plot_table(placements)
     gids = {a.get_gid() for ax in fig.axes for a in ax.get_children() if a.get_gid()}
     assert {f"seat:Cup:{s}" for s in range(3)} <= gids
+
+
+def test_a_started_setting_follows_the_setting_kernel_when_the_model_chose_it() -> None:
+    # Two seats, 24 episodes; a left-handed setting (every third) mirrors the knife and the glass.
+    rng = np.random.default_rng(11)
+    frames = [
+        SeatFrame(-0.515, 1.0, SIDES["x_max"], "x_max", 0, 0.0),
+        SeatFrame(-1.32, 2.0, SIDES["x_min"], "x_min", 0, 0.0),
+    ]
+    xy, yaw, types, episodes = [], [], [], []
+    for e in range(24):
+        side = -1.0 if e % 3 == 0 else 1.0
+        layout = {"PlateClassic28": (0.14, 0.0), "KnifeTable": (0.12, -0.17 * side), "GlassRound": (0.3, 0.2 * side)}
+        for frame in frames:
+            for otype, (forward, left) in layout.items():
+                noise = rng.normal(0.0, 0.004, 2)
+                xy.append(frame.to_map(forward + noise[0], left + noise[1]))
+                yaw.append(frame.facing)
+                types.append(otype)
+                episodes.append(f"e{e}")
+    model = SeatEstimator().fit(np.array(xy), np.array(yaw), types, table=TableRect(), episodes=episodes).model()
+    assert model is not None and model.neighbour_bandwidth is not None
+    prepared = PreparedSeats.of(model, list(model.offsets))
+    assert set(prepared.kernel) == set(model.offsets)
+    components = [
+        Component(s, model.mean("GlassRound", s), ((1e-4, 0.0), (0.0, 1e-4)), 0.5, Box(0, 0, 1, 1), Orientation(0, 1))
+        for s in range(model.n_seats)
+    ]
+    s = next(i for i, seat in enumerate(model.seats) if seat.side == "x_max")
+    seat = model.seats[s]
+    knife_at = frames[0].to_map(0.12, 0.17)  # left-handed, at the x_max seat
+    answer = settings_answer(prepared, "GlassRound", components, [PlacedInSeat("KnifeTable", s, *knife_at)])
+    assert answer.step is Step.RELATIONAL and [c.index for c in answer.components] == [s]
+    # The answer is the seat's glass moved by the kernel's shift, turned into the map frame.
+    residual = np.array([seat.to_seat(*knife_at)]) - model.offsets["KnifeTable"].per_seat[s]
+    glass, knife = model.offsets["GlassRound"], model.offsets["KnifeTable"]
+    assert glass.mates is not None and glass.residuals is not None and knife.residuals is not None
+    mates = knife.residuals[glass.mates[:, list(model.offsets).index("KnifeTable")]][:, None, :]
+    forward, left = glass.per_seat[s] + kernel_shift(glass.residuals, mates, residual, model.neighbour_bandwidth)
+    assert answer.components[0].mean == pytest.approx(seat.to_map(forward, left), abs=1e-12)
+    # ... which is the left-handed glass, within 1 cm, where a shift by the knife's residual would go right.
+    assert math.dist(answer.components[0].mean, frames[0].to_map(0.3, -0.2)) < 0.01

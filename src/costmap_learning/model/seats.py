@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -53,7 +52,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from threadpoolctl import threadpool_limits
 
 from costmap_learning.circular import circular_mean_variance, wrap_angle, wrap_angles
 from costmap_learning.config import FitConfig, TableRect
@@ -112,6 +110,10 @@ SHIFT_PRIORS: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
 SHIFT_REACHES: tuple[float, ...] = (0.05, 0.1, 0.2, math.inf)
 """Candidate length scales, metres, of how much a placed item's residual counts for the next object."""
 
+NEIGHBOUR_BANDWIDTHS: tuple[float, ...] = (0.01, 0.02, 0.03, 0.05, 0.1)
+"""Candidate bandwidths, metres, of the next object's setting kernel (:func:`kernel_shift`): chosen, or the
+parametric shift (:data:`SHIFT_PRIORS` x :data:`SHIFT_REACHES`) instead, by the same inner cross-validation."""
+
 DEFAULT_SHIFT_PRIOR = 0.5
 """The shift prior of seat models saved before it was chosen by cross-validation (and with too few items)."""
 
@@ -121,6 +123,9 @@ DEFAULT_SHIFT_REACH = 0.1
 NEIGHBOUR_RADIUS = 0.35
 """Metres: without episodes, the items of one setting are taken to be the nearest item of each other type at the
 same seat within this distance (a place setting's extent: a 28 cm plate with cutlery and a glass beside it)."""
+
+KMEANS_INIT = 4
+"""k-means++ starts of the k-means that starts the seats (the best one is kept)."""
 
 INNER_FOLDS = 3
 """Folds of the cross-validation over the setting items given to the fit that chooses the floors."""
@@ -229,6 +234,14 @@ class SeatOffset:
         Share ``c`` of the uniform yaw background: the relative yaw's density is
         ``(1 - c) WN(yaw; yaw, yaw_variance) + c / 2 pi``. 0 (models saved before it was learned): the type's
         own ``regularised`` yaw background is used.
+    residuals : ndarray, shape (n, 2), or None
+        Every training item of this type as a residual in its seat's frame: where it stood less where the type
+        goes at that seat (``per_seat``). None: models saved before the setting kernel.
+    mates : ndarray of int, shape (n, T), or None
+        For each training item and each setting type of the model (in ``SeatModel.offsets`` order), the item
+        of that type in the same setting (the index into that type's ``residuals``), -1 for none: with
+        episodes the episode's item at the same seat, else the nearest item at the same seat within
+        :data:`NEIGHBOUR_RADIUS`.
     """
 
     object_type: str
@@ -242,9 +255,18 @@ class SeatOffset:
     seat_counts: npt.NDArray[np.int64]
     seat_covariances: npt.NDArray[np.float64] | None = None
     yaw_background: float = 0.0
+    residuals: npt.NDArray[np.float64] | None = None
+    mates: npt.NDArray[np.int64] | None = None
 
     def __post_init__(self) -> None:
-        for value in (self.covariance, self.per_seat, self.seat_counts, self.seat_covariances):
+        for value in (
+            self.covariance,
+            self.per_seat,
+            self.seat_counts,
+            self.seat_covariances,
+            self.residuals,
+            self.mates,
+        ):
             if value is not None:
                 value.setflags(write=False)
 
@@ -268,7 +290,14 @@ class SeatOffset:
                 or other.seat_covariances is None
                 or np.array_equal(self.seat_covariances, other.seat_covariances)
             )
+            and _same_optional(self.residuals, other.residuals)
+            and _same_optional(self.mates, other.mates)
         )
+
+
+def _same_optional(a: npt.NDArray[Any] | None, b: npt.NDArray[Any] | None) -> bool:
+    """Exact equality of two optional arrays."""
+    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
 
 
 @dataclass(frozen=True, eq=False)
@@ -290,6 +319,10 @@ class SeatModel:
     shift_prior, shift_reach : float
         How a started setting's next object follows its placed items (:mod:`costmap_learning.query.settings`),
         chosen by the inner cross-validation of the fit.
+    neighbour_bandwidth : float or None
+        The bandwidth, metres, of the setting kernel (:func:`kernel_shift`) that moves a started setting's
+        next object, when the inner cross-validation chose it over the parametric shift; None: the shift by
+        ``shift_prior`` and ``shift_reach``.
     """
 
     seats: tuple[SeatFrame, ...]
@@ -299,6 +332,7 @@ class SeatModel:
     scores: Mapping[int, float] = field(default_factory=dict)
     shift_prior: float = DEFAULT_SHIFT_PRIOR
     shift_reach: float = DEFAULT_SHIFT_REACH
+    neighbour_bandwidth: float | None = None
 
     @property
     def n_seats(self) -> int:
@@ -330,6 +364,7 @@ class SeatModel:
             and self.table == other.table
             and dict(self.scores) == dict(other.scores)
             and (self.shift_prior, self.shift_reach) == (other.shift_prior, other.shift_reach)
+            and self.neighbour_bandwidth == other.neighbour_bandwidth
             and list(self.offsets) == list(other.offsets)
             and all(self.offsets[t].same_as(other.offsets[t]) for t in self.offsets)
         )
@@ -347,6 +382,16 @@ class _State:
     covariances: npt.NDArray[np.float64]  # (T, 2, 2) seat frame
     counts: npt.NDArray[np.int64]  # (T, k)
     log_likelihood: float = -math.inf
+
+
+@dataclass
+class _Fold:
+    """One inner fold: its held-out and training items, its seats fitted on the training items, every item's seat."""
+
+    held: npt.NDArray[np.int64]
+    train: npt.NDArray[np.int64]
+    state: _State
+    labels: npt.NDArray[np.int64]
 
 
 class SeatEstimator:
@@ -380,6 +425,9 @@ class SeatEstimator:
     shift_priors, shift_reaches : sequence of float
         Candidates for the model's ``shift_prior`` and ``shift_reach`` (how the next object of a started
         setting follows its placed items), chosen by the same inner cross-validation.
+    neighbour_bandwidths : sequence of float
+        Candidate bandwidths of the setting kernel (:func:`kernel_shift`), competing with the shift pairs in the
+        same inner cross-validation; empty: the parametric shift only.
     min_seat_spacing : float
         Seat counts whose solution puts two seats of one edge closer than this, metres, are not taken.
     n_iter : int
@@ -402,6 +450,7 @@ class SeatEstimator:
         yaw_backgrounds: Sequence[float] = YAW_BACKGROUNDS,
         shift_priors: Sequence[float] = SHIFT_PRIORS,
         shift_reaches: Sequence[float] = SHIFT_REACHES,
+        neighbour_bandwidths: Sequence[float] = NEIGHBOUR_BANDWIDTHS,
         min_seat_spacing: float = MIN_SEAT_SPACING,
         n_iter: int = 25,
         random_state: int = 0,
@@ -417,6 +466,7 @@ class SeatEstimator:
         self.yaw_backgrounds = yaw_backgrounds
         self.shift_priors = shift_priors
         self.shift_reaches = shift_reaches
+        self.neighbour_bandwidths = neighbour_bandwidths
         self.min_seat_spacing = min_seat_spacing
         self.n_iter = n_iter
         self.random_state = random_state
@@ -496,6 +546,7 @@ class SeatEstimator:
         self.labels_ = np.full(n, -1, dtype=np.int64)
         self.scores_: dict[int, float] = {}
         self.shift_prior_, self.shift_reach_ = DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH
+        self.neighbour_bandwidth_: float | None = None
         if not setting.any():
             self.seats_: tuple[SeatFrame, ...] = ()
             self.offsets_: dict[str, SeatOffset] = {}
@@ -533,19 +584,64 @@ class SeatEstimator:
             raise QueryError("could not fit any seat to the setting items")
         self.min_spread_ = self._search_spread()
         self.spread_scale_ = 1.0
+        setting_episodes = None if episode_of is None else episode_of[setting]
+        folds = self._fold_states(best, pts, t_idx, class_of, anchor, setting_episodes, table)
         if self.min_spread is None:
-            self.min_spread_, self.spread_scale_ = self._choose_spread(best, pts, t_idx, class_of)
+            self.min_spread_, self.spread_scale_ = self._choose_spread(folds, pts, t_idx, class_of)
             rotations = np.stack([_rotation(SIDES[side]) for side in best.sides])
             local = np.einsum("nji,nj->ni", rotations[best.labels], pts - best.origins[best.labels])
             k_best = best.origins.shape[0]
             best.means, best.per_seat, best.covariances, best.counts = self._offsets(
                 local, t_idx, best.labels, k_best, class_of, self.min_spread_
             )
-        self._finish(best, pts, yaws[setting], t_idx, names, class_of, episode_of, setting, table)
-        self.shift_prior_, self.shift_reach_ = self._choose_shift(
-            best, pts, t_idx, class_of, None if episode_of is None else episode_of[setting]
+        mates = _mate_index(pts, t_idx, best.labels, len(names), setting_episodes)
+        self._finish(best, pts, yaws[setting], t_idx, names, class_of, episode_of, setting, table, mates)
+        self.shift_prior_, self.shift_reach_, self.neighbour_bandwidth_ = self._choose_shift(
+            folds, pts, t_idx, class_of, setting_episodes
         )
         return self
+
+    def _fold_states(
+        self,
+        best: _State,
+        pts: npt.NDArray[np.float64],
+        t_idx: npt.NDArray[np.int64],
+        class_of: list[str],
+        anchor: int,
+        episodes: npt.NDArray[np.str_] | None,
+        table: TableRect,
+    ) -> list[_Fold]:
+        """The inner folds, each with seats fitted on its own training items only (the chosen seat count).
+
+        A fold's seats are found afresh (k-means start, hard EM) from the other folds' items, so nothing the
+        fold holds out shapes them; its held-out items are then given the seat where their type's predicted
+        position is most probable under the fold's seats. If a fold's fit degenerates, the fold is skipped.
+        """
+        out: list[_Fold] = []
+        k = best.origins.shape[0]
+        for held in self._inner_folds(len(pts)):
+            train = np.setdiff1d(np.arange(len(pts)), held)
+            groups = _episode_groups(episodes[train], t_idx[train]) if episodes is not None else []
+            state = self._fit_k(pts[train], t_idx[train], class_of, anchor, k, groups, table)
+            if state is None:
+                continue
+            k_fold = state.origins.shape[0]
+            rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
+            weights = _seat_settings(state.labels, t_idx[train], k_fold, len(class_of))
+            cost = _costs(
+                pts[held],
+                t_idx[held],
+                state.origins,
+                rotations,
+                state.per_seat,
+                state.covariances,
+                weights / weights.sum(),
+            )
+            labels = np.empty(len(pts), dtype=np.int64)
+            labels[train] = state.labels
+            labels[held] = np.argmin(cost, axis=1)
+            out.append(_Fold(held=held, train=train, state=state, labels=labels))
+        return out
 
     def _fit_k(
         self,
@@ -558,13 +654,7 @@ class SeatEstimator:
         table: TableRect,
     ) -> _State | None:
         """Hard EM for ``k`` seats, started from k-means centres; None if it degenerates below the episode bound."""
-        # Imported here: a saved model is read and queried without scikit-learn.
-        from sklearn.cluster import KMeans
-        from sklearn.exceptions import ConvergenceWarning
-
-        with warnings.catch_warnings(), threadpool_limits(limits=1):
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            centres = KMeans(n_clusters=k, n_init=4, random_state=self.random_state).fit(pts).cluster_centers_
+        centres = _kmeans(pts, k, self.random_state)
         n_types = len(class_of)
         labels = np.argmin(((pts[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2), axis=1).astype(np.int64)
         means = np.zeros((n_types, 2))
@@ -611,128 +701,149 @@ class SeatEstimator:
         return [np.sort(order[f::folds]).astype(np.int64) for f in range(folds)]
 
     def _choose_spread(
-        self, state: _State, pts: npt.NDArray[np.float64], t_idx: npt.NDArray[np.int64], class_of: list[str]
+        self, folds: list[_Fold], pts: npt.NDArray[np.float64], t_idx: npt.NDArray[np.int64], class_of: list[str]
     ) -> tuple[float, float]:
         """(floor, scale) of ``spread_floors`` x ``spread_scales`` whose held-out log-likelihood is highest.
 
-        The seats (origins, edges) and the items' seats are kept; each fold's offsets, spreads and seat shares
-        are refitted on the other folds' items, and every held-out item is scored under its type's mixture over
-        all seats, as the costmap scores it. Ties go to the smaller floor, then the smaller scale.
+        Each fold's seats are its own (:meth:`_fold_states`); its offsets, spreads and seat shares are fitted
+        on its training items with every floor, and every held-out item is scored under its type's mixture
+        over the fold's seats, as the costmap scores it, with every scale (closed form). Ties go to the
+        smaller floor, then the smaller scale.
         """
         floors = sorted(float(v) for v in self.spread_floors)
-        candidates = [(f, float(sc)) for f in floors for sc in sorted(self.spread_scales)]
-        folds = self._inner_folds(len(pts))
-        if len(candidates) == 1 or not folds:
-            return candidates[0] if candidates else (MIN_SPREAD, 1.0)
-        k = state.origins.shape[0]
+        scales = np.array(sorted(float(v) for v in self.spread_scales), dtype=np.float64)
         n_types = len(class_of)
-        rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
-        # Every item in every seat's frame, (n, k, 2).
-        local_all = np.einsum("kji,nkj->nki", rotations, pts[:, None, :] - state.origins[None, :, :])
-        own = local_all[np.arange(len(pts)), state.labels]
-        totals = np.zeros(len(candidates))
-        for held in folds:
-            train = np.setdiff1d(np.arange(len(pts)), held)
+        if not floors or scales.size == 0:
+            return MIN_SPREAD, 1.0
+        if len(floors) * scales.size == 1 or not folds:
+            return floors[0], float(scales[0])
+        totals = np.zeros((len(floors), scales.size))
+        for fold in folds:
+            state, held, train = fold.state, fold.held, fold.train
+            k = state.origins.shape[0]
             seen = np.bincount(t_idx[train], minlength=n_types) > 0
             test = held[seen[t_idx[held]]]
             if test.size == 0:
                 continue
-            weights = np.maximum(_seat_settings(state.labels[train], t_idx[train], k, n_types), 0.5)
+            rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
+            own = np.einsum("nji,nj->ni", rotations[state.labels], pts[train] - state.origins[state.labels])
+            local_test = np.einsum("kji,mkj->mki", rotations, pts[test][:, None, :] - state.origins[None, :, :])
+            weights = np.maximum(_seat_settings(state.labels, t_idx[train], k, n_types), 0.5)
             log_w = np.log(weights / weights.sum())
-            for c, (floor, scale) in enumerate(candidates):
+            for f, floor in enumerate(floors):
                 means, per_seat, covariances, counts = self._offsets(
-                    own[train], t_idx[train], state.labels[train], k, class_of, floor
+                    own, t_idx[train], state.labels, k, class_of, floor
                 )
-                fold_state = _State(
-                    state.sides, state.origins, state.labels[train], means, per_seat, covariances, counts
-                )
+                fold_state = _State(state.sides, state.origins, state.labels, means, per_seat, covariances, counts)
                 seat_cov = np.stack([self._seat_covariances(fold_state, t) for t in range(n_types)])  # (T, k, 2, 2)
-                residual = local_all[test] - per_seat[t_idx[test]]  # (m, k, 2)
-                cov = seat_cov[t_idx[test]] * scale  # (m, k, 2, 2)
-                maha = np.einsum("mki,mkij,mkj->mk", residual, np.linalg.inv(cov), residual)
-                logs = log_w[None, :] - 0.5 * maha - 0.5 * np.log(np.linalg.det(cov)) - math.log(2.0 * math.pi)
-                top = logs.max(axis=1, keepdims=True)
-                totals[c] += float((top[:, 0] + np.log(np.exp(logs - top).sum(axis=1))).sum())
-        return candidates[int(np.argmax(totals))]
+                residual = local_test - per_seat[t_idx[test]]  # (m, k, 2)
+                cov = seat_cov[t_idx[test]]  # (m, k, 2, 2)
+                maha = np.einsum("mki,mkij,mkj->mk", residual, np.linalg.inv(cov), residual)  # at scale 1
+                log_det = np.log(np.linalg.det(cov))
+                for c, scale in enumerate(scales):
+                    logs = log_w[None, :] - 0.5 * maha / scale - 0.5 * (log_det + 2.0 * math.log(scale))
+                    top = logs.max(axis=1, keepdims=True)
+                    score = top[:, 0] + np.log(np.exp(logs - top).sum(axis=1)) - math.log(2.0 * math.pi)
+                    totals[f, c] += float(score.sum())
+        f_best, best_scale = divmod(int(np.argmax(totals)), scales.size)
+        return floors[f_best], float(scales[best_scale])
 
     def _choose_shift(
         self,
-        state: _State,
+        folds: list[_Fold],
         pts: npt.NDArray[np.float64],
         t_idx: npt.NDArray[np.int64],
         class_of: list[str],
         episodes: npt.NDArray[np.str_] | None,
-    ) -> tuple[float, float]:
-        """(shift prior, shift reach) of :data:`SHIFT_PRIORS` x :data:`SHIFT_REACHES` by inner cross-validation.
+    ) -> tuple[float, float, float | None]:
+        """(shift prior, shift reach, kernel bandwidth or None) by inner cross-validation.
 
-        Each held-out setting item is the next object of its setting: the other items of its episode at its
-        seat (without episodes, the nearest item of every other type at its seat within
-        :data:`NEIGHBOUR_RADIUS`) are placed, the fold's offsets are refitted on the other folds' items, and
-        the pair whose shifted answer lies nearest on average to where the item stood is taken (ties: the
-        first, the smaller prior and reach).
+        Each held-out setting item is the next object of its setting under the fold's own seats
+        (:meth:`_fold_states`): its mates (:func:`_mate_index`: the other items of its episode at its seat,
+        without episodes the nearest item of every other type at its seat within :data:`NEIGHBOUR_RADIUS`) are
+        placed, the fold's offsets are fitted on its training items, and every candidate answers: each pair of
+        :data:`SHIFT_PRIORS` x :data:`SHIFT_REACHES` (the parametric shift), and the setting kernel
+        (:func:`kernel_shift`) over the fold's training items of the type with each of
+        ``neighbour_bandwidths``. The candidate whose answers lie nearest on average to where the items stood
+        is taken (ties: the first; the shift pairs come first, the smaller prior and reach first).
         """
-        folds = self._inner_folds(len(pts))
         pairs = [(float(p), float(r)) for p in self.shift_priors for r in self.shift_reaches]
+        bandwidths = np.array(sorted(float(h) for h in self.neighbour_bandwidths), dtype=np.float64)
         if not folds or not pairs:
-            return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH
-        k = state.origins.shape[0]
-        labels = state.labels
-        rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
-        local = np.einsum("nji,nj->ni", rotations[labels], pts - state.origins[labels])  # own seat's frame
-        neighbours: list[npt.NDArray[np.int64]] = []
-        for i in range(len(pts)):
-            same = (labels == labels[i]) & (t_idx != t_idx[i])
-            if episodes is not None:
-                mates = np.flatnonzero(same & (episodes == episodes[i]))
-            else:
-                d = np.hypot(*(pts - pts[i]).T)
-                close = same & (d <= NEIGHBOUR_RADIUS)
-                mates = np.array(
-                    [
-                        int(np.flatnonzero(close & (t_idx == u))[np.argmin(d[close & (t_idx == u)])])
-                        for u in np.unique(t_idx[close])
-                    ],
-                    dtype=np.int64,
-                )
-            neighbours.append(mates)
+            return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, None
         priors = np.array([p for p, _ in pairs])
         reaches = np.array([r for _, r in pairs])
-        errors = np.zeros(len(pairs))
-        for held in folds:
-            train = np.setdiff1d(np.arange(len(pts)), held)
+        errors: list[npt.NDArray[np.float64]] = []  # per held-out item, (pairs,)
+        kernel_errors: list[npt.NDArray[np.float64]] = []  # per held-out item, (bandwidths,)
+        n_types = len(class_of)
+        for fold in folds:
+            state, held, train, labels = fold.state, fold.held, fold.train, fold.labels
+            k = state.origins.shape[0]
+            rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
+            local = np.einsum("nji,nj->ni", rotations[labels], pts - state.origins[labels])  # own seat's frame
             _, per_seat, _, _ = self._offsets(local[train], t_idx[train], labels[train], k, class_of, self.min_spread_)
+            residual_all = local - per_seat[t_idx, labels]  # every item's residual at its seat
+            in_train = np.zeros(len(pts), dtype=bool)
+            in_train[train] = True
+            mates = _mate_index(pts, t_idx, labels, n_types, episodes)
+            # A training item's mates among the training items only, as in a fit that never saw the fold.
+            train_mates = np.full_like(mates, -1)
+            among = _mate_index(
+                pts[train], t_idx[train], labels[train], n_types, None if episodes is None else episodes[train]
+            )
+            train_mates[train] = np.where(among >= 0, train[np.maximum(among, 0)], -1)
             for i in held:
-                mates = neighbours[i]
-                if mates.size == 0:
+                placed_types = np.flatnonzero(mates[i] >= 0)
+                if placed_types.size == 0:
                     continue
+                mate = mates[i, placed_types]
                 s = labels[i]
                 target = per_seat[t_idx[i], s]
-                where = per_seat[t_idx[mates], s]  # (m, 2) where the placed types go at the seat
-                residual = local[mates] - where
+                where = per_seat[placed_types, s]  # (m, 2) where the placed types go at the seat
+                residual = local[mate] - where
                 d2 = ((where - target) ** 2).sum(axis=1)
                 with np.errstate(divide="ignore"):
                     w = np.where(np.isinf(reaches)[:, None], 1.0, np.exp(-d2[None, :] / (2.0 * reaches[:, None] ** 2)))
                 shift = (w @ residual) / (w.sum(axis=1) + priors)[:, None]  # (pairs, 2)
-                errors += np.hypot(*(local[i] - target - shift).T)
-        return pairs[int(np.argmin(errors))]
+                errors.append(np.hypot(*(local[i] - target - shift).T))
+                if bandwidths.size:
+                    same = np.flatnonzero(in_train & (t_idx == t_idx[i]))
+                    their = train_mates[same][:, placed_types]  # (g, m)
+                    mate_res = np.where((their >= 0)[:, :, None], residual_all[np.maximum(their, 0)], np.nan)
+                    kernel = kernel_shift(residual_all[same], mate_res, residual, bandwidths)  # (B, 2)
+                    kernel_errors.append(np.hypot(*(local[i] - target - kernel).T))
+        if not errors:
+            return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, None
+        pair_mean = np.mean(np.array(errors), axis=0)
+        best_pair = int(np.argmin(pair_mean))
+        if kernel_errors:
+            kernel_mean = np.mean(np.array(kernel_errors), axis=0)
+            if float(kernel_mean.min()) < float(pair_mean[best_pair]):
+                return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, float(bandwidths[int(np.argmin(kernel_mean))])
+        return pairs[best_pair][0], pairs[best_pair][1], None
 
     def _choose_yaw(self, relative: npt.NDArray[np.float64]) -> tuple[float, float, float, float]:
-        """(mean, variance, floor, background) of one type's relative yaws, floor and background by inner CV."""
-        pairs = [(float(f), float(b)) for f in sorted(self.yaw_floors) for b in sorted(self.yaw_backgrounds)]
+        """(mean, variance, floor, background) of one type's relative yaws, floor and background by inner CV.
+
+        The wrapped normal under a background does not depend on the floor, so each fold is fitted once per
+        background and the floors are scored in closed form (ties: the smaller floor, then background).
+        """
+        floors = sorted(float(f) for f in self.yaw_floors)
+        backgrounds = sorted(float(b) for b in self.yaw_backgrounds)
         folds = self._inner_folds(len(relative))
-        best_pair = pairs[0]
-        if len(pairs) > 1 and folds:
-            totals = np.zeros(len(pairs))
+        best_floor, best_background = floors[0], backgrounds[0]
+        if len(floors) * len(backgrounds) > 1 and folds:
+            totals = np.zeros((len(floors), len(backgrounds)))
             for held in folds:
                 train = np.setdiff1d(np.arange(len(relative)), held)
-                for c, (floor, background) in enumerate(pairs):
+                for b, background in enumerate(backgrounds):
                     mean, variance = _yaw_under_background(relative[train], background)
-                    variance = max(variance, floor**2)
-                    totals[c] += float(_yaw_log_pdf(relative[held], mean, variance, background).sum())
-            best_pair = pairs[int(np.argmax(totals))]
-        floor, background = best_pair
-        mean, variance = _yaw_under_background(relative, background)
-        return mean, max(variance, floor**2, MIN_YAW_VARIANCE), floor, background
+                    variances = np.maximum(variance, np.square(floors))[:, None]  # (F, 1)
+                    totals[:, b] += _yaw_log_pdf(relative[held][None, :], mean, variances, background).sum(axis=1)
+            f_best, b_best = divmod(int(np.argmax(totals)), len(backgrounds))
+            best_floor, best_background = floors[f_best], backgrounds[b_best]
+        mean, variance = _yaw_under_background(relative, best_background)
+        return mean, max(variance, best_floor**2, MIN_YAW_VARIANCE), best_floor, best_background
 
     def _seat_origins(
         self,
@@ -809,6 +920,7 @@ class SeatEstimator:
         episode_of: npt.NDArray[np.str_] | None,
         setting: npt.NDArray[np.bool_],
         table: TableRect,
+        mates: npt.NDArray[np.int64] | None = None,
     ) -> None:
         """Turn the best state into the fitted records, seats sorted by edge then along it."""
         k = state.origins.shape[0]
@@ -839,9 +951,18 @@ class SeatEstimator:
         )
         facing = np.array([seats[s].facing for s in labels])
         relative = wrap_angles(yaws - facing)
+        rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
+        local = np.einsum("nji,nj->ni", rotations[state.labels], pts - state.origins[state.labels])
+        residuals = local - state.per_seat[t_idx, state.labels]
+        position = np.zeros(len(pts), dtype=np.int64)  # each item's index among the items of its type
+        for t in range(len(names)):
+            position[t_idx == t] = np.arange(int((t_idx == t).sum()))
         offsets: dict[str, SeatOffset] = {}
         for t, name in enumerate(names):
             mine = t_idx == t
+            own_mates = None
+            if mates is not None:
+                own_mates = np.where(mates[mine] >= 0, position[np.maximum(mates[mine], 0)], -1).astype(np.int64)
             yaw_mean, yaw_var, _, yaw_background = self._choose_yaw(relative[mine])
             offsets[name] = SeatOffset(
                 object_type=name,
@@ -855,6 +976,8 @@ class SeatEstimator:
                 seat_counts=np.array(state.counts[t][order], dtype=np.int64),
                 seat_covariances=self._seat_covariances(state, t)[order] * self.spread_scale_,
                 yaw_background=float(yaw_background),
+                residuals=None if mates is None else np.array(residuals[mine]),
+                mates=own_mates,
             )
         self.seats_ = seats
         self.offsets_ = offsets
@@ -899,6 +1022,7 @@ class SeatEstimator:
             scores=dict(self.scores_),
             shift_prior=self.shift_prior_,
             shift_reach=self.shift_reach_,
+            neighbour_bandwidth=self.neighbour_bandwidth_,
         )
 
 
@@ -918,6 +1042,121 @@ def _anchor(names: list[str], catalogue: ObjectCatalogue, counts: npt.NDArray[np
         return (catalogue.get(t).object_class == "dishes", area(t), int(counts[i]), t)
 
     return names[max(range(len(names)), key=key)]
+
+
+def kernel_shift(
+    residuals: npt.NDArray[np.float64],
+    mate_residuals: npt.NDArray[np.float64],
+    placed: npt.NDArray[np.float64],
+    bandwidth: float | npt.NDArray[np.float64],
+    radius: float = NEIGHBOUR_RADIUS,
+) -> npt.NDArray[np.float64]:
+    """The setting kernel: where the next object stood in the training settings most like the started one.
+
+    Each training item ``g`` of the requested type is weighted by
+    ``exp(-sum_u d_gu^2 / (2 h^2))`` over the placed types ``u``, ``d_gu`` the distance between the placed
+    item's residual and the residual of ``g``'s own mate of type ``u`` (``radius`` when ``g`` had none), and the
+    answer moves by the weighted mean of the training items' residuals. All in the seat frame.
+
+    Parameters
+    ----------
+    residuals : ndarray, shape (n, 2)
+        The requested type's training items' residuals.
+    mate_residuals : ndarray, shape (n, U, 2)
+        Their mates' residuals for the ``U`` placed types, NaN where an item had no mate of that type.
+    placed : ndarray, shape (U, 2)
+        The placed items' residuals, one per placed type.
+    bandwidth : float or ndarray of shape (B,)
+        ``h``, metres; several give one shift each.
+    radius : float
+        The distance charged for a missing mate.
+
+    Returns
+    -------
+    ndarray, shape (2,), or (B, 2) for several bandwidths
+        The shift; (0, 0) without training items.
+    """
+    h = np.atleast_1d(np.asarray(bandwidth, dtype=np.float64))
+    if residuals.shape[0] == 0:
+        out = np.zeros((h.size, 2))
+    else:
+        d2 = ((mate_residuals - placed[None, :, :]) ** 2).sum(axis=2)  # (n, U)
+        total = np.where(np.isnan(d2), radius * radius, d2).sum(axis=1)  # (n,)
+        logs = -total[None, :] / (2.0 * h[:, None] ** 2)  # (B, n)
+        w = np.exp(logs - logs.max(axis=1, keepdims=True))
+        out = (w @ residuals) / w.sum(axis=1, keepdims=True)
+    return out[0] if np.ndim(bandwidth) == 0 else out
+
+
+def _mate_index(
+    pts: npt.NDArray[np.float64],
+    t_idx: npt.NDArray[np.int64],
+    labels: npt.NDArray[np.int64],
+    n_types: int,
+    episodes: npt.NDArray[np.str_] | None,
+) -> npt.NDArray[np.int64]:
+    """For every item and setting type, the item of that type in its setting (-1: none), shape (n, T).
+
+    The setting of an item: with episodes its episode's items at the same seat, else the items at the same
+    seat within :data:`NEIGHBOUR_RADIUS`; of several of one type, the nearest.
+    """
+    n = len(pts)
+    out = np.full((n, n_types), -1, dtype=np.int64)
+    if n == 0:
+        return out
+    d = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
+    ok = (labels[:, None] == labels[None, :]) & (t_idx[:, None] != t_idx[None, :])
+    if episodes is not None:
+        ok &= episodes[:, None] == episodes[None, :]
+    else:
+        ok &= d <= NEIGHBOUR_RADIUS
+    d = np.where(ok, d, np.inf)
+    for u in range(n_types):
+        cols = np.flatnonzero(t_idx == u)
+        if cols.size == 0:
+            continue
+        near = np.argmin(d[:, cols], axis=1)
+        found = np.isfinite(d[np.arange(n), cols[near]])
+        out[found, u] = cols[near[found]]
+    return out
+
+
+def _kmeans(
+    pts: npt.NDArray[np.float64], k: int, seed: int, n_init: int = KMEANS_INIT, n_iter: int = 100
+) -> npt.NDArray[np.float64]:
+    """Centres of ``k`` clusters of ``pts`` by Lloyd's k-means, the best (least inertia) of ``n_init`` k-means++ starts.
+
+    A small numpy k-means (the seats' start needs no more): deterministic for a seed, ``k`` at most the
+    number of distinct points.
+    """
+    rng = np.random.default_rng(seed)
+    n = pts.shape[0]
+    best_centres = pts[:k].copy()
+    best_inertia = math.inf
+    for _ in range(max(1, n_init)):
+        centres = np.empty((k, 2))
+        centres[0] = pts[rng.integers(n)]
+        d2 = ((pts - centres[0]) ** 2).sum(axis=1)
+        for c in range(1, k):
+            total = float(d2.sum())
+            pick = int(rng.choice(n, p=d2 / total)) if total > 0.0 else int(rng.integers(n))
+            centres[c] = pts[pick]
+            d2 = np.minimum(d2, ((pts - centres[c]) ** 2).sum(axis=1))
+        labels = np.full(n, -1, dtype=np.int64)
+        for _ in range(n_iter):
+            dist = ((pts[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
+            new = np.argmin(dist, axis=1)
+            if np.array_equal(new, labels):
+                break
+            labels = new
+            for c in range(k):
+                mine = labels == c
+                if mine.any():
+                    centres[c] = pts[mine].mean(axis=0)
+        inertia = float(((pts - centres[labels]) ** 2).sum())
+        if inertia < best_inertia:
+            best_centres, best_inertia = centres.copy(), inertia
+    return best_centres
 
 
 def _crowded(state: _State, spacing: float) -> bool:
@@ -988,7 +1227,7 @@ def _yaw_under_background(yaws: npt.NDArray[np.float64], background: float) -> t
 
 
 def _yaw_log_pdf(
-    yaws: npt.NDArray[np.float64], mean: float, variance: float, background: float
+    yaws: npt.NDArray[np.float64], mean: float, variance: float | npt.NDArray[np.float64], background: float
 ) -> npt.NDArray[np.float64]:
     """``log((1 - c) WN(yaw; mean, variance) + c / 2 pi)``, computed in log space."""
     wrapped = wrapped_normal_log_pdf(yaws, mean, variance)
@@ -1148,6 +1387,7 @@ def seat_model_to_dict(seats: SeatModel) -> dict[str, Any]:
         "scores": [[int(k), float(v)] for k, v in seats.scores.items()],
         "shift_prior": seats.shift_prior,
         "shift_reach": None if math.isinf(seats.shift_reach) else seats.shift_reach,
+        **({} if seats.neighbour_bandwidth is None else {"neighbour_bandwidth": seats.neighbour_bandwidth}),
         "seats": [
             {"x": s.x, "y": s.y, "facing": s.facing, "side": s.side, "n_settings": s.n_settings, "weight": s.weight}
             for s in seats.seats
@@ -1164,6 +1404,8 @@ def seat_model_to_dict(seats: SeatModel) -> dict[str, Any]:
                 "seat_counts": o.seat_counts.tolist(),
                 **({} if o.seat_covariances is None else {"seat_covariances": o.seat_covariances.tolist()}),
                 **({} if o.yaw_background == 0.0 else {"yaw_background": o.yaw_background}),
+                **({} if o.residuals is None else {"residuals": o.residuals.tolist()}),
+                **({} if o.mates is None else {"mates": o.mates.tolist()}),
             }
             for t, o in seats.offsets.items()
         },
@@ -1197,6 +1439,7 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
         if not frames or any(s.side not in SIDES for s in frames):
             raise ValueError(f"expected at least one seat on one of the edges {list(SIDES)}")
         offsets = {}
+        n_types = len(data["offsets"])
         for t, o in data["offsets"].items():
             per_seat = np.array(o["per_seat"], dtype=np.float64)
             covariance = np.array(o["covariance"], dtype=np.float64)
@@ -1214,6 +1457,12 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
                     raise ValueError(f"offset {t!r} does not have one finite 2x2 covariance per seat")
                 if np.linalg.eigvalsh(seat_covariances).min() <= 0.0:
                     raise ValueError(f"offset {t!r} has a seat covariance that is not positive definite")
+            residuals = mates = None
+            if o.get("residuals") is not None or o.get("mates") is not None:
+                residuals = np.array(o["residuals"], dtype=np.float64).reshape(-1, 2)
+                mates = np.array(o["mates"], dtype=np.int64).reshape(-1, n_types)
+                if residuals.shape[0] != mates.shape[0] or not np.isfinite(residuals).all():
+                    raise ValueError(f"offset {t!r} does not have one finite residual and one mate row per item")
             offsets[str(t)] = SeatOffset(
                 object_type=str(t),
                 object_class=str(o["object_class"]),
@@ -1226,7 +1475,15 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
                 seat_counts=counts,
                 seat_covariances=seat_covariances,
                 yaw_background=_share(o.get("yaw_background", 0.0), f"offset {t!r} yaw_background"),
+                residuals=residuals,
+                mates=mates,
             )
+        for t, o in offsets.items():
+            if o.mates is None:
+                continue
+            sizes = np.array([0 if u.residuals is None else u.residuals.shape[0] for u in offsets.values()])
+            if ((o.mates < -1) | (o.mates >= sizes[None, :])).any():
+                raise ValueError(f"offset {t!r} names a mate that is not a training item of its type")
         return SeatModel(
             seats=frames,
             offsets=offsets,
@@ -1238,6 +1495,11 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
                 math.inf
                 if "shift_reach" in data and data["shift_reach"] is None
                 else _positive(data.get("shift_reach", DEFAULT_SHIFT_REACH), "shift_reach")
+            ),
+            neighbour_bandwidth=(
+                None
+                if data.get("neighbour_bandwidth") is None
+                else _positive(data["neighbour_bandwidth"], "neighbour_bandwidth")
             ),
         )
     except (KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:

@@ -28,14 +28,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
 from costmap_learning.errors import NoFreePlacementError, QueryError
-from costmap_learning.model.seats import DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, SeatModel
+from costmap_learning.model.seats import DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, SeatModel, kernel_shift
 from costmap_learning.query.answer import Box, Component, Relation, Step
 
 __all__ = [
@@ -81,16 +82,36 @@ class PreparedSeats:
     seats : SeatModel
     means : Mapping of str to tuple of (x, y)
         Per setting type of the group's items, its component mean at each seat.
+    kernel : Mapping of str to (residuals, mate residuals)
+        Per setting type, when the model's next object follows the setting kernel
+        (``SeatModel.neighbour_bandwidth``): its training items' residuals, shape (n, 2), and their mates'
+        residuals for every setting type of the model, shape (n, T, 2), NaN where none.
     """
 
     seats: SeatModel
     means: Mapping[str, tuple[tuple[float, float], ...]]
+    kernel: Mapping[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] = field(
+        default_factory=lambda: MappingProxyType({})
+    )
 
     @classmethod
     def of(cls, seats: SeatModel, item_types: Sequence[str]) -> PreparedSeats:
         """Prepare ``seats`` for the setting types among ``item_types``."""
         means = {t: tuple(seats.mean(t, s) for s in range(seats.n_seats)) for t in item_types if t in seats.offsets}
-        return cls(seats=seats, means=means)
+        kernel: dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] = {}
+        offsets = list(seats.offsets.values())
+        if seats.neighbour_bandwidth is not None and all(o.residuals is not None for o in offsets):
+            for t in means:
+                own = seats.offsets[t]
+                if own.residuals is None or own.mates is None:
+                    continue
+                mate_res = np.full((own.mates.shape[0], len(offsets), 2), np.nan)
+                for u, other in enumerate(offsets):
+                    have = own.mates[:, u] >= 0
+                    if other.residuals is not None and have.any():
+                        mate_res[have, u] = other.residuals[own.mates[have, u]]
+                kernel[t] = (own.residuals, mate_res)
+        return cls(seats=seats, means=means, kernel=MappingProxyType(kernel))
 
     def is_setting(self, object_type: str) -> bool:
         """Whether ``object_type`` is one of the group's setting types."""
@@ -175,7 +196,15 @@ def settings_answer(
         total = sum(counts.values())
         chosen: list[Component] = []
         relations: list[Relation] = []
+        kernel = prepared.kernel.get(object_type)
+        bandwidth = prepared.seats.neighbour_bandwidth
         for s in open_started:
+            if kernel is not None and bandwidth is not None:
+                dx, dy = _kernel_shift(prepared, kernel, bandwidth, s, started[s])
+                weight = 1.0 / len(open_started) if equal_weights else counts[s] / total
+                chosen.append(_shifted(components[s], dx, dy, weight))
+                relations.extend(Relation(t, s, object_type, s) for t in sorted({p.object_type for p in started[s]}))
+                continue
             dx = dy = evidence = 0.0
             ox, oy = prepared.means[object_type][s]
             for p in started[s]:
@@ -215,6 +244,37 @@ def settings_answer(
     else:
         step = Step.FALLBACK
     return SettingsAnswer(step, tuple(chosen), ())
+
+
+def _kernel_shift(
+    prepared: PreparedSeats,
+    kernel: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]],
+    bandwidth: float,
+    seat: int,
+    placed: Sequence[PlacedInSeat],
+) -> tuple[float, float]:
+    """The setting kernel's shift (:func:`~costmap_learning.model.seats.kernel_shift`) at ``seat``, rows' frame.
+
+    Each placed item's residual is where it stands, in the seat's frame, less where its type goes there; of
+    several placed items of one type, their mean residual counts.
+    """
+    seats = prepared.seats
+    frame = seats.seats[seat]
+    names = list(seats.offsets)
+    sums: dict[int, list[float]] = {}
+    for p in placed:
+        forward, left = frame.to_seat(p.x, p.y)
+        mean = seats.offsets[p.object_type].per_seat[seat]
+        entry = sums.setdefault(names.index(p.object_type), [0.0, 0.0, 0.0])
+        entry[0] += forward - float(mean[0])
+        entry[1] += left - float(mean[1])
+        entry[2] += 1.0
+    columns = sorted(sums)
+    residuals, mate_res = kernel
+    query = np.array([[sums[u][0] / sums[u][2], sums[u][1] / sums[u][2]] for u in columns]).reshape(-1, 2)
+    forward, left = (float(v) for v in kernel_shift(residuals, mate_res[:, columns], query, bandwidth))
+    c, s = math.cos(frame.facing), math.sin(frame.facing)
+    return forward * c - left * s, forward * s + left * c
 
 
 SHARED_REACH = 0.25
