@@ -167,3 +167,16 @@ def test_the_table_pose_is_part_of_the_cache_key(scenes: dict[str, tuple[Path, P
     # The size of the top is not part of it: it changes no fit, only the footprint test.
     wider = Config(tables=(TableConfig(TABLE, HOME.x, HOME.y, LENGTH, WIDTH + 1.0, yaw=0.5),))
     assert cache_key("d" * 64, wider) == cache_key("d" * 64, turned)
+
+
+def test_fit_and_inspect_say_which_tables_are_learned_in_their_frames(
+    scenes: dict[str, tuple[Path, Path, TablePose]],
+) -> None:
+    data, config, there = scenes["moved"]
+    line = (
+        f"table {TABLE}: destinations learned in its frame (origin the centre of its 0.805 x 2.455 m top), which "
+        f"stands at x={there.x:+.4f} y={there.y:+.4f} yaw={there.yaw:+.4f} in the map"
+    )
+    assert line in _run("fit", str(data), "--config", str(config)).splitlines()
+    assert line in _run("inspect", str(data), "--config", str(config)).splitlines()
+    assert "learned in its frame" not in _run("inspect", str(data))

@@ -51,6 +51,7 @@ from costmap_learning.adapters.cli_common import (
 from costmap_learning.errors import CostmapLearningError, ModelFileError, NoFreePlacementError, QueryError
 
 if TYPE_CHECKING:
+    from costmap_learning.config import Config
     from costmap_learning.query.table_setting import TableSetting
 
 __all__ = ["build_parser", "main"]
@@ -95,6 +96,8 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
         print(line, file=out)
     for line in fit_report_lines(model):
         print(line, file=out)
+    for line in _frame_lines(config):
+        print(line, file=out)
     if args.output is not None:
         try:
             save_model(model, args.output)
@@ -120,7 +123,18 @@ def cmd_inspect(args: argparse.Namespace, out: TextIO) -> int:
         model = load_csv_model(args, args.source, config)
     for line in inspect_lines(model):
         print(line, file=out)
+    for line in _frame_lines(config):
+        print(line, file=out)
     return EXIT_OK
+
+
+def _frame_lines(config: Config) -> list[str]:
+    """One line per configured table: its rows are learned in its frame, which stands there in the map."""
+    return [
+        f"table {t.name}: destinations learned in its frame (origin the centre of its {t.length:g} x {t.width:g} m "
+        f"top), which stands at x={t.x:+.4f} y={t.y:+.4f} yaw={t.yaw:+.4f} in the map"
+        for t in config.tables
+    ]
 
 
 def _group_dict(key: tuple[str, str, str, str]) -> dict[str, str]:
