@@ -265,3 +265,36 @@ def _group_members(pgid: int) -> list[str]:
 def _group_alive(pgid: int) -> bool:
     """Whether a live (not zombie) process is left in the group."""
     return any(not member.endswith(" state Z") for member in _group_members(pgid))
+
+
+@pytest.mark.parametrize("crlf", [False, True])
+def test_fast_csv_reads_the_file_in_pieces_as_it_reads_it_whole(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, crlf: bool
+) -> None:
+    # The column-wise path decodes the file a piece at a time (fast_csv._CHUNK_BYTES), so a large file is
+    # never held as one text and a string per line: cut into pieces of a few lines, it gives the same rows,
+    # line numbers (dropped rows name their line) and report as in one piece.
+    from costmap_learning.config import LoaderConfig
+    from costmap_learning.demonstrations import fast_csv
+    from costmap_learning.demonstrations.generator import GeneratorConfig, generate_demonstrations
+
+    path = tmp_path / "d.csv"
+    generate_demonstrations(GeneratorConfig()).write_csv(path)
+    lines = path.read_text(encoding="utf-8").splitlines()
+    header = lines[0].split(",")
+    broken = lines[500].split(",")
+    broken[header.index(LoaderConfig().columns.to_x)] = ""  # a row with a missing value, dropped with its line
+    lines[500] = ",".join(broken)
+    lines.insert(700, "")  # a blank line, skipped
+    raw = ("\r\n" if crlf else "\n").join(lines).encode("utf-8")
+    whole = fast_csv.parse_fast(raw, "d.csv", LoaderConfig())
+    monkeypatch.setattr(fast_csv, "_CHUNK_BYTES", 1000)
+    pieces = fast_csv.parse_fast(raw, "d.csv", LoaderConfig())
+    assert whole is not None and pieces is not None
+    assert pieces[1] == whole[1] and pieces[1].dropped_lines == (501,) and pieces[1].rows_kept == len(lines) - 3
+    for name, value in vars(whole[0]).items():
+        other = getattr(pieces[0], name)
+        assert (other is None) if value is None else (np.array_equal(other, value) and other.dtype == value.dtype)
+    # a lone carriage return, or a byte that is not UTF-8, in a later piece still sends the file to the slow path
+    assert fast_csv.parse_fast(raw + b"\nab\rc", "d.csv", LoaderConfig()) is None
+    assert fast_csv.parse_fast(raw + b"\n\xff", "d.csv", LoaderConfig()) is None

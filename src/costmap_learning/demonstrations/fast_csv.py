@@ -11,8 +11,11 @@ checks and error messages (naming the line and column) are then the ones a user 
 
 from __future__ import annotations
 
+import codecs
+import itertools
 import math
 from collections import Counter
+from collections.abc import Iterator
 
 import numpy as np
 import numpy.typing as npt
@@ -23,8 +26,9 @@ from costmap_learning.demonstrations.records import Demonstrations, GroupKey, Lo
 
 __all__ = ["parse_fast"]
 
-_CHUNK_LINES = 32768
-"""Lines split into fields at a time: bounds the memory of the per-cell strings."""
+_CHUNK_BYTES = 1 << 21
+"""Bytes of the file decoded and split into lines and fields at a time (about 10,000 lines): bounds the
+memory of the per-line and per-cell strings."""
 
 _ASCII_SPACE = " \t\x0b\x0c\x1c\x1d\x1e\x1f"
 """The ASCII characters str.strip() removes, besides line breaks (which cannot be inside a line here)."""
@@ -56,17 +60,53 @@ def parse_fast(
     if b"\x00" in raw or b'"' in raw:
         return None
     try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
+        return _parse(raw, source, config, minimum_sample_size)
+    except _NotPlain:
         return None
-    if "\r" in text:
-        text = text.replace("\r\n", "\n")
+
+
+class _NotPlain(Exception):
+    """A piece of the file that the fast path does not handle: the caller runs the row-by-row loader."""
+
+
+def _line_blocks(raw: bytes) -> Iterator[list[str]]:
+    """The file's lines, one list per :data:`_CHUNK_BYTES` or so (cut after a newline), header included.
+
+    Decoded piece by piece, so the whole text and a string per line of it are never held at once (at
+    a few hundred thousand rows, about twice the file's size). ``\\r\\n`` ends a line as ``\\n`` does;
+    :class:`_NotPlain` on a piece that is not UTF-8 or holds a lone carriage return. A newline ends a
+    line and a UTF-8 character never contains its byte, so every cut is at a character boundary.
+    """
+    start = len(codecs.BOM_UTF8) if raw.startswith(codecs.BOM_UTF8) else 0
+    size = len(raw)
+    while start < size:
+        end = raw.find(b"\n", min(start + _CHUNK_BYTES, size))
+        end = size if end < 0 else end + 1
+        try:
+            text = raw[start:end].decode("utf-8")
+        except UnicodeDecodeError:
+            raise _NotPlain from None
         if "\r" in text:
-            return None
-    lines = text.split("\n")
-    del text
+            text = text.replace("\r\n", "\n")
+            if "\r" in text:
+                raise _NotPlain
+        lines = text.split("\n")
+        if text.endswith("\n"):
+            lines.pop()  # the empty piece after the last newline: the next block's first line, or nothing
+        start = end
+        yield lines
+
+
+def _parse(
+    raw: bytes, source: str, config: LoaderConfig, minimum_sample_size: int
+) -> tuple[Demonstrations, LoadReport] | None:
+    """:func:`parse_fast` past its first checks; raises :class:`_NotPlain` where the file needs the slow path."""
+    pieces = _line_blocks(raw)
+    head = next(pieces, None)
+    if not head:
+        return None
     names = config.columns
-    header = [h.strip() for h in lines[0].split(",")]
+    header = [h.strip() for h in head[0].split(",")]
     if len(set(header)) != len(header) or any(c not in header for c in names.required):
         return None
     index = {name: header.index(name) for name in header}
@@ -100,18 +140,20 @@ def parse_fast(
     dropped_types: Counter[str] = Counter()
     rows_read = 0
     n_fields = len(header)
-    for first in range(1, len(lines), _CHUNK_LINES):
+    first = 2  # the file's line number of the block's first line (1 is the header)
+    for block in itertools.chain([head[1:]], pieces):
         numbers: list[int] = []
         body: list[str] = []
-        for offset, line in enumerate(lines[first : first + _CHUNK_LINES]):
+        for offset, line in enumerate(block, first):
             # A row whose cells are all blank is skipped, as the csv loader skips it.
             # (A first character that is neither a comma nor a space starts a non-blank first cell.)
             if (not line or line[0] == "," or line[0].isspace()) and not line.replace(",", "").strip():
                 continue
             if line.count(",") != n_fields - 1:
                 return None
-            numbers.append(first + offset + 1)
+            numbers.append(offset)
             body.append(line)
+        first += len(block)
         if not body:
             continue
         rows_read += len(body)
@@ -152,7 +194,6 @@ def parse_fast(
             key_codes[c].append(np.array([seen.setdefault(v, len(seen)) for v in cells[c]], dtype=np.intp))
         for c in other_strings:
             other_strings[c].append(np.array(cells[c], dtype=str))
-    del lines
     if not kept_lines:
         return None
 

@@ -18,6 +18,7 @@ import multiprocessing.forkserver
 import multiprocessing.pool
 import os
 import signal
+import sys
 import threading
 import time
 from collections import Counter
@@ -26,13 +27,11 @@ from contextlib import contextmanager
 
 import numpy as np
 import numpy.typing as npt
-from sklearn import config_context as sklearn_config_context
 from threadpoolctl import threadpool_limits
 
 from costmap_learning.config import FitConfig, TableRect
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey
 from costmap_learning.errors import DataFileError, SchedulerError
-from costmap_learning.model.costmap import CostmapEstimator
 from costmap_learning.model.methods import TABLE_PADDING, fit_destination, fit_storage
 from costmap_learning.model.records import Group, Item, PlacementModel
 from costmap_learning.model.relations import nearest_components
@@ -94,6 +93,8 @@ def _fit_group(
             demos.to_xy[rows], demos.to_yaw[rows], config, object_type=otype, catalogue=catalogue, table=table
         )
         if config.method == "thesis":  # the seed procedure's scikit-learn estimator, kept as it was
+            from costmap_learning.model.costmap import CostmapEstimator
+
             store = (
                 CostmapEstimator(n_components=config.storage_components, random_state=config.random_state)
                 .fit(demos.from_xy[rows], demos.from_yaw[rows])
@@ -245,7 +246,11 @@ def _fit_job(job: Job) -> Group | None:
     loader and the parameters by :class:`FitConfig`, and on a few dozen rows these checks cost as much as
     the fit. They change no result.
     """
-    with sklearn_config_context(assume_finite=True, skip_parameter_validation=True):
+    if job[3].method != "thesis" and "sklearn" not in sys.modules:  # the numpy fits: no scikit-learn to tune
+        return _fit_group(*job)
+    from sklearn import config_context
+
+    with config_context(assume_finite=True, skip_parameter_validation=True):
         return _fit_group(*job)
 
 

@@ -42,7 +42,6 @@ import numpy.typing as npt
 from costmap_learning.circular import MIN_RESULTANT, MIN_VARIANCE
 from costmap_learning.config import FIT_METHODS, FitConfig, TableRect
 from costmap_learning.errors import ConfigError, NotFittedError, QueryError
-from costmap_learning.model.costmap import CostmapEstimator
 from costmap_learning.model.density import (
     LOG_2PI,
     gaussian_log_densities,
@@ -146,6 +145,10 @@ def fit_destination(
         If the arrays are malformed.
     """
     if config.method == "thesis":
+        # scikit-learn (the seed procedure's estimator) is imported only for it: the other methods' fits and
+        # their worker processes do without its import time and memory
+        from costmap_learning.model.costmap import CostmapEstimator
+
         return (
             CostmapEstimator(k_min=config.k_min, k_max=config.k_max, random_state=config.random_state)
             .fit(xy, yaw)
