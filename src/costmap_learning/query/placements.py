@@ -40,7 +40,7 @@ from costmap_learning.errors import (
 )
 from costmap_learning.geometry import TableFrame
 from costmap_learning.model.records import CostmapParams, Group, Item, PlacementModel
-from costmap_learning.objects import ObjectCatalogue
+from costmap_learning.objects import Footprint, ObjectCatalogue
 from costmap_learning.query.answer import (
     Box,
     Component,
@@ -414,6 +414,9 @@ class Placements:
         self.tables: Mapping[str, TableFrame] = dict(tables or {})
         self._table_memo: dict[GroupKey, TableFrame] = {}
         self._exclusion_memo: dict[tuple[GroupKey, str], FootprintExclusion] = {}
+        # (requested VR type, placed type) -> the placed one's VR type, footprint and whether the requested may
+        # rest on it or under it: the catalogue is fixed, and a planner places the same types again and again.
+        self._footprint_memo: dict[tuple[str, str], tuple[str, Footprint | None, bool]] = {}
 
     # -- resolution -------------------------------------------------------------------------------------
 
@@ -708,11 +711,18 @@ class Placements:
             return exclude_blocked(answer, exclusion, drop=False)
         placed = []
         info = self.catalogue.get(o)
+        memo = self._footprint_memo
         for p in objects:
             t, j = self._falls_into(key, group, p)
             yaw = group.items[t].destination[j].orientation.mean if t is not None else 0.0
-            other = self.catalogue.get(t or p.object_type)
-            placed.append(PlacedFootprint(other.object_type, other.footprint, p.x, p.y, yaw, may_stack(info, other)))
+            name = t or p.object_type
+            known = memo.get((o, name))
+            if known is None:
+                other = self.catalogue.get(name)
+                known = (other.object_type, other.footprint, may_stack(info, other))
+                if len(memo) < _MEMO_ENTRIES and len(name) <= _MEMO_NAME_CHARS:
+                    memo[(o, name)] = known
+            placed.append(PlacedFootprint(known[0], known[1], p.x, p.y, yaw, known[2]))
         exclusion = FootprintExclusion(o, info.footprint, tuple(placed), self.table_of(key))
         return exclude_blocked(answer, exclusion)
 
