@@ -773,8 +773,8 @@ class SeatEstimator:
             return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, None
         priors = np.array([p for p, _ in pairs])
         reaches = np.array([r for _, r in pairs])
-        errors: list[npt.NDArray[np.float64]] = []  # per held-out item, (pairs,)
-        kernel_errors: list[npt.NDArray[np.float64]] = []  # per held-out item, (bandwidths,)
+        errors: list[npt.NDArray[np.float64]] = []  # (items, pairs) per fold
+        kernel_errors: list[npt.NDArray[np.float64]] = []  # (items, bandwidths) per fold and type
         n_types = len(class_of)
         for fold in folds:
             state, held, train, labels = fold.state, fold.held, fold.train, fold.labels
@@ -792,32 +792,45 @@ class SeatEstimator:
                 pts[train], t_idx[train], labels[train], n_types, None if episodes is None else episodes[train]
             )
             train_mates[train] = np.where(among >= 0, train[np.maximum(among, 0)], -1)
-            for i in held:
-                placed_types = np.flatnonzero(mates[i] >= 0)
-                if placed_types.size == 0:
-                    continue
-                mate = mates[i, placed_types]
-                s = labels[i]
-                target = per_seat[t_idx[i], s]
-                where = per_seat[placed_types, s]  # (m, 2) where the placed types go at the seat
-                residual = local[mate] - where
-                d2 = ((where - target) ** 2).sum(axis=1)
-                with np.errstate(divide="ignore"):
-                    w = np.where(np.isinf(reaches)[:, None], 1.0, np.exp(-d2[None, :] / (2.0 * reaches[:, None] ** 2)))
-                shift = (w @ residual) / (w.sum(axis=1) + priors)[:, None]  # (pairs, 2)
-                errors.append(np.hypot(*(local[i] - target - shift).T))
-                if bandwidths.size:
-                    same = np.flatnonzero(in_train & (t_idx == t_idx[i]))
-                    their = train_mates[same][:, placed_types]  # (g, m)
-                    mate_res = np.where((their >= 0)[:, :, None], residual_all[np.maximum(their, 0)], np.nan)
-                    kernel = kernel_shift(residual_all[same], mate_res, residual, bandwidths)  # (B, 2)
-                    kernel_errors.append(np.hypot(*(local[i] - target - kernel).T))
+            q = held[(mates[held] >= 0).any(axis=1)]  # the held-out items with a setting to follow
+            if q.size == 0:
+                continue
+            has = mates[q] >= 0  # (m, T) the placed types of each
+            target = per_seat[t_idx[q], labels[q]]  # (m, 2) where the requested type goes at its seat
+            where = np.swapaxes(per_seat[:, labels[q]], 0, 1)  # (m, T, 2) where each type goes there
+            residual = np.where(has[:, :, None], local[np.maximum(mates[q], 0)] - where, 0.0)  # (m, T, 2)
+            d2 = ((where - target[:, None, :]) ** 2).sum(axis=2)  # (m, T)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                w = np.where(
+                    np.isinf(reaches)[:, None, None], 1.0, np.exp(-d2[None] / (2.0 * reaches[:, None, None] ** 2))
+                )
+            w = w * has[None]  # (pairs, m, T)
+            shift = np.einsum("pmt,mtj->pmj", w, residual) / (w.sum(axis=2) + priors[:, None])[:, :, None]
+            off = (local[q] - target)[None] - shift  # (pairs, m, 2)
+            errors.append(np.hypot(off[..., 0], off[..., 1]).T)
+            if bandwidths.size:
+                for t in np.unique(t_idx[q]):
+                    rows = np.flatnonzero(t_idx[q] == t)
+                    same = np.flatnonzero(in_train & (t_idx == t))
+                    if same.size == 0:
+                        kernel = np.zeros((bandwidths.size, rows.size, 2))
+                    else:
+                        their = train_mates[same]  # (g, T)
+                        mate_res = np.where((their >= 0)[:, :, None], residual_all[np.maximum(their, 0)], np.nan)
+                        gap = ((residual[rows][:, None] - mate_res[None]) ** 2).sum(axis=3)  # (h, g, T)
+                        gap = np.where(np.isnan(gap), NEIGHBOUR_RADIUS**2, gap)
+                        total = np.where(has[rows][:, None, :], gap, 0.0).sum(axis=2)  # (h, g)
+                        logs = -total[None] / (2.0 * bandwidths[:, None, None] ** 2)  # (B, h, g)
+                        kw = np.exp(logs - logs.max(axis=2, keepdims=True))
+                        kernel = np.einsum("bhg,gj->bhj", kw, residual_all[same]) / kw.sum(axis=2)[:, :, None]
+                    off = (local[q[rows]] - target[rows])[None] - kernel  # (B, h, 2)
+                    kernel_errors.append(np.hypot(off[..., 0], off[..., 1]).T)
         if not errors:
             return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, None
-        pair_mean = np.mean(np.array(errors), axis=0)
+        pair_mean = np.concatenate(errors).mean(axis=0)
         best_pair = int(np.argmin(pair_mean))
         if kernel_errors:
-            kernel_mean = np.mean(np.array(kernel_errors), axis=0)
+            kernel_mean = np.concatenate(kernel_errors).mean(axis=0)
             if float(kernel_mean.min()) < float(pair_mean[best_pair]):
                 return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, float(bandwidths[int(np.argmin(kernel_mean))])
         return pairs[best_pair][0], pairs[best_pair][1], None
@@ -878,35 +891,36 @@ class SeatEstimator:
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]:
         """Pooled offsets (T, 2), per-seat offsets (T, k, 2), spreads (T, 2, 2) and counts (T, k)."""
         n_types = len(class_of)
-        counts = np.zeros((n_types, k), dtype=np.int64)
-        np.add.at(counts, (t_idx, labels), 1)
-        sums = np.zeros((n_types, k, 2))
-        np.add.at(sums, (t_idx, labels), local)
+        cell = t_idx * k + labels
+        counts = np.bincount(cell, minlength=n_types * k).reshape(n_types, k).astype(np.int64)
+        sums = np.stack(
+            [np.bincount(cell, weights=local[:, j], minlength=n_types * k).reshape(n_types, k) for j in (0, 1)],
+            axis=2,
+        )
         n_t = counts.sum(axis=1)
         raw = sums.sum(axis=1) / np.maximum(n_t, 1)[:, None]
-        # Class means, and each type shrunk towards its class.
-        means = raw.copy()
+        # Class means, and each type shrunk towards its class (same[t, u]: t and u are of one class).
+        same = np.array([[a == b for b in class_of] for a in class_of], dtype=np.float64)
+        class_n = same @ n_t
         m = self.class_pseudo_count
-        for t in range(n_types):
-            same = [u for u in range(n_types) if class_of[u] == class_of[t]]
-            if len(same) > 1 and m > 0:
-                class_mean = (raw[same] * n_t[same, None]).sum(axis=0) / max(n_t[same].sum(), 1)
-                means[t] = (n_t[t] * raw[t] + m * class_mean) / (n_t[t] + m)
+        means = raw.copy()
+        if m > 0:
+            class_mean = (same @ (raw * n_t[:, None])) / np.maximum(class_n, 1)[:, None]
+            shrunk = (n_t[:, None] * raw + m * class_mean) / (n_t[:, None] + m)
+            means = np.where((same.sum(axis=1) > 1)[:, None], shrunk, raw)
         kappa = self.pseudo_count
         per_seat = (sums + kappa * means[:, None, :]) / (counts[:, :, None] + kappa)
         residual = local - per_seat[t_idx, labels]
-        scatter = np.einsum("ni,nj->nij", residual, residual)
-        cov_sum = np.zeros((n_types, 2, 2))
-        np.add.at(cov_sum, t_idx, scatter)
+        scatter = (residual[:, :, None] * residual[:, None, :]).reshape(-1, 4)
+        cov_sum = np.stack(
+            [np.bincount(t_idx, weights=scatter[:, j], minlength=n_types) for j in range(4)], axis=1
+        ).reshape(n_types, 2, 2)
+        own = cov_sum / np.maximum(n_t, 1)[:, None, None]
+        if m > 0:
+            pooled = (same @ cov_sum.reshape(n_types, 4)).reshape(n_types, 2, 2) / np.maximum(class_n, 1)[:, None, None]
+            own = (n_t[:, None, None] * own + m * pooled) / (n_t + m)[:, None, None]
         spread = self._search_spread() if min_spread is None else min_spread
-        floor = spread**2 * np.eye(2)
-        covariances = np.empty((n_types, 2, 2))
-        for t in range(n_types):
-            own = cov_sum[t] / max(n_t[t], 1)
-            same = [u for u in range(n_types) if class_of[u] == class_of[t]]
-            pooled = cov_sum[same].sum(axis=0) / max(n_t[same].sum(), 1)
-            covariances[t] = (n_t[t] * own + m * pooled) / (n_t[t] + m) if m > 0 else own
-            covariances[t] = _floored(covariances[t], floor)
+        covariances = _floored_batch(own, spread**2)
         return means, per_seat, covariances, counts
 
     def _finish(
@@ -1107,7 +1121,8 @@ def _mate_index(
     d = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
     ok = (labels[:, None] == labels[None, :]) & (t_idx[:, None] != t_idx[None, :])
     if episodes is not None:
-        ok &= episodes[:, None] == episodes[None, :]
+        code = np.unique(episodes, return_inverse=True)[1].ravel()
+        ok &= code[:, None] == code[None, :]
     else:
         ok &= d <= NEIGHBOUR_RADIUS
     d = np.where(ok, d, np.inf)
@@ -1149,10 +1164,9 @@ def _kmeans(
             if np.array_equal(new, labels):
                 break
             labels = new
-            for c in range(k):
-                mine = labels == c
-                if mine.any():
-                    centres[c] = pts[mine].mean(axis=0)
+            sizes = np.bincount(labels, minlength=k)
+            moved = np.stack([np.bincount(labels, weights=pts[:, j], minlength=k) for j in (0, 1)], axis=1)
+            centres = np.where(sizes[:, None] > 0, moved / np.maximum(sizes, 1)[:, None], centres)
         inertia = float(((pts - centres[labels]) ** 2).sum())
         if inertia < best_inertia:
             best_centres, best_inertia = centres.copy(), inertia
@@ -1186,11 +1200,11 @@ def _seat_settings(
     return np.asarray(counts.max(axis=0))
 
 
-def _floored(covariance: npt.NDArray[np.float64], floor: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """``covariance`` with every eigenvalue raised to at least the floor's."""
-    values, vectors = np.linalg.eigh(0.5 * (covariance + covariance.T))
-    values = np.maximum(values, float(floor[0, 0]))
-    return np.asarray((vectors * values) @ vectors.T)
+def _floored_batch(covariances: npt.NDArray[np.float64], floor: float) -> npt.NDArray[np.float64]:
+    """Every 2x2 matrix of ``covariances`` (..., 2, 2) with each eigenvalue raised to at least ``floor``."""
+    values, vectors = np.linalg.eigh(0.5 * (covariances + np.swapaxes(covariances, -1, -2)))
+    values = np.maximum(values, floor)
+    return np.asarray(np.einsum("...ij,...j,...kj->...ik", vectors, values, vectors))
 
 
 def _costs(
