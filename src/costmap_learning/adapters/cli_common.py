@@ -497,7 +497,7 @@ def demonstrations_from_args(
 
 
 def placements_from_args(args: argparse.Namespace) -> Placements:
-    """The query API over :func:`model_from_args`, with the config's vocabulary file when it names one.
+    """The query API over :func:`model_from_args`, with the config's vocabulary file (names and footprints).
 
     It answers in the model's frame: the frame of each configured table (``[tables.NAME]``), else the map;
     :func:`map_placements_from_args` answers in the map.
@@ -511,6 +511,7 @@ def placements_from_args(args: argparse.Namespace) -> Placements:
         vocabulary,
         max_abs_coordinate=config.loader.max_abs_coordinate,
         tables=config.table_frames(),
+        catalogue=config.catalogue(),
     )
 
 

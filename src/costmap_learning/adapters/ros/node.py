@@ -87,14 +87,14 @@ def load_placements(params: NodeParams, config: Config) -> tuple[Placements, str
         if info.load_summary:
             how += f"; {info.load_summary}"
     how += "; groups " + ", ".join("/".join(key) for key in model.groups)
-    vocabulary_file = params.vocabulary or config.vocabulary
-    vocabulary = Vocabulary.from_file(vocabulary_file) if vocabulary_file else None
+    vocabulary = Vocabulary.from_file(config.vocabulary) if config.vocabulary else None
     placements = Placements(
         model,
         vocabulary,
         lenient_names=params.lenient_names,
         max_abs_coordinate=config.loader.max_abs_coordinate,
         tables=config.table_frames(),
+        catalogue=config.catalogue(),
     )
     return placements, how
 
@@ -125,9 +125,9 @@ def start_live(params: NodeParams, config: Config, url: str) -> tuple[LiveModel[
     from costmap_learning.store import open_store
 
     store = open_store(url, loader=config.loader, create=False)  # a mistyped ~store is an error, not a new store
-    vocabulary_file = params.vocabulary or config.vocabulary
-    vocabulary = Vocabulary.from_file(vocabulary_file) if vocabulary_file else None
+    vocabulary = Vocabulary.from_file(config.vocabulary) if config.vocabulary else None
     tables = config.table_frames()
+    catalogue = config.catalogue()
 
     def build(model: Any) -> Placements:
         return Placements(
@@ -136,6 +136,7 @@ def start_live(params: NodeParams, config: Config, url: str) -> tuple[LiveModel[
             lenient_names=params.lenient_names,
             max_abs_coordinate=config.loader.max_abs_coordinate,
             tables=tables,
+            catalogue=catalogue,
         )
 
     store_id = store.url if "://" in store.url else str(Path(store.url).resolve())

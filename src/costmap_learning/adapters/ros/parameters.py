@@ -15,6 +15,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, NamedTuple
 
 from costmap_learning.config import FIT_METHODS, ColumnNames, Config, load_config
@@ -377,7 +378,7 @@ def describe(params: NodeParams) -> str:
 
 
 def build_config(params: NodeParams) -> Config:
-    """The config file's settings with the node's column names, marker and sample size applied.
+    """The config file's settings with the node's column names, marker, sample size and vocabulary applied.
 
     Raises
     ------
@@ -397,4 +398,5 @@ def build_config(params: NodeParams) -> Config:
         fit = dataclasses.replace(fit, method=params.method)
     if params.scheduler is not None:
         fit = dataclasses.replace(fit, scheduler=params.scheduler)
-    return dataclasses.replace(config, loader=loader, fit=fit)
+    vocabulary = Path(params.vocabulary) if params.vocabulary else config.vocabulary  # ~vocabulary wins
+    return dataclasses.replace(config, loader=loader, fit=fit, vocabulary=vocabulary)
