@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from costmap_learning.circular import circular_difference, circular_mean_variance
+from costmap_learning.config import Config, FitConfig
 from costmap_learning.demonstrations.csv_loader import load_demonstrations
 from costmap_learning.errors import (
     CostmapLearningError,
@@ -19,6 +20,7 @@ from costmap_learning.errors import (
     UnknownNameError,
     UnknownObjectTypeError,
 )
+from costmap_learning.model.cache import fit_from_file
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.query import Placements, Step, Vocabulary
 from costmap_learning.query.placements import log_density_terms, most_probable_component
@@ -28,6 +30,22 @@ ISLAND = (-1.32, -0.515, 0.565, 3.02)
 
 def _group(model: PlacementModel):  # type: ignore[no-untyped-def]
     return next(iter(model.groups.values()))
+
+
+@pytest.fixture(scope="module")
+def regularised_model(real_data: Path) -> PlacementModel:
+    """The real data fitted by per-type mixtures (``regularised``), whose setting types answer by relations.
+
+    The default method (``place_settings``) answers a setting type from its seats, not by SPEC 4.2's relations
+    and fallback, so the tests of those steps pin this method.
+    """
+    model, _ = fit_from_file(real_data, Config(fit=FitConfig(method="regularised")))
+    return model
+
+
+@pytest.fixture(scope="module")
+def regularised_placements(regularised_model: PlacementModel) -> Placements:
+    return Placements(regularised_model)
 
 
 def test_nothing_placed_returns_every_component(real_placements: Placements, real_model: PlacementModel) -> None:
@@ -115,12 +133,16 @@ def test_every_spoon_occupied_is_no_free_placement(real_placements: Placements, 
         real_placements.costmap("SPOON", placed=[*placed, ("BOWL", *bowl.means[0])])
 
 
-def test_fallback_when_related_components_are_taken(real_placements: Placements, real_model: PlacementModel) -> None:
-    group = _group(real_model)
+def test_fallback_when_related_components_are_taken(
+    regularised_placements: Placements, regularised_model: PlacementModel
+) -> None:
+    group = _group(regularised_model)
     bowl = group.items["BowlLarge"].destination
     spoon = group.items["SpoonSoup"].destination
     related = group.relations[("BowlLarge", "SpoonSoup")][0]
-    answer = real_placements.costmap("SPOON", placed=[("BOWL", *bowl.means[0]), ("SPOON", *spoon.means[related])])
+    answer = regularised_placements.costmap(
+        "SPOON", placed=[("BOWL", *bowl.means[0]), ("SPOON", *spoon.means[related])]
+    )
     assert answer.step is Step.FALLBACK
     assert answer.indices == tuple(j for j in range(spoon.n_components) if j != related)
     # The answer still says which relation was followed before falling back.
@@ -129,12 +151,12 @@ def test_fallback_when_related_components_are_taken(real_placements: Placements,
     ]
 
 
-def test_milk_has_relations_both_ways(real_placements: Placements, real_model: PlacementModel) -> None:
-    milk = _group(real_model).items["BaerenMarkeFrischeAlpenmilch38"].destination
-    answer = real_placements.costmap("MILK", placed=[("CUP", -0.9, 1.0)])
+def test_milk_has_relations_both_ways(regularised_placements: Placements, regularised_model: PlacementModel) -> None:
+    milk = _group(regularised_model).items["BaerenMarkeFrischeAlpenmilch38"].destination
+    answer = regularised_placements.costmap("MILK", placed=[("CUP", -0.9, 1.0)])
     assert answer.step is Step.RELATIONAL
     assert answer.components
-    answer = real_placements.costmap("CUP", placed=[("MILK", *milk.means[0])])
+    answer = regularised_placements.costmap("CUP", placed=[("MILK", *milk.means[0])])
     assert answer.step is Step.RELATIONAL
 
 
@@ -168,9 +190,13 @@ def test_storage_location(real_data: Path, real_placements: Placements) -> None:
     assert link.step is Step.STORAGE
 
 
-def test_samples_lie_on_the_table_with_component_yaws(real_placements: Placements) -> None:
+@pytest.mark.parametrize("method", ["default", "regularised"])
+def test_samples_lie_on_the_table_with_component_yaws(
+    method: str, real_placements: Placements, regularised_placements: Placements
+) -> None:
+    placements = real_placements if method == "default" else regularised_placements
     for otype in ("SPOON", "BOWL", "CUP", "KNIFE"):
-        answer = real_placements.costmap(otype)
+        answer = placements.costmap(otype)
         poses, which = answer.sample_with_components(2000, seed=7)
         x, y = poses[:, 0], poses[:, 1]
         on = (x >= ISLAND[0]) & (x <= ISLAND[1]) & (y >= ISLAND[2]) & (y <= ISLAND[3])
@@ -180,7 +206,12 @@ def test_samples_lie_on_the_table_with_component_yaws(real_placements: Placement
             if len(mine) < 30:
                 continue
             mean, _ = circular_mean_variance(mine)
-            assert abs(float(circular_difference(mean, c.orientation.mean))) < 0.1
+            # The sample circular mean of n wrapped-normal draws has standard error
+            # sqrt((1 - rho2) / (2 n rho1^2)), rho_k = exp(-k^2 var / 2): tiny for a sharp yaw, large for a
+            # near-uniform one (a cup's, var ~3.4 rad^2 under place_settings), so allow 0.1 rad plus 4 of them.
+            rho1, rho2 = math.exp(-c.orientation.variance / 2.0), math.exp(-2.0 * c.orientation.variance)
+            standard_error = math.sqrt((1.0 - rho2) / (2.0 * len(mine) * rho1**2))
+            assert abs(float(circular_difference(mean, c.orientation.mean))) < 0.1 + 4.0 * standard_error
         assert np.all((poses[:, 2] > -math.pi) & (poses[:, 2] <= math.pi))
     assert np.array_equal(answer.sample(50, seed=3), answer.sample(50, seed=3))
 
