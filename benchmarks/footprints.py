@@ -103,7 +103,7 @@ def _cpu_p50(fn: Callable[[], object], n: int) -> float:
     return statistics.median(out) * 1e6
 
 
-def _new_positions(
+def new_positions_call(
     placements: Placements, otype: str, objects: list[tuple[str, float, float]], group: dict[str, str]
 ) -> Callable[[], object]:
     """A call of ``costmap(otype)`` whose placed objects move by 1e-9 m each time: never answered from a memo."""
@@ -124,8 +124,8 @@ def latency(label: str, path: Path | None) -> None:
     for footprints in (True, False):
         placements = Placements(model, footprints=footprints)
         for otype, objects in (("CUP", placed), ("MILK", placed[:3])):
-            call = _new_positions(placements, otype, objects, group)
-            state = 'on' if footprints else 'off'
+            call = new_positions_call(placements, otype, objects, group)
+            state = "on" if footprints else "off"
             name = f"{label}: {otype} ({len(objects)} placed, new positions), footprints {state}"
             report(name, time_calls(call, N))
             print(f"{'':52s} CPU p50 {_cpu_p50(call, N):9.1f} us")

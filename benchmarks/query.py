@@ -3,7 +3,8 @@
 Run: ``.venv/bin/python benchmarks/query.py``
 
 A repeated question is answered from the query's memos; "new positions each call" shows the cost of an
-answer computed from scratch.
+answer computed from scratch. The CUP and MILK lines (issue 11: get_costmap p50 at most 0.1 ms) are the ones
+of ``benchmarks/footprints.py --latency``, with the footprints on (the default) and off.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import REAL_DATA, report, time_calls
+from footprints import PLACED, new_positions_call
 
 from costmap_learning.model.cache import fit_from_file
 from costmap_learning.query import Placements
@@ -48,6 +50,14 @@ def main() -> None:
         return placements.costmap("SPOON", placed=moved, **group)
 
     report("costmap(SPOON), 4 placed, new positions each call", time_calls(new_positions, N))
+    data = "real" if source else "bundled"
+    for footprints in (True, False):
+        switch = Placements(model, footprints=footprints)
+        for otype, objects in (("CUP", PLACED[data]), ("MILK", PLACED[data][:3])):
+            report(
+                f"costmap({otype}), {len(objects)} placed, new positions, footprints {'on' if footprints else 'off'}",
+                time_calls(new_positions_call(switch, otype, objects, group), N),
+            )
     report(
         f"raster(0.01) of a full answer ({len(full.components)} components)",
         time_calls(lambda: full.raster(0.01), N),

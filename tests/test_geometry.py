@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -241,7 +242,10 @@ def test_vectorised_overlaps_agree_with_the_per_pose_reference(
     matrix = overlap_matrix(mine, candidates, shapes_set)
     expected = [[reference_overlap(mine, c, fp, pose) for fp, pose in others] for c in candidates]
     assert matrix.tolist() == expected
-    assert overlaps_any(mine, candidates, shapes_set).tolist() == [any(row) for row in expected]
+    # Both ways of overlaps_any: pair by pair in plain floats (a query's few pairs), and vectorised.
+    for small in (10**6, 0):
+        with mock.patch.object(geometry, "_SMALL", small):
+            assert overlaps_any(mine, candidates, shapes_set).tolist() == [any(row) for row in expected]
     for j, (fp, pose) in enumerate(others):
         assert footprints_overlap(mine, candidates, fp, pose).tolist() == [row[j] for row in expected]
 
@@ -283,6 +287,7 @@ def test_touching_is_not_overlapping_and_the_tolerance_decides(
             overlapping = False
         got = overlap_matrix(mine, [pa], FootprintSet.of([other], [pb]))[0, 0]
         assert bool(got) == overlapping == reference_overlap(mine, pa, other, pb), (gap, pa, pb)
+        assert overlaps_any(mine, [pa], FootprintSet.of([other], [pb]))[0] == overlapping
 
 
 @pytest.mark.parametrize("face", ["x", "y"])
@@ -301,9 +306,11 @@ def test_a_turned_rectangles_corner_against_a_face(face: str, knife_first: bool)
         box = (0.0, 0.0, 0.0)
         if knife_first:
             got = footprints_overlap(KNIFE, [knife], BOX, box)[0]
+            one = overlaps_any(KNIFE, [knife], FootprintSet.of([BOX], [box]))[0]
         else:
             got = footprints_overlap(BOX, [box], KNIFE, knife)[0]
-        assert bool(got) == overlapping == reference_overlap(KNIFE, knife, BOX, box), gap
+            one = overlaps_any(BOX, [box], FootprintSet.of([KNIFE], [knife]))[0]
+        assert bool(got) == bool(one) == overlapping == reference_overlap(KNIFE, knife, BOX, box), gap
 
 
 def test_a_disc_touching_a_rectangles_corner() -> None:
@@ -313,7 +320,8 @@ def test_a_disc_touching_a_rectangles_corner() -> None:
         t = (r + gap) / math.sqrt(2.0)
         pose = (corner[0] + t, corner[1] + t, 0.0)
         got = footprints_overlap(PLATE, [pose], BOX, (0.0, 0.0, 0.0))[0]
-        assert bool(got) == overlapping == reference_overlap(PLATE, pose, BOX, (0.0, 0.0, 0.0))
+        one = overlaps_any(PLATE, [pose], FootprintSet.of([BOX], [(0.0, 0.0, 0.0)]))[0]
+        assert bool(got) == bool(one) == overlapping == reference_overlap(PLATE, pose, BOX, (0.0, 0.0, 0.0))
 
 
 @given(

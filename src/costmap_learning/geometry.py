@@ -24,6 +24,7 @@ every pose against every footprint of a :class:`FootprintSet` (the placed object
 
 from __future__ import annotations
 
+import cmath
 import dataclasses
 import functools
 import math
@@ -248,7 +249,7 @@ def _reach(footprint: Footprint | None) -> float:
 # query fast. A query tests few poses (the means of an answer's components) against few placed objects; for
 # so few pairs a broad phase in plain Python (centres farther apart than the sum of the circumradii cannot
 # overlap; a footprint whose circumradius stays inside the table's top does not hang off) decides most
-# pairs, and only the pairs it leaves go to the exact vectorised test.
+# pairs, and the few it leaves are tested exactly in plain floats too (overlaps) or vectorised (the table).
 
 _SMALL = 64
 """Up to this many pose-footprint pairs (or poses against a table), the broad phase runs in plain Python."""
@@ -270,6 +271,11 @@ def _as_poses(poses: npt.ArrayLike) -> FloatArray:
 def _positions(p: FloatArray) -> ComplexArray:
     """x + iy of poses ``p`` (n, 3) from :func:`_as_poses`: shape (n,), a view."""
     return p[:, :2].view(np.complex128)[:, 0]
+
+
+_Row = tuple[complex, complex, complex, float]
+"""A footprint of a :class:`FootprintSet`: centre x + iy, heading e^{i yaw}, half length + i half width,
+circumradius."""
 
 
 class _Arrays(NamedTuple):
@@ -298,7 +304,7 @@ class FootprintSet:
         The row of footprint ``j`` given to :meth:`of`.
     """
 
-    rows: tuple[tuple[complex, complex, complex, float], ...]
+    rows: tuple[_Row, ...]
     discs: int
     position: tuple[int, ...]
 
@@ -307,8 +313,8 @@ class FootprintSet:
         """The ``footprints`` (m; ``None`` is a point) at ``poses`` (m of (x, y, yaw))."""
         if len(poses) != len(footprints):
             raise ValueError(f"{len(footprints)} footprints but {len(poses)} poses")
-        discs: list[tuple[complex, complex, complex, float]] = []
-        rects: list[tuple[complex, complex, complex, float]] = []
+        discs: list[_Row] = []
+        rects: list[_Row] = []
         where: list[int] = []
         for footprint, (x, y, yaw) in zip(footprints, poses, strict=True):
             if footprint is None or footprint.shape == "disc":
@@ -416,11 +422,55 @@ def overlap_matrix(footprint: Footprint | None, poses: npt.ArrayLike, others: Fo
     return out[:, list(others.position)]
 
 
+def _one_pair(footprint: Footprint | None, pose: tuple[float, float, float], row: _Row, disc: bool) -> bool:
+    """The test of :func:`overlap_matrix` for one pose and one footprint (``row`` of a set), in plain floats.
+
+    The same formulas, in the same order, as the vectorised kernels (:func:`_disc_against`,
+    :func:`_rectangle_against`), for the few pairs of a query, where numpy's per-call cost would dominate.
+    """
+    centre, heading, half, _ = row
+    z = complex(pose[0], pose[1])
+    if footprint is None or footprint.shape == "disc":
+        radius = 0.0 if footprint is None else footprint.length / 2.0
+        if disc:
+            return abs(z - centre) < (radius + half.real) - TOUCH_TOLERANCE
+        local = (z - centre) * heading.conjugate()
+        ax, ay = abs(local.real), abs(local.imag)
+        hl, hw = half.real, half.imag
+        if radius == 0.0:
+            return ax < hl - TOUCH_TOLERANCE and ay < hw - TOUCH_TOLERANCE
+        gap = math.hypot(max(ax - hl, 0.0), max(ay - hw, 0.0))
+        return (ax < hl and ay < hw) or gap < radius - TOUCH_TOLERANCE
+    half_length, half_width = footprint.length / 2.0, footprint.width / 2.0
+    unturn = cmath.exp(-1j * pose[2])
+    if disc:
+        local = (centre - z) * unturn
+        ax, ay = abs(local.real), abs(local.imag)
+        radius = half.real
+        strict = TOUCH_TOLERANCE if radius == 0.0 else 0.0
+        inside = ax < half_length - strict and ay < half_width - strict
+        gap = math.hypot(max(ax - half_length, 0.0), max(ay - half_width, 0.0))
+        return inside or gap < radius - TOUCH_TOLERANCE
+    delta = centre - z
+    in_a = delta * unturn
+    in_b = delta * heading.conjugate()
+    relative = heading * unturn
+    c, s = abs(relative.real), abs(relative.imag)
+    bl, bw = half.real, half.imag
+    return not (
+        abs(in_a.real) >= half_length + (bl * c + bw * s) - TOUCH_TOLERANCE
+        or abs(in_a.imag) >= half_width + (bl * s + bw * c) - TOUCH_TOLERANCE
+        or abs(in_b.real) >= (half_length * c + half_width * s) + bl - TOUCH_TOLERANCE
+        or abs(in_b.imag) >= (half_length * s + half_width * c) + bw - TOUCH_TOLERANCE
+    )
+
+
 def overlaps_any(footprint: Footprint | None, poses: npt.ArrayLike, others: FootprintSet) -> BoolArray:
     """Whether ``footprint`` at each of ``poses`` (n, 3) overlaps any of ``others``: shape (n,).
 
-    The test of :func:`overlap_matrix`, done only for the poses within reach of another footprint (centres
-    closer than the sum of the circumradii, as two overlapping footprints always are).
+    The test of :func:`overlap_matrix`, done only for the pairs within reach (centres closer than the sum of
+    the circumradii, as two overlapping footprints always are). Up to :data:`_SMALL` pairs (a query's few
+    component means against its placed objects) both phases run in plain floats; more are vectorised.
     """
     p = _as_poses(poses)
     n, m = p.shape[0], len(others)
@@ -429,10 +479,14 @@ def overlaps_any(footprint: Footprint | None, poses: npt.ArrayLike, others: Foot
         return out
     reach = _reach(footprint)
     if n * m <= _SMALL:
-        reaches = [(row[0], reach + row[3]) for row in others.rows]
-        near = [i for i, (x, y, _) in enumerate(p.tolist()) if any(abs(complex(x, y) - c) < r for c, r in reaches)]
-        if near:
-            out[near] = _pair_overlaps(footprint, p[near], others).any(axis=1)
+        rows = others.rows
+        d = others.discs
+        for i, pose in enumerate(p.tolist()):
+            z = complex(pose[0], pose[1])
+            for j, row in enumerate(rows):
+                if abs(z - row[0]) < reach + row[3] and _one_pair(footprint, pose, row, j < d):
+                    out[i] = True
+                    break
         return out
     step = max(1, _CHUNK // m)
     a = others.arrays
@@ -440,8 +494,8 @@ def overlaps_any(footprint: Footprint | None, poses: npt.ArrayLike, others: Foot
         block = p[i : i + step]
         close = (np.abs(_positions(block)[:, None] - a.centres) < reach + a.reach).any(axis=1)
         if close.any():
-            rows = np.flatnonzero(close)
-            out[i + rows] = _pair_overlaps(footprint, block[rows], others).any(axis=1)
+            rows_near = np.flatnonzero(close)
+            out[i + rows_near] = _pair_overlaps(footprint, block[rows_near], others).any(axis=1)
     return out
 
 
