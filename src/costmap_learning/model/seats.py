@@ -37,6 +37,11 @@ in one episode go to distinct seats (an optimal assignment, :func:`scipy.optimiz
 ``k`` is at least the largest number of such items. ``k`` is chosen by BIC. The seat's share is the number of
 settings made at it (episodes that used it; without episodes, the count of its most frequent type) over all.
 
+The spread floor and widening, the yaw floors and backgrounds, and how a started setting's next object follows
+its placed items (a shift, or the setting kernel :func:`kernel_shift`) are then chosen by an inner
+cross-validation over the setting items; each inner fold's seats are fitted afresh on its own training items
+(the same start and hard EM with the chosen ``k``), so no fold sees its held-out items through its seats.
+
 All positions are in the frame of the rows (the map frame unless the rows were moved into a table's frame),
 metres; yaws radians in (-pi, pi].
 """

@@ -19,7 +19,11 @@ Within a started setting, the component's mean follows the placed items: the per
 as a whole, so each placed item's residual ``r_i`` (where it stands less where its type goes at that seat)
 moves the answer by ``sum(w_i r_i) / (sum(w_i) + shift_prior)``, where ``w_i`` says how near item ``i`` goes
 to the requested one (``shift_reach``); both are the seat model's, chosen by cross-validation inside the
-fit's rows (:class:`~costmap_learning.model.seats.SeatModel`); the covariance and yaw are the seat's.
+fit's rows (:class:`~costmap_learning.model.seats.SeatModel`); the covariance and yaw are the seat's. When the
+fit's cross-validation chose the *setting kernel* instead (``SeatModel.neighbour_bandwidth``), the mean moves
+to where the requested type stood in the training settings most like the started one
+(:func:`~costmap_learning.model.seats.kernel_shift`: each training item weighted by how near its own mates'
+residuals are to the placed items' residuals).
 
 Every position is in the frame of the model's rows (the map frame), metres.
 """
