@@ -618,3 +618,58 @@ def test_the_worker_writes_the_refitted_model_file_so_the_serving_process_encode
     assert [p.name for p in state.glob("model-*.json")] == [manifest["model_file"]]  # the older one is gone
     on_disk = load_model(state / manifest["model_file"], key=None)
     assert on_disk.version == 2 and on_disk.same_as(snapshot.model)
+
+
+def _group_fits_done(dask_scheduler: object) -> int:
+    """On the Dask scheduler: how many of the package's group fits (keys costmap-fit-...) have finished."""
+    log = dask_scheduler.transition_log  # type: ignore[attr-defined]
+    return sum(1 for entry in log if str(entry[0]).startswith("costmap-fit") and entry[2] == "memory")
+
+
+def test_with_a_scheduler_the_first_fit_and_the_refits_run_on_the_dask_cluster(tmp_path: Path) -> None:
+    import csv
+    import functools
+
+    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
+    from costmap_learning.store import open_store
+
+    distributed = pytest.importorskip("distributed", reason="Dask distributed is not installed")
+    with DEFAULT_DATA.open(newline="", encoding="utf-8") as f:
+        rows = [
+            r
+            for r in csv.DictReader(f)
+            if (r["human_name"], r["context"]) in {("ALICE", "BREAKFAST"), ("BOB", "BRUNCH")}
+        ]
+    path = tmp_path / "store.sqlite"
+    with (
+        distributed.LocalCluster(
+            n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None, host="127.0.0.1"
+        ) as cluster,
+        distributed.Client(cluster.scheduler_address) as client,
+        open_store(path) as store,
+    ):
+        store.add_rows(
+            [r for r in rows if r["human_name"] == "BOB"] + [r for r in rows if r["human_name"] == "ALICE"][:-40],
+            source="test",
+        )
+        live = LiveModel(
+            store,
+            Placements,
+            config=dataclasses.replace(CONFIG, scheduler=cluster.scheduler_address),
+            store_id=str(path),
+            state_dir=tmp_path / "state",
+            poll_period=0.0,
+            opener=functools.partial(open_store, path),
+        )
+        try:
+            first = live.start()
+            assert client.run_on_scheduler(_group_fits_done) == len(first.model.groups) == 2
+            revision = store.add_rows([r for r in rows if r["human_name"] == "ALICE"][-40:], source="test").revision
+            live.notify()
+            snapshot = live.wait_for_revision(revision, timeout=180.0)
+        finally:
+            live.close()
+        assert client.run_on_scheduler(_group_fits_done) == 3  # the refit of ALICE/BREAKFAST, from the worker
+        assert snapshot.fitted_groups == (ALICE_BREAKFAST,) and snapshot.version == 2
+        local = fit_model(store.load(), CONFIG, data_sha256=store.content_version())  # local processes
+        assert snapshot.model.same_as(dataclasses.replace(local, version=2))

@@ -5,6 +5,7 @@ gives what the row-by-row loader gives."""
 from __future__ import annotations
 
 import dataclasses
+import gc
 import hashlib
 import json
 import os
@@ -281,6 +282,55 @@ def test_saving_a_lazily_loaded_model_decodes_nothing_and_writes_the_same_bytes(
     second = save_model(loaded, tmp_path / "b.json", key=None)
     assert isinstance(loaded.groups, LazyGroups) and loaded.groups.n_decoded == 0
     assert first.read_bytes() == second.read_bytes()
+
+
+def _in_kitchens(model: PlacementModel, kitchens: int) -> PlacementModel:
+    """The model's groups copied into ``kitchens`` kitchens (K0, K1, ...), each group under its own key there."""
+    groups = {}
+    for i in range(kitchens):
+        for key, group in model.groups.items():
+            copy = (f"K{i}", f"{key[0]}-{key[1]}", key[2], key[3])
+            groups[copy] = dataclasses.replace(group, key=copy)
+    return dataclasses.replace(model, groups=dict(sorted(groups.items())))
+
+
+def test_merging_a_refit_into_a_lazy_model_decodes_only_the_refitted_kitchen(
+    four_group_model: PlacementModel, tmp_path: Path
+) -> None:
+    from costmap_learning.model.live import merge
+
+    model = _in_kitchens(four_group_model, 5)  # 20 groups, 4 per kitchen
+    first = save_model(model, tmp_path / "a.json", key=None)
+    loaded = load_model(first, key=None)
+    assert isinstance(loaded.groups, LazyGroups)
+    changed = sorted(model.groups)[:2]  # two groups of kitchen K0
+    gone = changed[1]  # refitted to nothing (no longer qualifies): left out
+    refitted = dataclasses.replace(list(four_group_model.groups.values())[3], key=changed[0])  # other content
+    otype = next(iter(refitted.items))
+    storage = {("K0", otype): "SomewhereElse"}
+    merged = merge(loaded, {changed[0]: refitted}, storage, changed, version=4)
+    eager = merge(model, {changed[0]: refitted}, storage, changed, version=4)
+    groups = merged.groups
+    assert isinstance(groups, LazyGroups)
+    assert loaded.groups.n_decoded == 2  # the other groups of K0, for their storage locations; K1-K4 not at all
+    assert groups.n_decoded == 3 and len(groups) == 19 and gone not in groups and list(groups) == list(eager.groups)
+    assert item_counts(merged, changed[0]) == item_counts(eager, changed[0])
+    second = save_model(merged, tmp_path / "b.json", key=None)
+    assert groups.n_decoded == 3  # saving wrote K1-K4 from the file's lines
+    del loaded
+    gc.collect()
+    assert groups[("K4", *changed[0][1:])].same_as(model.groups[("K4", *changed[0][1:])])  # the file is still open
+    with pytest.raises(KeyError):
+        groups[gone]
+    assert merged.same_as(eager)
+    assert {g.items[otype].storage_location for k, g in merged.groups.items() if k[0] == "K0" and otype in g.items} == {
+        "SomewhereElse"
+    }
+    old_lines, new_lines = set(_lines(first)[2:-1]), _lines(second)[2:-1]  # the group lines
+    assert sum(line in old_lines for line in new_lines) == 16  # K1..K4 byte for byte
+    again = load_model(second, key=None)
+    assert again.same_as(eager) and again.version == 4
+    assert again.groups[changed[0]].items.keys() == refitted.items.keys()  # the refit's group, not the old one
 
 
 def _lines(path: Path) -> list[bytes]:

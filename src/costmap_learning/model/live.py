@@ -59,7 +59,7 @@ import numpy as np
 from costmap_learning.config import FitConfig
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey
 from costmap_learning.errors import CostmapLearningError, DataFileError, ModelFileError
-from costmap_learning.model.persistence import load_model, save_model
+from costmap_learning.model.persistence import LazyGroups, load_model, save_model
 from costmap_learning.model.records import Group, Item, PlacementModel
 from costmap_learning.model.signing import FROM_ENVIRONMENT, ModelKey, resolve_key
 from costmap_learning.objects import ObjectCatalogue
@@ -306,13 +306,24 @@ def merge(
     data_sha256: str | None = None,
     source: str | None = None,
 ) -> PlacementModel:
-    """``model`` with the ``changed`` groups replaced by ``fitted`` and their kitchens' storage locations updated."""
+    """``model`` with the ``changed`` groups replaced by ``fitted`` and their kitchens' storage locations updated.
+
+    Groups of other kitchens are not touched: of a lazily loaded model (:class:`LazyGroups`) they stay
+    undecoded, so merging a refit of a few groups into a model of thousands decodes only their kitchens.
+    """
     changed = set(changed)
     kitchens = {key[0] for key in changed}
-    groups: dict[GroupKey, Group] = {}
-    for key in sorted(set(model.groups) - changed | set(fitted)):
-        group = fitted[key] if key in fitted else model.groups[key]
-        groups[key] = _with_storage(group, storage) if key[0] in kitchens else group
+    keys = sorted(set(model.groups) - changed | set(fitted))
+    updates: dict[GroupKey, Group] = {}
+    for key in keys:
+        if key in fitted or key[0] in kitchens:
+            group = fitted[key] if key in fitted else model.groups[key]
+            updates[key] = _with_storage(group, storage) if key[0] in kitchens else group
+    groups: Mapping[GroupKey, Group]
+    if isinstance(model.groups, LazyGroups):
+        groups = model.groups.replaced(updates, removed=changed - set(fitted))
+    else:
+        groups = {key: updates[key] if key in updates else model.groups[key] for key in keys}
     return PlacementModel(
         groups=groups,
         fit_config=model.fit_config,

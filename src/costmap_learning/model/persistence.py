@@ -45,7 +45,7 @@ import os
 import tempfile
 import threading
 import weakref
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -386,7 +386,8 @@ class LazyGroups(Mapping[GroupKey, Group]):
 
     Keys, order, length and membership come from the file's index, so listing the groups decodes none.
     A decoded group is kept. Lookups are safe from several threads: two threads that ask for the same new
-    group at once may both decode it, and one result is kept.
+    group at once may both decode it, and one result is kept. :meth:`replaced` gives the groups with some
+    of them replaced (a live refit), the others still undecoded and read from the same file.
 
     Parameters
     ----------
@@ -409,18 +410,49 @@ class LazyGroups(Mapping[GroupKey, Group]):
         decode: Callable[[int, bytes], Group],
     ) -> None:
         self._keys = keys
-        self._position = {k: i for i, k in enumerate(keys)}
+        self._position = {k: i for i, k in enumerate(keys)}  # in the file
+        self._members: Collection[GroupKey] = self._position
         self._item_counts = item_counts
         self._line = line
         self._decode = decode
         self._decoded: dict[GroupKey, Group] = {}
+        self._replacements: dict[GroupKey, Group] = {}  # groups that are not (or no longer) the file's
         self._lock = threading.Lock()
+
+    def replaced(self, groups: Mapping[GroupKey, Group], removed: Collection[GroupKey] = ()) -> LazyGroups:
+        """These groups with ``groups`` put in (new keys too) and ``removed`` left out, keys sorted.
+
+        The other groups are shared: those decoded so far stay decoded, the rest are read from the same
+        file when first used. Nothing is decoded here, so a refit of a few groups of a model of thousands
+        costs what those few cost. Saving the result writes the file's lines of the groups it still holds
+        as they are, and encodes only the replacements.
+        """
+        new = LazyGroups.__new__(LazyGroups)
+        gone = set(removed) - set(groups)
+        new._keys = sorted((set(self._keys) - gone) | set(groups))
+        new._position = self._position
+        new._members = frozenset(new._keys)
+        new._item_counts = self._item_counts
+        new._line = self._line  # holds the file open as long as some LazyGroups uses it
+        new._decode = self._decode
+        with self._lock:
+            new._decoded = {k: g for k, g in self._decoded.items() if k not in groups and k not in gone}
+        new._replacements = {
+            **{k: g for k, g in self._replacements.items() if k not in gone},
+            **dict(groups),
+        }
+        new._lock = threading.Lock()
+        return new
 
     def __getitem__(self, key: GroupKey) -> Group:
         hit = self._decoded.get(key)
+        if hit is None:
+            hit = self._replacements.get(key)
         if hit is not None:
             return hit
-        i = self._position[key]  # KeyError for a key the model does not have, as a dict
+        if key not in self._members:
+            raise KeyError(key)  # as a dict
+        i = self._position[key]
         group = self._decode(i, self._line(i))
         with self._lock:
             return self._decoded.setdefault(key, group)
@@ -432,7 +464,7 @@ class LazyGroups(Mapping[GroupKey, Group]):
         return len(self._keys)
 
     def __contains__(self, key: object) -> bool:
-        return key in self._position
+        return key in self._members
 
     def __reduce__(self) -> tuple[Any, ...]:
         """Pickled (e.g. sent to a worker process) as a plain dict: every group decoded, no open file."""
@@ -440,15 +472,25 @@ class LazyGroups(Mapping[GroupKey, Group]):
 
     @property
     def n_decoded(self) -> int:
-        """How many groups have been decoded so far."""
-        return len(self._decoded)
+        """How many groups have been decoded so far (replacements count: they are decoded)."""
+        return len(self._decoded) + len(self._replacements)
 
     def item_counts(self, key: GroupKey) -> tuple[tuple[str, int], ...]:
         """The group's object types and their training rows, from the index (decodes nothing)."""
+        replacement = self._replacements.get(key)
+        if replacement is not None:
+            return tuple((t, item.n_samples) for t, item in replacement.items.items())
+        if key not in self._members:
+            raise KeyError(key)
         return self._item_counts[self._position[key]]
 
     def line(self, key: GroupKey) -> bytes:
-        """The group's line in the file, as saved (its checksum verified at load)."""
+        """The group's line in the file, as saved (its checksum verified at load); a replacement's, encoded."""
+        replacement = self._replacements.get(key)
+        if replacement is not None:
+            return _dumps(_group_to_dict(replacement))
+        if key not in self._members:
+            raise KeyError(key)
         return self._line(self._position[key])
 
 
@@ -572,12 +614,11 @@ def _read_indexed(path: Path, file: BinaryIO, header: dict[str, Any], verify_all
         raise ModelFileError(f"model file {path}: malformed index ({type(exc).__name__}: {exc})") from exc
     if body_start + offset != size:
         raise _mismatch(path)
-    fd = file.fileno()
 
     def line(i: int) -> bytes:
         a, b = spans[i]
         try:
-            raw = os.pread(fd, b - a, a)
+            raw = os.pread(file.fileno(), b - a, a)
         except OSError as exc:
             raise ModelFileError(f"cannot read model file {path}: {exc.strerror or exc}") from exc
         if len(raw) != b - a or hashlib.sha256(raw).hexdigest() != digests[i]:
@@ -605,7 +646,7 @@ def _read_indexed(path: Path, file: BinaryIO, header: dict[str, Any], verify_all
         for i in range(len(keys)):
             line(i)
     groups = LazyGroups(keys, counts, line, decode)
-    weakref.finalize(groups, file.close)
+    weakref.finalize(line, file.close)  # once no LazyGroups reads from it (see LazyGroups.replaced)
     try:
         return _model_from_fields(fields, groups)
     except (ModelFileError, KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:
@@ -648,6 +689,7 @@ def save_model(
         header["load_summary"] = str(load_summary)
     if secret is not None:
         header[_SIGNATURE] = sign(secret, _signed_bytes(header))
+
     def write(f: BinaryIO) -> None:
         f.write(json.dumps(header).encode() + b"\n" + index_line + b"\n")
         for line in group_lines:
