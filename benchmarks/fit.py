@@ -2,7 +2,8 @@
 
 Prints, one line per figure:
 
-- the time to fit the real data in-process (median and spread over 5 runs; target < 1 s);
+- the time to fit the real data in-process, wall and CPU seconds (median and spread over 5 runs; target < 1 s;
+  on a loaded machine the CPU seconds are the wall time it would take alone);
 - for each size N of generated groups (``generate --groups N``), the CPU time to parse the CSV, and
   ``costmap-learning fit CSV --no-cache``
   run as a user runs it: its wall time, the delay of its first stderr line (the progress, target <= 1 s),
@@ -221,14 +222,16 @@ def fit_real_data() -> None:
         print(f"fit real data: skipped, {REAL_DATA} not found")
         return
     for method in dict.fromkeys((FitConfig().method, "regularised", "thesis")):
-        runs = []
+        runs, cpus = [], []
         for _ in range(5):
-            start = time.perf_counter()
-            fit_from_file(REAL_DATA, Config(fit=FitConfig(method=method)))
+            start, cpu = time.perf_counter(), time.process_time()
+            fit_from_file(REAL_DATA, Config(fit=FitConfig(method=method)))  # one group: fitted in this process
             runs.append(time.perf_counter() - start)
+            cpus.append(time.process_time() - cpu)
         print(
-            f"fit real data ({REAL_DATA.name}, {method}, in-process): median {statistics.median(runs):.3f} s, "
-            f"min {min(runs):.3f} s, max {max(runs):.3f} s over 5 runs"
+            f"fit real data ({REAL_DATA.name}, {method}, in-process): wall median {statistics.median(runs):.3f} s, "
+            f"min {min(runs):.3f} s, max {max(runs):.3f} s; CPU median {statistics.median(cpus):.3f} s, "
+            f"min {min(cpus):.3f} s over 5 runs"
         )
 
 

@@ -43,10 +43,12 @@ _TWO_PI = 2.0 * math.pi
 def logsumexp(a: npt.NDArray[np.float64], axis: int = -1) -> npt.NDArray[np.float64]:
     """``log(sum(exp(a), axis))``, stable for large and ``-inf`` entries; all ``-inf`` gives ``-inf``."""
     peak = np.max(a, axis=axis, keepdims=True)
-    peak = np.where(np.isfinite(peak), peak, 0.0)
-    with np.errstate(divide="ignore"):
-        out = np.log(np.sum(np.exp(a - peak), axis=axis)) + np.squeeze(peak, axis=axis)
-    return np.asarray(out, dtype=np.float64)
+    finite = np.isfinite(peak)
+    if not finite.all():
+        peak = np.where(finite, peak, 0.0)
+    total = np.asarray(np.sum(np.exp(a - peak), axis=axis))
+    out = np.log(total, out=np.full(total.shape, -np.inf), where=total > 0.0)  # no divide warning for all -inf
+    return np.asarray(out + np.squeeze(peak, axis=axis), dtype=np.float64)
 
 
 def _points(xy: npt.ArrayLike) -> npt.NDArray[np.float64]:

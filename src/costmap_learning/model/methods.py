@@ -254,24 +254,57 @@ def _kmeans_labels(xy: npt.NDArray[np.float64], k: int, rng: np.random.RandomSta
     return labels
 
 
-def _m_step(xy: npt.NDArray[np.float64], resp: npt.NDArray[np.float64], reg_covar: float) -> Mixture:
-    """(weights, means, covariances) maximising the expected log-likelihood under ``resp`` (n, k)."""
+class _Moments:
+    """The rows of one EM fit, centred, with their second moments: an M step is then one matrix product.
+
+    ``features`` (n, 5) holds ``x, y, x^2, x y, y^2`` of the rows less their mean (``centre``), so the
+    covariances ``E[x^2] - E[x]^2`` lose no precision to large coordinates.
+    """
+
+    def __init__(self, xy: npt.NDArray[np.float64]) -> None:
+        self.centre = xy.mean(axis=0)
+        c = xy - self.centre
+        self.x, self.y = c[:, 0].copy(), c[:, 1].copy()
+        self.features = np.column_stack([self.x, self.y, self.x * self.x, self.x * self.y, self.y * self.y])
+
+
+_Params = tuple[
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+]
+"""(weights, centred mean x, mean y, var x, cov xy, var y), each of shape (k,): a mixture inside :func:`_em`."""
+
+
+def _m_step(rows: _Moments, resp: npt.NDArray[np.float64], reg_covar: float) -> _Params:
+    """The mixture maximising the expected log-likelihood under ``resp`` (n, k)."""
     nk = resp.sum(axis=0) + _TINY
-    means = (resp.T @ xy) / nk[:, None]
-    dx = xy[:, None, 0] - means[None, :, 0]
-    dy = xy[:, None, 1] - means[None, :, 1]
-    covariances = np.empty((nk.shape[0], 2, 2))
-    covariances[:, 0, 0] = (resp * dx * dx).sum(axis=0) / nk + reg_covar
-    covariances[:, 1, 1] = (resp * dy * dy).sum(axis=0) / nk + reg_covar
-    covariances[:, 0, 1] = covariances[:, 1, 0] = (resp * dx * dy).sum(axis=0) / nk
-    return nk / xy.shape[0], means, covariances
+    m = (resp.T @ rows.features) / nk[:, None]
+    mx, my = m[:, 0], m[:, 1]
+    return (
+        nk / rows.x.shape[0],
+        mx,
+        my,
+        np.maximum(m[:, 2] - mx * mx, 0.0) + reg_covar,
+        m[:, 3] - mx * my,
+        np.maximum(m[:, 4] - my * my, 0.0) + reg_covar,
+    )
 
 
-def _log_responsibilities(xy: npt.NDArray[np.float64], mixture: Mixture) -> tuple[float, npt.NDArray[np.float64]]:
-    """(mean log-likelihood per row, log responsibilities (n, k)) of ``xy`` under ``mixture``."""
-    logs = _component_logs(*mixture, xy)
-    norm = logsumexp(logs, axis=1)
-    return float(norm.mean()), logs - norm[:, None]
+def _e_step(rows: _Moments, params: _Params) -> tuple[float, npt.NDArray[np.float64]]:
+    """(mean log-likelihood per row, responsibilities (n, k)) of the rows under the mixture."""
+    w, mx, my, a, b, d = params
+    det = a * d - b * b
+    dx = rows.x[:, None] - mx[None, :]
+    dy = rows.y[:, None] - my[None, :]
+    m2 = np.maximum((d * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det, 0.0)
+    logs = (np.log(w) - LOG_2PI - 0.5 * np.log(det))[None, :] - 0.5 * m2
+    peak = logs.max(axis=1)
+    norm = np.log(np.exp(logs - peak[:, None]).sum(axis=1)) + peak
+    return float(norm.mean()), np.exp(logs - norm[:, None])
 
 
 def _em(
@@ -287,19 +320,25 @@ def _em(
     """
     n = xy.shape[0]
     k = max(1, min(k, n))
+    rows = _Moments(xy)
     resp = np.zeros((n, k))
     resp[np.arange(n), _kmeans_labels(xy, k, np.random.RandomState(random_state))] = 1.0
-    mixture = _m_step(xy, resp, reg_covar)
-    if k == 1:  # the closed form: EM cannot move a single Gaussian from the rows' mean and covariance
-        return *mixture, True
+    params = _m_step(rows, resp, reg_covar)
+    converged = k == 1  # the closed form: EM cannot move a single Gaussian from the rows' mean and covariance
     previous = -math.inf
-    for _ in range(EM_MAX_ITER):
-        bound, log_resp = _log_responsibilities(xy, mixture)
-        mixture = _m_step(xy, np.exp(log_resp), reg_covar)
+    for _ in range(0 if converged else EM_MAX_ITER):
+        bound, resp = _e_step(rows, params)
+        params = _m_step(rows, resp, reg_covar)
         if abs(bound - previous) < EM_TOL:
-            return *mixture, True
+            converged = True
+            break
         previous = bound
-    return *mixture, False
+    w, mx, my, a, b, d = params
+    means = np.column_stack([mx, my]) + rows.centre
+    covariances = np.empty((w.shape[0], 2, 2))
+    covariances[:, 0, 0], covariances[:, 1, 1] = a, d
+    covariances[:, 0, 1] = covariances[:, 1, 0] = b
+    return w, means, covariances, converged
 
 
 def _mixture(
