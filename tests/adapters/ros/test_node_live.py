@@ -119,7 +119,7 @@ class Data:
 class Node:
     """``python -m costmap_learning.adapters.ros.node _store:=...`` in a session of its own."""
 
-    def __init__(self, data: Data, env: dict[str, str], name: str, log: Path) -> None:
+    def __init__(self, data: Data, env: dict[str, str], name: str, log: Path, extra: tuple[str, ...] = ()) -> None:
         self.name = name
         self.log = log
         command = [
@@ -132,6 +132,7 @@ class Node:
             "_refit_period:=0.5",
             "_publish_grid:=false",
             f"__name:={name}",
+            *extra,
         ]
         with log.open("ab") as out:
             self.process = subprocess.Popen(
@@ -151,9 +152,11 @@ class Node:
                 pytest.fail(f"node {self.name} exited with {self.process.returncode}:\n{self.log_text()}")
             try:
                 rospy.wait_for_service(f"/{self.name}/model_info", timeout=0.5)
-                return
             except rospy.ROSException:
                 continue
+            if "ready: " in self.log_text():  # logged right after the services: the log is whole up to it
+                return
+            time.sleep(0.05)
         pytest.fail(f"node {self.name} did not come up within {START_TIMEOUT} s:\n{self.log_text()}")
 
     def info(self) -> Any:
@@ -252,8 +255,8 @@ def started(
     """Starts nodes (waiting until they serve) and stops them all at the end."""
     nodes: list[Node] = []
 
-    def start(data: Data, name: str = "live_node") -> Node:
-        node = Node(data, roscore, name, tmp_path / f"{name}-{len(nodes)}.log")  # a log per process
+    def start(data: Data, name: str = "live_node", extra: tuple[str, ...] = ()) -> Node:
+        node = Node(data, roscore, name, tmp_path / f"{name}-{len(nodes)}.log", extra)  # a log per process
         nodes.append(node)
         node.wait_ready()
         return node
@@ -442,6 +445,36 @@ def test_the_cli_and_the_node_writing_at_once_lose_nothing(started: Callable[...
     assert data.count() == initial + HELD_OUT + 4 * 6
     node.wait_for_revision(data.revision())  # the node learns the CLI's rows too (~refit_period)
     assert wire(node.costmap(SPOON)) == expected_wire(data.expected_placements())
+
+
+def _group_fits_done(dask_scheduler: Any) -> int:
+    """On the Dask scheduler: how many of the package's group fits (keys costmap-fit-...) have finished."""
+    return sum(
+        1 for entry in dask_scheduler.transition_log if str(entry[0]).startswith("costmap-fit") and entry[2] == "memory"
+    )
+
+
+def test_with_scheduler_the_node_fits_and_refits_on_the_dask_cluster(
+    started: Callable[..., Node], tmp_path: Path, stop_process: Callable[[subprocess.Popen[bytes]], None]
+) -> None:
+    distributed = pytest.importorskip("distributed", reason="Dask distributed is not installed")
+    data = Data(tmp_path)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None, host="127.0.0.1"
+        ) as cluster,
+        distributed.Client(cluster.scheduler_address) as client,
+    ):
+        node = started(data, extra=(f"_scheduler:={cluster.scheduler_address}",))
+        try:
+            assert client.run_on_scheduler(_group_fits_done) == 2  # the first fit: both groups
+            reply = node.add(request_of(data.header, data.held_out))
+            node.wait_for_revision(reply.revision)
+            assert client.run_on_scheduler(_group_fits_done) == 3  # the refit of ALICE/BREAKFAST
+            assert wire(node.costmap(SPOON)) == expected_wire(data.expected_placements())
+        finally:
+            stop_process(node.process)
+    assert f"scheduler={cluster.scheduler_address}" in node.log_text()
 
 
 # -- the handlers, in this process ----------------------------------------------------------------------------
