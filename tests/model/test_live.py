@@ -133,6 +133,9 @@ BOB_BRUNCH: GroupKey = ("KITCHEN", "BOB", "rectangular_table", "BRUNCH")
 CONFIG = FitConfig(k_max=4, n_jobs=1)
 """Cheaper than the default (the machine is shared); what is compared does not depend on it."""
 
+REFIT_TIMEOUT = 600.0
+"""Seconds a test waits for a refit: generous, the worker runs at a lower priority on a shared machine."""
+
 
 @pytest.fixture(scope="module")
 def bundled_rows() -> Demonstrations:
@@ -283,7 +286,7 @@ def test_queries_during_refits_answer_from_one_whole_model(bundled_rows: Demonst
             mask[chunk] = True
             revision = store.add(later.select(mask))
             live.notify()
-            assert live.wait_for_revision(revision, timeout=120.0).revision >= revision
+            assert live.wait_for_revision(revision, timeout=REFIT_TIMEOUT).revision >= revision
     finally:
         done.set()
         for thread in threads:
@@ -339,7 +342,7 @@ def test_a_restart_in_the_background_catches_up_by_itself(bundled_rows: Demonstr
     again = live_model(store, tmp_path)
     assert again.start().version == 1
     try:
-        assert again.wait_for_revision(revision, timeout=120.0).version == 2
+        assert again.wait_for_revision(revision, timeout=REFIT_TIMEOUT).version == 2
     finally:
         again.close()
 
@@ -416,7 +419,7 @@ def test_a_failed_refit_keeps_serving_the_previous_model_and_retries(
     try:
         revision = store.add(later)
         live.notify()
-        assert live.wait_for_revision(revision, timeout=60.0).version == 2
+        assert live.wait_for_revision(revision, timeout=REFIT_TIMEOUT).version == 2
     finally:
         live.close()
     assert failures == [1]
@@ -459,7 +462,7 @@ def test_with_an_opener_the_worker_process_reads_the_store_itself(tmp_path: Path
         try:
             revision = store.add_rows(rows[-40:], source="test").revision
             live.notify()
-            snapshot = live.wait_for_revision(revision, timeout=120.0)
+            snapshot = live.wait_for_revision(revision, timeout=REFIT_TIMEOUT)
         finally:
             live.close()
         assert loads == []  # the serving process read no rows for the refit
@@ -478,12 +481,12 @@ def test_a_dead_worker_process_is_replaced_and_the_refit_retried(
     try:
         revision = store.add(later.select(np.arange(later.n_rows) < 20))
         live.notify()
-        assert live.wait_for_revision(revision, timeout=120.0).version == 2
+        assert live.wait_for_revision(revision, timeout=REFIT_TIMEOUT).version == 2
         assert live._worker is not None
         live._worker.process.kill()  # as the kernel's OOM killer would
         revision = store.add(later.select(np.arange(later.n_rows) >= 20))
         live.notify()
-        snapshot = live.wait_for_revision(revision, timeout=120.0)
+        snapshot = live.wait_for_revision(revision, timeout=REFIT_TIMEOUT)
     finally:
         live.close()
     assert snapshot.version == 3
@@ -608,7 +611,7 @@ def test_the_worker_writes_the_refitted_model_file_so_the_serving_process_encode
         try:
             revision = store.add_rows(rows[-40:], source="test").revision
             live.notify()
-            snapshot = live.wait_for_revision(revision, timeout=120.0)
+            snapshot = live.wait_for_revision(revision, timeout=REFIT_TIMEOUT)
         finally:
             live.close()
     assert snapshot.version == 2
@@ -666,7 +669,7 @@ def test_with_a_scheduler_the_first_fit_and_the_refits_run_on_the_dask_cluster(t
             assert client.run_on_scheduler(_group_fits_done) == len(first.model.groups) == 2
             revision = store.add_rows([r for r in rows if r["human_name"] == "ALICE"][-40:], source="test").revision
             live.notify()
-            snapshot = live.wait_for_revision(revision, timeout=180.0)
+            snapshot = live.wait_for_revision(revision, timeout=REFIT_TIMEOUT)
         finally:
             live.close()
         assert client.run_on_scheduler(_group_fits_done) == 3  # the refit of ALICE/BREAKFAST, from the worker
