@@ -267,14 +267,21 @@ def test_orientation_density_is_wrapped_so_pi_is_one_mode(real_model: PlacementM
     item = next(iter(real_model.groups.values())).items["SpoonSoup"]
     near_pi = [j for j, m in enumerate(item.destination.orientation_means) if abs(m) > 2.8]
     assert near_pi, "the real data has far-side spoons near ±pi (SPEC 6)"
+    labels = item.destination.labels
+    # place_settings has one spoon component per seat; a seat where no spoon was demonstrated has no rows
+    assert any((labels == j).any() for j in near_pi), "a near-±pi component holds spoon rows"
     fig = plot_orientations(real_model, "SpoonSoup")
-    for ax in fig.axes:
+    assert len(fig.axes) == item.destination.n_components
+    for j, ax in enumerate(fig.axes):
         (density,) = [line for line in ax.lines if line.get_label() == "fitted wrapped normal"]
         y = np.asarray(density.get_ydata())
         assert y.argmax() == pytest.approx(len(y) // 2, abs=2)  # one peak, in the middle of the panel
         widths = [p.get_width() for p in ax.patches]
         heights = [p.get_height() for p in ax.patches]
-        assert sum(h * w for h, w in zip(heights, widths, strict=True)) == pytest.approx(1.0)
+        if (labels == j).any():
+            assert sum(h * w for h, w in zip(heights, widths, strict=True)) == pytest.approx(1.0)
+        else:  # said, not an empty histogram
+            assert not widths and "no rows" in [t.get_text() for t in ax.texts]
 
 
 def test_silhouette_marks_the_chosen_k(real_data: Path) -> None:

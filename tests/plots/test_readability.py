@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -146,15 +147,25 @@ def test_near_zero_cells_are_transparent_and_the_peak_is_not(bundled_placements:
             assert faint.any() and (rgba[..., 3][faint] < 0.05).all()
 
 
-def test_a_low_weight_component_shows_at_component_and_log_scale(real_placements: Placements) -> None:
-    answer = real_placements.costmap("BOWL")
+@pytest.fixture(scope="module")
+def regularised_placements(real_data: Path) -> Placements:
+    """The real data by per-type mixtures: its bowl has a light component (place_settings' lightest is a seat's)."""
+    from costmap_learning.config import Config, FitConfig
+    from costmap_learning.model.cache import fit_from_file
+
+    model, _ = fit_from_file(real_data, Config(fit=FitConfig(method="regularised")))
+    return Placements(model)
+
+
+def test_a_low_weight_component_shows_at_component_and_log_scale(regularised_placements: Placements) -> None:
+    answer = regularised_placements.costmap("BOWL")
     light = min(answer.components, key=lambda c: c.weight)
     assert light.weight < 0.1
     raster = answer.raster(0.01)
     row, col = raster.cell_of(*light.mean)
     at_mean = {}
     for scale in ("component", "log", "global"):
-        (image,) = axes_of(plot_costmap(real_placements, "BOWL", scale=scale), "costmap").images
+        (image,) = axes_of(plot_costmap(regularised_placements, "BOWL", scale=scale), "costmap").images
         at_mean[scale] = float(image.norm(image.get_array()[row, col]))
     assert at_mean["component"] > 0.95
     assert at_mean["log"] > 0.5
@@ -333,7 +344,10 @@ def test_orientation_bins_are_narrower_than_sigma_and_all_in_degrees(
         for j, ax in enumerate(fig.axes):
             sigma = math.degrees(math.sqrt(d.orientation_variances[j]))
             widths = {round(p.get_width(), 9) for p in ax.patches}
-            assert widths and max(widths) < sigma
+            if (d.labels == j).any():
+                assert widths and max(widths) < sigma
+            else:  # a seat's component no row of this type fell into (place_settings): said, no bins
+                assert not widths and "no rows" in [t.get_text() for t in ax.texts]
             assert f"σ {sigma:.1f}°" in ax.get_title()
             assert "°" in ax.get_xlabel() and "°" in ax.get_ylabel()
             ticks = [t.get_text() for t in ax.get_xticklabels() if t.get_text()]
@@ -356,7 +370,10 @@ def test_table_is_small_multiples_with_the_weights(real_placements: Placements) 
     fig = plot_table(real_placements)
     panels = {ax.get_gid(): ax for ax in fig.axes if (ax.get_gid() or "").startswith("table:")}
     assert set(panels) == {f"table:{t}" for t in group.items}
-    assert sum(it.destination.n_components for it in group.items.values()) == 36  # the real data, regularised
+    # the real data, place_settings: one component per seat for its 7 setting types (5 seats), milk 3,
+    # orange juice 1, nougat 2
+    assert group.seats is not None and len(group.seats.seats) == 5
+    assert sum(it.destination.n_components for it in group.items.values()) == 41
     limits = {(ax.get_xlim(), ax.get_ylim()) for ax in panels.values()}
     assert len(limits) == 1  # shared, so positions compare across panels
     renderer = drawn(fig)
