@@ -221,6 +221,12 @@ def test_every_toml_block_loads(tmp_path: Path) -> None:
             if not isinstance(values, dict):
                 assert section == "vocabulary", f"README line {b.line}: top-level key {section!r}"
                 continue
+            if section == "tables":  # [tables.NAME]: one TableConfig per name
+                by_name = {t.name: t for t in config.tables}
+                for name, table in values.items():
+                    for key, value in table.items():
+                        assert getattr(by_name[name], key) == value, f"README line {b.line}: [tables.{name}] {key}"
+                continue
             target = {"columns": config.loader.columns, "loader": config.loader}.get(section)
             target = target if target is not None else getattr(config, section)
             for key, value in values.items():
