@@ -44,6 +44,7 @@ __all__ = [
     "FootprintSet",
     "TableFrame",
     "TablePose",
+    "blocked_few",
     "demonstrations_in_table_frame",
     "footprint_half_extents",
     "footprints_overlap",
@@ -422,7 +423,7 @@ def overlap_matrix(footprint: Footprint | None, poses: npt.ArrayLike, others: Fo
     return out[:, list(others.position)]
 
 
-def _one_pair(footprint: Footprint | None, pose: tuple[float, float, float], row: _Row, disc: bool) -> bool:
+def _one_pair(footprint: Footprint | None, pose: Sequence[float], row: _Row, disc: bool) -> bool:
     """The test of :func:`overlap_matrix` for one pose and one footprint (``row`` of a set), in plain floats.
 
     The same formulas, in the same order, as the vectorised kernels (:func:`_disc_against`,
@@ -465,6 +466,56 @@ def _one_pair(footprint: Footprint | None, pose: tuple[float, float, float], row
     )
 
 
+def _overlaps_few(footprint: Footprint | None, poses: Sequence[Sequence[float]], others: FootprintSet) -> list[bool]:
+    """:func:`overlaps_any` for a few ``poses`` given as floats, pair by pair: the broad phase, then the exact test."""
+    reach = _reach(footprint)
+    rows = others.rows
+    d = others.discs
+    out = []
+    for pose in poses:
+        z = complex(pose[0], pose[1])
+        out.append(
+            any(
+                abs(z - row[0]) < reach + row[3] and _one_pair(footprint, pose, row, j < d)
+                for j, row in enumerate(rows)
+            )
+        )
+    return out
+
+
+def _near_the_edge(footprint: Footprint | None, poses: Sequence[Sequence[float]], table: TableFrame) -> list[int]:
+    """Which of a few ``poses`` (floats) are not clearly on the table: their circumradius passes its edge."""
+    reach = _reach(footprint)
+    inner_x, inner_y = table.length / 2.0 - reach, table.width / 2.0 - reach
+    out = []
+    for i, pose in enumerate(poses):
+        local = (complex(pose[0], pose[1]) - table._centre) * table._map2table
+        if abs(local.real) > inner_x or abs(local.imag) > inner_y:
+            out.append(i)
+    return out
+
+
+def blocked_few(
+    footprint: Footprint | None,
+    poses: Sequence[tuple[float, float, float]],
+    others: FootprintSet,
+    table: TableFrame | None,
+) -> list[bool]:
+    """Whether ``footprint`` at each of a few ``poses`` (x, y, yaw) overlaps any of ``others`` or hangs off ``table``.
+
+    :func:`overlaps_any` and :func:`hangs_off` (``table`` ``None``: no table test) for poses given as floats
+    (a query's component means), without the arrays: the same tests, pair by pair.
+    """
+    out = _overlaps_few(footprint, poses, others)
+    if table is not None:
+        edge = _near_the_edge(footprint, poses, table)
+        if edge:
+            off = _hangs_off(footprint, _as_poses([poses[i] for i in edge]), table)
+            for i, hangs in zip(edge, off.tolist(), strict=True):
+                out[i] = out[i] or hangs
+    return out
+
+
 def overlaps_any(footprint: Footprint | None, poses: npt.ArrayLike, others: FootprintSet) -> BoolArray:
     """Whether ``footprint`` at each of ``poses`` (n, 3) overlaps any of ``others``: shape (n,).
 
@@ -477,17 +528,9 @@ def overlaps_any(footprint: Footprint | None, poses: npt.ArrayLike, others: Foot
     out = np.zeros(n, dtype=bool)
     if m == 0 or n == 0:
         return out
-    reach = _reach(footprint)
     if n * m <= _SMALL:
-        rows = others.rows
-        d = others.discs
-        for i, pose in enumerate(p.tolist()):
-            z = complex(pose[0], pose[1])
-            for j, row in enumerate(rows):
-                if abs(z - row[0]) < reach + row[3] and _one_pair(footprint, pose, row, j < d):
-                    out[i] = True
-                    break
-        return out
+        return np.array(_overlaps_few(footprint, p.tolist(), others), dtype=bool)
+    reach = _reach(footprint)
     step = max(1, _CHUNK // m)
     a = others.arrays
     for i in range(0, n, step):
@@ -524,15 +567,9 @@ def hangs_off(footprint: Footprint | None, poses: npt.ArrayLike, table: TableFra
     """
     p = _as_poses(poses)
     n = p.shape[0]
-    reach = _reach(footprint)
     if n <= _SMALL:
         # Clearly on the table: the circumradius stays inside the top (without the tolerance).
-        inner_x, inner_y = table.length / 2.0 - reach, table.width / 2.0 - reach
-        rows = []
-        for i, (x, y, _) in enumerate(p.tolist()):
-            local = (complex(x, y) - table._centre) * table._map2table
-            if abs(local.real) > inner_x or abs(local.imag) > inner_y:
-                rows.append(i)
+        rows = _near_the_edge(footprint, p.tolist(), table)
         out = np.zeros(n, dtype=bool)
         if rows:
             out[rows] = _hangs_off(footprint, p[rows], table)

@@ -245,6 +245,7 @@ def test_the_exclusion_agrees_with_the_per_pose_reference(
     poses = np.column_stack([rng.uniform(-0.45, 0.45, (120, 2)), rng.uniform(-math.pi, math.pi, 120)])
     expected = [_reference_blocked(exclusion, (float(x), float(y), float(yaw))) for x, y, yaw in poses]
     assert exclusion.blocked(poses).tolist() == expected
+    assert exclusion.blocked_few([(x, y, yaw) for x, y, yaw in poses.tolist()]) == expected
     components = tuple(
         Component(
             j,

@@ -37,6 +37,7 @@ from costmap_learning.errors import NoFreePlacementError
 from costmap_learning.geometry import (
     FootprintSet,
     TableFrame,
+    blocked_few,
     footprint_half_extents,
     hangs_off,
     overlap_matrix,
@@ -140,6 +141,10 @@ class FootprintExclusion:
             out |= hangs_off(self.footprint, poses, self.table)
         return out
 
+    def blocked_few(self, poses: Sequence[tuple[float, float, float]]) -> list[bool]:
+        """:meth:`blocked` for a few poses given as floats, e.g. the means of an answer's components."""
+        return blocked_few(self.footprint, poses, self._shapes, self.table)
+
     def why(self, pose: Sequence[float]) -> str:
         """What blocks ``pose`` (x, y, yaw): the first placed object it overlaps, or the table's edge."""
         p = np.asarray([pose], dtype=np.float64)
@@ -186,17 +191,17 @@ def exclude_blocked(answer: CostmapAnswer, exclusion: FootprintExclusion, *, dro
     dropped = list(answer.dropped)
     if drop and components:
         # The means first, all at once: a component whose mean is free is not fully blocked (the common case).
-        means = np.array([(c.mean[0], c.mean[1], c.orientation.mean) for c in components], dtype=np.float64)
-        at_mean = exclusion.blocked(means)
-        if at_mean.any():
-            suspects = np.flatnonzero(at_mean)
+        means = [(c.mean[0], c.mean[1], c.orientation.mean) for c in components]
+        at_mean = exclusion.blocked_few(means)
+        if any(at_mean):
+            suspects = [j for j, blocked in enumerate(at_mean) if blocked]
             cores = _cores([components[j] for j in suspects])[:, 1:]
-            whole = exclusion.blocked(cores.reshape(-1, 3)).reshape(cores.shape[:2]).all(axis=1)
-            for j in suspects[whole].tolist():
-                c = components[j]
-                reason = f"its 3-sigma core is blocked: the mean {exclusion.why(means[j].tolist())}"
-                dropped.append(Dropped(c.index, reason))
-            gone = set(suspects[whole].tolist())
+            core_blocked = exclusion.blocked(cores.reshape(-1, 3)).reshape(cores.shape[:2])
+            whole = [bool(b) for b in np.all(core_blocked, axis=1).tolist()]
+            gone = [j for j, all_blocked in zip(suspects, whole, strict=True) if all_blocked]
+            for j in gone:
+                reason = f"its 3-sigma core is blocked: the mean {exclusion.why(means[j])}"
+                dropped.append(Dropped(components[j].index, reason))
             kept = [c for j, c in enumerate(components) if j not in gone]
     if not kept:
         reasons = "; ".join(f"component {d.component} {d.reason.split(': ', 1)[-1]}" for d in dropped)
