@@ -98,12 +98,21 @@ def test_fit_bundled(run: Run) -> None:
     result = ok(run("fit"))
     assert re.search(rf"read {n_rows} rows from .*default_demonstrations\.csv: kept {n_rows}, dropped 0", result.out)
     assert "rows per object type: " in result.out
-    assert "fitted 4 group(s) (method regularised, k = 1..9 by BIC" in result.out
+    assert "fitted 4 group(s) (method place_settings, minimum_sample_size 10, random_state 0)" in result.out
+    assert re.search(r"BREAKFAST: .*PlateClassic28 k=3, SpoonSoup k=3$", result.out, flags=re.MULTILINE)  # 3 seats
     for human in ("ALICE", "BOB"):
         assert f"KITCHEN / {human} / rectangular_table / BREAKFAST: " in result.out
     # stderr is not a terminal here: progress is logged as lines instead of a bar
     assert re.search(r"^costmap-learning: fitted 4 of 4 group\(s\) in ", result.err, flags=re.MULTILINE), result.err
     assert "saved model" not in result.out
+
+
+@pytest.mark.parametrize("run", ["direct"], indirect=True)  # the subprocess path is covered above
+def test_fit_bundled_regularised_reports_its_k_search(run: Run) -> None:
+    result = ok(run("fit", "--method", "regularised"))
+    assert "fitted 4 group(s) (method regularised, k = 1..9 by BIC" in result.out
+    for human in ("ALICE", "BOB"):
+        assert f"KITCHEN / {human} / rectangular_table / BREAKFAST: " in result.out
 
 
 @pytest.fixture
@@ -165,7 +174,19 @@ def check_inspect(text: str, model: PlacementModel) -> None:
         assert "k" in header and "relations" in header and "destination" in header
         assert "storage" in header and "location" in header
         end = next((s for s in sections if s > start), len(lines))
-        rows = {line.split()[0]: line.split() for line in lines[start + 2 : end] if line and line[0] != " "}
+        body = lines[start + 2 : end]
+        seat_lines = [line for line in body if line.startswith("    seat ")]
+        if group.seats is None:
+            assert not seat_lines and not any(line.startswith("seats ") for line in body)
+        else:  # place_settings: the seats after the object types, one line each
+            (title,) = [i for i, line in enumerate(body) if line.startswith("seats ")]
+            assert body[title] == (
+                f"seats (place_settings; component #s of a setting type is seat s; anchor {group.seats.anchor}):"
+            )
+            assert body[title + 1 : title + 1 + len(group.seats.seats)] == seat_lines
+            assert [line.split()[1] for line in seat_lines] == [str(s) for s in range(len(group.seats.seats))]
+            body = body[:title]
+        rows = {line.split()[0]: line.split() for line in body if line and line[0] != " "}
         assert set(rows) == set(group.items)
         for otype, item in group.items.items():
             samples, k, storage, destination, relations = rows[otype][1:]
@@ -174,7 +195,7 @@ def check_inspect(text: str, model: PlacementModel) -> None:
             assert storage == item.storage_location
             assert destination == item.destination_location
             assert int(relations) == len(group.items) - 1
-        components = [line for line in lines[start + 2 : end] if line.startswith("    #")]
+        components = [line for line in body if line.startswith("    #")]
         assert len(components) == sum(it.destination.n_components for it in group.items.values())
         assert all("weight" in c and "yaw mean" in c and "variance" in c for c in components)
 
@@ -197,6 +218,16 @@ def test_inspect_csv(run: Run, bundled_model: PlacementModel, tmp_path: Path) ->
 
 def test_inspect_default_is_the_bundled_data(run: Run, bundled_model: PlacementModel) -> None:
     check_inspect(ok(run("inspect")).out, bundled_model)
+
+
+@pytest.mark.parametrize("run", ["direct"], indirect=True)
+def test_inspect_regularised_has_no_seats(run: Run, tmp_path: Path) -> None:
+    from costmap_learning.config import Config, FitConfig
+    from costmap_learning.model.cache import fit_from_file
+
+    model, _ = fit_from_file(None, Config(fit=FitConfig(method="regularised")))
+    assert all(g.seats is None for g in model.groups.values())
+    check_inspect(ok(run("inspect", str(save_model(model, tmp_path / "regularised.json")))).out, model)
 
 
 def test_inspect_real_csv(run: Run, real_data: Path, real_model: PlacementModel) -> None:
@@ -739,10 +770,29 @@ def test_no_free_placement_is_exit_code_3(run: Run, bundled_model: PlacementMode
     assert result.out == ""
     assert "Traceback" not in result.err
     last = result.err.strip().splitlines()[-1]
-    assert re.fullmatch(r"costmap-learning: no free placement left for SpoonSoup in KITCHEN/ALICE/\S+ .*", last)
+    # place_settings: one spoon per seat, and every seat has one
+    n_seats = len(bundled_model.groups[ALICE_BREAKFAST].items["SpoonSoup"].destination.means)
+    assert last == (
+        f"costmap-learning: no free placement left for SpoonSoup: all {n_seats} seats already have a setting "
+        "with SpoonSoup or no place learned for it"
+    )
     assert "error" not in result.err
     # one placement fewer still answers
     ok(run("query", "costmap", "SPOON", *group_args(ALICE_BREAKFAST), *placed[:-2]))
+
+
+@pytest.mark.parametrize("run", ["direct"], indirect=True)
+def test_no_free_placement_regularised_names_the_group(run: Run) -> None:
+    from costmap_learning.config import Config, FitConfig
+    from costmap_learning.model.cache import fit_from_file
+
+    model, _ = fit_from_file(None, Config(fit=FitConfig(method="regularised")))
+    placed = full_spoon_placed(model)
+    result = run("query", "costmap", "SPOON", "--method", "regularised", *group_args(ALICE_BREAKFAST), *placed)
+    assert result.code == 3, result.err
+    last = result.err.strip().splitlines()[-1]
+    assert re.fullmatch(r"costmap-learning: no free placement left for SpoonSoup in KITCHEN/ALICE/\S+ .*", last)
+    ok(run("query", "costmap", "SPOON", "--method", "regularised", *group_args(ALICE_BREAKFAST), *placed[:-2]))
 
 
 def test_ctrl_c_is_exit_code_130_without_traceback(
