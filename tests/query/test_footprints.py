@@ -298,3 +298,45 @@ def test_a_component_is_kept_when_one_core_pose_is_free() -> None:
     assert beside.blocked(np.array([[0.0, 0.0, 0.0]]))[0]
     assert not beside.blocked(core_poses(comp)).all()
     assert exclude_blocked(answer, beside).indices == (0, 1)
+
+
+class _Opaque:
+    """An exclusion that does not say whether yaw matters: rasters score the components for each cell's yaw."""
+
+    def __init__(self, inner: FootprintExclusion) -> None:
+        self.inner = inner
+
+    def blocked(self, poses: np.ndarray) -> np.ndarray:
+        return self.inner.blocked(poses)
+
+
+class _AtYaw(_Opaque):
+    """The exclusion asked at one yaw, whatever the poses' yaws."""
+
+    def __init__(self, inner: FootprintExclusion, yaw: float) -> None:
+        super().__init__(inner)
+        self.yaw = yaw
+
+    def blocked(self, poses: np.ndarray) -> np.ndarray:
+        return self.inner.blocked(np.column_stack([poses[:, :2], np.full(len(poses), self.yaw)]))
+
+
+@pytest.mark.parametrize("requested", ["PlateClassic28", "Cup", "KnifeTable", "JaNougatBits"])
+def test_rasters_skip_the_yaw_scores_only_where_yaw_cannot_matter(requested: str) -> None:
+    info = CATALOGUE.get(requested)
+    placed = (PlacedFootprint("KnifeTable", CATALOGUE.get("KnifeTable").footprint, 0.12, 0.0, 1.2),)
+    exclusion = FootprintExclusion(requested, info.footprint, placed)
+    assert exclusion.yaw_matters == (info.footprint is not None and info.footprint.shape == "rectangle")
+    components = (
+        Component(0, (0.0, 0.0), ((0.01, 0.0), (0.0, 0.01)), 0.5, Box(-0.3, -0.3, 0.6, 0.6), Orientation(0.0, 0.01)),
+        Component(1, (0.2, 0.0), ((0.01, 0.0), (0.0, 0.01)), 0.5, Box(-0.1, -0.3, 0.6, 0.6), Orientation(1.5, 0.01)),
+    )
+    answer = CostmapAnswer(requested, ("K", "H", "T", "C"), Step.ALL, components, exclusion=exclusion)
+    scored = CostmapAnswer(requested, ("K", "H", "T", "C"), Step.ALL, components, exclusion=_Opaque(exclusion))
+    np.testing.assert_array_equal(answer.raster(0.01).values, scored.raster(0.01).values)
+    assert (answer.raster(0.01).values == 0).any()
+    # Every cell at the first component's yaw: the same raster for a disc, another for a rectangle (so the
+    # cells near the second component are tested at its yaw, 1.5 rad).
+    constant = CostmapAnswer(requested, ("K", "H", "T", "C"), Step.ALL, components, exclusion=_AtYaw(exclusion, 0.0))
+    same = np.array_equal(answer.raster(0.01).values, constant.raster(0.01).values)
+    assert same != exclusion.yaw_matters

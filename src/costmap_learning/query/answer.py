@@ -337,18 +337,22 @@ class CostmapAnswer:
         live = values.ravel() > 0.0
         if not live.any():
             return values
-        means, covs, weights, _ = self._arrays()
         pts = xy[live]
-        scores = np.empty((pts.shape[0], len(weights)))
-        for j in range(len(weights)):
-            d = pts - means[j]
-            sol = np.linalg.solve(covs[j], d.T).T
-            scores[:, j] = (
-                math.log(max(float(weights[j]), 1e-300))
-                - 0.5 * np.log(np.linalg.det(covs[j]))
-                - 0.5 * (np.einsum("ij,ij->i", d, sol))
-            )
-        yaws = np.array([c.orientation.mean for c in self.components])[np.argmax(scores, axis=1)]
+        if len(self.components) == 1 or not getattr(self.exclusion, "yaw_matters", True):
+            # One component, or an exclusion blind to yaw (a disc or a point turns into itself): no scores.
+            yaws = np.full(pts.shape[0], self.components[0].orientation.mean)
+        else:
+            means, covs, weights, _ = self._arrays()
+            scores = np.empty((pts.shape[0], len(weights)))
+            for j in range(len(weights)):
+                d = pts - means[j]
+                sol = np.linalg.solve(covs[j], d.T).T
+                scores[:, j] = (
+                    math.log(max(float(weights[j]), 1e-300))
+                    - 0.5 * np.log(np.linalg.det(covs[j]))
+                    - 0.5 * (np.einsum("ij,ij->i", d, sol))
+                )
+            yaws = np.array([c.orientation.mean for c in self.components])[np.argmax(scores, axis=1)]
         blocked = np.zeros(xy.shape[0], dtype=bool)
         blocked[live] = self.exclusion.blocked(np.column_stack([pts, yaws]))
         out = values.ravel().copy()

@@ -130,6 +130,11 @@ class FootprintExclusion:
         shapes = FootprintSet.of([o.footprint for o in blocking], [(o.x, o.y, o.yaw) for o in blocking])
         object.__setattr__(self, "_shapes", shapes)
 
+    @property
+    def yaw_matters(self) -> bool:
+        """Whether a pose's yaw can change :meth:`blocked`: only for a rectangle (a disc turns into itself)."""
+        return self.footprint is not None and self.footprint.shape == "rectangle"
+
     def blocked(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
         """Whether each pose (x, y, yaw) of ``poses`` (n, 3) is blocked: shape (n,).
 
