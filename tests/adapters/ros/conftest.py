@@ -198,6 +198,8 @@ def stop_process() -> Callable[[subprocess.Popen[bytes]], None]:
 def ros_tools() -> SimpleNamespace:
     """This module's helpers, for tests that run a master of their own (test modules cannot import conftest)."""
     return SimpleNamespace(
+        descendants=descendants,
+        proc_stat=_proc_stat,
         free_port=free_port,
         master_is_up=master_is_up,
         ros_environment=ros_environment,

@@ -119,7 +119,10 @@ class Data:
 class Node:
     """``python -m costmap_learning.adapters.ros.node _store:=...`` in a session of its own."""
 
-    def __init__(self, data: Data, env: dict[str, str], name: str, log: Path, extra: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self, data: Data, env: dict[str, str], name: str, log: Path, tools: Any, extra: tuple[str, ...] = ()
+    ) -> None:
+        self.tools = tools  # the ros_tools fixture: descendants and proc_stat of tests/adapters/ros/conftest.py
         self.name = name
         self.log = log
         command = [
@@ -173,52 +176,27 @@ class Node:
 
     def kill9(self) -> dict[int, str]:
         """``kill -9`` the node's own process (not its group); returns its descendants as they were."""
-        children = descendants(self.process.pid)
+        children: dict[int, str] = self.tools.descendants(self.process.pid)
         os.kill(self.process.pid, signal.SIGKILL)
         self.process.wait(timeout=10)
         return children
 
-
-def _proc_stat(pid: int | str) -> list[str] | None:
-    """Fields of /proc/PID/stat after the command name (state at 0, ppid at 1, start time at 19)."""
-    try:
-        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()
-    except (OSError, IndexError):
-        return None
-
-
-def descendants(pid: int) -> dict[int, str]:
-    """The living descendants of ``pid`` by their start times."""
-    children: dict[int, list[tuple[int, str]]] = {}
-    for entry in Path("/proc").glob("[0-9]*"):
-        fields = _proc_stat(entry.name)
-        if fields is not None:
-            children.setdefault(int(fields[1]), []).append((int(entry.name), fields[19]))
-    found: dict[int, str] = {}
-    queue = [pid]
-    while queue:
-        for child, started in children.get(queue.pop(), []):
-            found[child] = started
-            queue.append(child)
-    return found
-
-
-def wait_gone(pids: dict[int, str], timeout: float = 30.0) -> list[int]:
-    """The processes of ``pids`` (pid: start time) still alive after ``timeout``; those are then killed."""
-    deadline = time.monotonic() + timeout
-    alive = list(pids)
-    while time.monotonic() < deadline:
-        alive = [
-            pid
-            for pid, started in pids.items()
-            if (stat := _proc_stat(pid)) is not None and stat[19] == started and stat[0] != "Z"
-        ]
-        if not alive:
-            return []
-        time.sleep(0.2)
-    for pid in alive:
-        os.kill(pid, signal.SIGKILL)
-    return alive
+    def wait_gone(self, pids: dict[int, str], timeout: float = 30.0) -> list[int]:
+        """The processes of ``pids`` (pid: start time) still alive after ``timeout``; those are then killed."""
+        deadline = time.monotonic() + timeout
+        alive = list(pids)
+        while time.monotonic() < deadline:
+            alive = [
+                pid
+                for pid, started in pids.items()
+                if (stat := self.tools.proc_stat(pid)) is not None and stat[19] == started and stat[0] != "Z"
+            ]
+            if not alive:
+                return []
+            time.sleep(0.2)
+        for pid in alive:
+            os.kill(pid, signal.SIGKILL)
+        return alive
 
 
 SPOON = GetCostmapRequest(
@@ -250,13 +228,16 @@ def expected_wire(placements: Placements) -> tuple[Any, ...]:
 
 @pytest.fixture
 def started(
-    roscore: dict[str, str], tmp_path: Path, stop_process: Callable[[subprocess.Popen[bytes]], None]
+    roscore: dict[str, str],
+    tmp_path: Path,
+    stop_process: Callable[[subprocess.Popen[bytes]], None],
+    ros_tools: Any,
 ) -> Iterator[Callable[..., Node]]:
     """Starts nodes (waiting until they serve) and stops them all at the end."""
     nodes: list[Node] = []
 
     def start(data: Data, name: str = "live_node", extra: tuple[str, ...] = ()) -> Node:
-        node = Node(data, roscore, name, tmp_path / f"{name}-{len(nodes)}.log", extra)  # a log per process
+        node = Node(data, roscore, name, tmp_path / f"{name}-{len(nodes)}.log", ros_tools, extra)  # a log per process
         nodes.append(node)
         node.wait_ready()
         return node
@@ -381,7 +362,7 @@ def test_kill_9_during_a_stream_of_adds_loses_no_acknowledged_row(started: Calla
     children = node.kill9()  # in the middle of the stream, refits running or pending
     thread.join(timeout=60)
     assert failed, "the writer should have seen the node die"
-    assert not wait_gone(children), "the node's worker processes outlived it"
+    assert not node.wait_gone(children), "the node's worker processes outlived it"
     stored = data.count() - initial
     assert stored >= sum(acknowledged) and stored % 4 == 0  # every acknowledged add, and no half add
 
@@ -406,7 +387,7 @@ def test_a_node_killed_during_a_refit_restarts_with_the_last_fitted_model_then_r
         time.sleep(0.01)
     children = node.kill9()  # while the refit runs
     assert f"serving model version {fitted.version + 1}" not in node.log_text(), "the refit finished first"
-    assert not wait_gone(children), "the node's worker processes outlived it"
+    assert not node.wait_gone(children), "the node's worker processes outlived it"
 
     again = started(data)
     log = again.log_text()
