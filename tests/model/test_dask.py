@@ -36,7 +36,7 @@ def four_groups(tmp_path_factory: pytest.TempPathFactory) -> Demonstrations:
     return demos
 
 
-@pytest.mark.parametrize("method", ["thesis", "regularised"])
+@pytest.mark.parametrize("method", ["thesis", "regularised", "place_settings"])
 def test_dask_model_equals_the_multiprocessing_one(
     local_cluster: str, four_groups: Demonstrations, method: str
 ) -> None:
