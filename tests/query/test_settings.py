@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -296,3 +297,103 @@ def test_a_started_setting_follows_the_setting_kernel_when_the_model_chose_it() 
     assert answer.components[0].mean == pytest.approx(seat.to_map(forward, left), abs=1e-12)
     # ... which is the left-handed glass, within 1 cm, where a shift by the knife's residual would go right.
     assert math.dist(answer.components[0].mean, frames[0].to_map(0.3, -0.2)) < 0.01
+
+
+def test_a_shared_items_mates_are_the_nearest_rows_of_every_other_type_within_reach() -> None:
+    from costmap_learning.query.settings import shared_mates
+
+    points = np.array([[0.0, 0.0], [1.0, 0.0]])
+    others = {"Cup": np.array([[0.9, 0.5], [0.1, 0.0], [0.3, 0.0]]), "Bowl": np.array([[2.0, 2.0]])}
+    types, mates = shared_mates(points, others, radius=0.35)
+    assert types == ("Bowl", "Cup")
+    assert mates.shape == (2, 2, 2)
+    assert np.isnan(mates[:, 0]).all()  # no bowl within 0.35 m of either row
+    assert mates[0, 1].tolist() == [0.1, 0.0]  # the nearest of the cups within reach
+    assert np.isnan(mates[1, 1]).all()  # (0.9, 0.5) is 0.51 m from (1, 0)
+
+
+def test_a_shared_item_follows_the_setting_kernel_when_the_group_chose_it() -> None:
+    from costmap_learning.query.settings import shared_answer
+
+    def component(j: int, x: float) -> Component:
+        return Component(j, (x, 0.0), ((1e-3, 0.0), (0.0, 1e-3)), 0.5, Box(x - 0.1, -0.1, 0.2, 0.2), Orientation(0, 1))
+
+    components = [component(0, 0.0), component(1, 1.0)]
+    # Rows 0-1 of component 0 stood beside a cup at x = 0.1 and 0.3; rows 2-3 of component 1 beside cups at
+    # x = 0.8 and 1.2; row 3 had no bowl near it, the others one 0.2 m in front.
+    points = np.array([[0.0, 0.0], [0.04, 0.0], [1.0, 0.0], [1.02, 0.0]])
+    labels = np.array([0, 0, 1, 1])
+    nan = math.nan
+    mates = np.array(
+        [
+            [[0.0, 0.2], [0.1, 0.0]],
+            [[0.04, 0.2], [0.3, 0.0]],
+            [[1.0, 0.2], [0.8, 0.0]],
+            [[nan, nan], [1.2, 0.0]],
+        ]
+    )
+    kernel = (("Bowl", "Cup"), mates)
+    h = 0.1
+    placed = [PlacedInSeat("Cup", 0, 0.25, 0.0), PlacedInSeat("Cup", 1, 0.85, 0.0)]
+    answer = shared_answer(
+        "Milk", components, set(), placed, [0, 1], points=points, labels=labels, kernel=kernel, bandwidth=h
+    )
+    # Each row's distance to the nearest placed cup; no bowl placed, so the bowls do not count.
+    d = np.array([0.15, 0.05, 0.05, 0.35])
+    w = np.exp(-(d**2) / (2 * h * h))
+    w /= w.max()
+    assert answer.step is Step.RELATIONAL
+    first, second = answer.components
+    assert first.mean == pytest.approx(((w[0] * 0.0 + w[1] * 0.04) / (w[0] + w[1]), 0.0))
+    assert second.mean == pytest.approx(((w[2] * 1.0 + w[3] * 1.02) / (w[2] + w[3]), 0.0))
+    assert first.weight == pytest.approx((w[0] + w[1]) / w.sum())
+    assert second.weight == pytest.approx((w[2] + w[3]) / w.sum())
+    # A placed bowl counts too: a missing mate is charged the mate radius (0.35 m).
+    with_bowl = shared_answer(
+        "Milk",
+        components,
+        set(),
+        [*placed, PlacedInSeat("Bowl", 1, 1.0, 0.2)],
+        [0, 1, 0],
+        points=points,
+        labels=labels,
+        kernel=kernel,
+        bandwidth=h,
+    )
+    bowl = np.array([math.hypot(1.0, 0.0), math.hypot(0.96, 0.0), 0.0, 0.35])
+    w2 = np.exp(-(d**2 + bowl**2) / (2 * h * h))
+    assert with_bowl.components[1].mean == pytest.approx(((w2[2] * 1.0 + w2[3] * 1.02) / (w2[2] + w2[3]), 0.0))
+    assert with_bowl.components[1].weight == pytest.approx((w2[2] + w2[3]) / w2.sum())
+    # Without the group's bandwidth (its inner CV chose the shift), the answer is the nearness rule as before.
+    plain = shared_answer("Milk", components, set(), placed, [0, 1], points=points, labels=labels)
+    assert plain.components[0].mean != first.mean
+
+
+def test_placements_give_shared_items_their_mates_only_when_the_model_follows_the_kernel() -> None:
+    frames = [
+        SeatFrame(-0.515, 1.0, SIDES["x_max"], "x_max", 0, 0.0),
+        SeatFrame(-1.32, 2.0, SIDES["x_min"], "x_min", 0, 0.0),
+    ]
+    rng = np.random.default_rng(3)
+    xy, yaw, types, episodes = [], [], [], []
+    for e in range(24):
+        side = -1.0 if e % 3 == 0 else 1.0
+        layout = {"PlateClassic28": (0.14, 0.0), "KnifeTable": (0.12, -0.17 * side), "GlassRound": (0.3, 0.2 * side)}
+        for frame in frames:
+            for otype, (forward, left) in layout.items():
+                noise = rng.normal(0.0, 0.004, 2)
+                xy.append(frame.to_map(forward + noise[0], left + noise[1]))
+                yaw.append(frame.facing)
+                types.append(otype)
+                episodes.append(f"e{e}")
+    model = SeatEstimator().fit(np.array(xy), np.array(yaw), types, table=TableRect(), episodes=episodes).model()
+    assert model is not None and model.neighbour_bandwidth is not None
+    points = {t: np.array([p for p, u in zip(xy, types, strict=True) if u == t]) for t in model.offsets}
+    points["BaerenMarkeFrischeAlpenmilch38"] = np.array([[-0.9, 1.5], [-0.95, 1.45]])
+    prepared = PreparedSeats.of(model, [*model.offsets, "BaerenMarkeFrischeAlpenmilch38"], points)
+    assert set(prepared.shared) == {"BaerenMarkeFrischeAlpenmilch38"}
+    mate_types, mates = prepared.shared["BaerenMarkeFrischeAlpenmilch38"]
+    assert mate_types == tuple(sorted(model.offsets)) and mates.shape == (2, 3, 2)
+
+    shifted = dataclasses.replace(model, neighbour_bandwidth=None)
+    assert dict(PreparedSeats.of(shifted, [*model.offsets, "BaerenMarkeFrischeAlpenmilch38"], points).shared) == {}

@@ -217,7 +217,8 @@ def _prepare(group: Group) -> _PreparedGroup:
             means_o = group.items[o].destination.means
             spread[t] = float(np.mean([np.linalg.norm(means_t[i] - means_o[j]) for i, j in enumerate(links)]))
         base_order[o] = tuple(sorted(spread, key=lambda t: (spread[t], t)))
-    seats = None if group.seats is None else PreparedSeats.of(group.seats, list(group.items))
+    points = {t: it.destination.points for t, it in group.items.items()}
+    seats = None if group.seats is None else PreparedSeats.of(group.seats, list(group.items), points)
     return _PreparedGroup(group, items, {t.casefold(): t for t in group.items}, base_order, seats)
 
 
@@ -773,6 +774,8 @@ class Placements:
                     equal_weights=equal_weights,
                     points=target.item.destination.points,
                     labels=target.item.destination.labels,
+                    kernel=seats.shared.get(o),
+                    bandwidth=seats.seats.neighbour_bandwidth,
                 )
             return CostmapAnswer(
                 object_type=o,

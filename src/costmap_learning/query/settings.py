@@ -25,6 +25,12 @@ to where the requested type stood in the training settings most like the started
 (:func:`~costmap_learning.model.seats.kernel_shift`: each training item weighted by how near its own mates'
 residuals are to the placed items' residuals).
 
+A shared type (cereal, milk, juice) goes beside what is on the table (:func:`shared_answer`). When the
+group's next objects follow the setting kernel, so does the shared type: its training rows are weighted by
+how near their *mates* (the nearest training row of every other type within a place setting's extent,
+:func:`shared_mates`) are to the placed objects, with the group's bandwidth, and each component moves to
+its rows' weighted mean.
+
 Every position is in the frame of the model's rows (the map frame), metres.
 """
 
@@ -40,7 +46,13 @@ import numpy as np
 import numpy.typing as npt
 
 from costmap_learning.errors import NoFreePlacementError, QueryError
-from costmap_learning.model.seats import DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, SeatModel, kernel_shift
+from costmap_learning.model.seats import (
+    DEFAULT_SHIFT_PRIOR,
+    DEFAULT_SHIFT_REACH,
+    NEIGHBOUR_RADIUS,
+    SeatModel,
+    kernel_shift,
+)
 from costmap_learning.query.answer import Box, Component, Relation, Step
 
 __all__ = [
@@ -53,6 +65,7 @@ __all__ = [
     "SettingsAnswer",
     "settings_answer",
     "shared_answer",
+    "shared_mates",
 ]
 
 SHIFT_PRIOR = DEFAULT_SHIFT_PRIOR
@@ -90,6 +103,10 @@ class PreparedSeats:
         Per setting type, when the model's next object follows the setting kernel
         (``SeatModel.neighbour_bandwidth``): its training items' residuals, shape (n, 2), and their mates'
         residuals for every setting type of the model, shape (n, T, 2), NaN where none.
+    shared : Mapping of str to (types, mate positions)
+        Per shared type, when the model follows the setting kernel and the training rows are known
+        (``points``): the other types, and for each training row of the shared type the position of its
+        mate of each of them, shape (n, U, 2), NaN where none (:func:`shared_mates`).
     """
 
     seats: SeatModel
@@ -97,10 +114,22 @@ class PreparedSeats:
     kernel: Mapping[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] = field(
         default_factory=lambda: MappingProxyType({})
     )
+    shared: Mapping[str, tuple[tuple[str, ...], npt.NDArray[np.float64]]] = field(
+        default_factory=lambda: MappingProxyType({})
+    )
 
     @classmethod
-    def of(cls, seats: SeatModel, item_types: Sequence[str]) -> PreparedSeats:
-        """Prepare ``seats`` for the setting types among ``item_types``."""
+    def of(
+        cls,
+        seats: SeatModel,
+        item_types: Sequence[str],
+        points: Mapping[str, npt.NDArray[np.float64]] | None = None,
+    ) -> PreparedSeats:
+        """Prepare ``seats`` for the setting types among ``item_types``.
+
+        With ``points`` (every type's training positions, shape (n, 2) each) and a model that follows the
+        setting kernel, the shared types among ``item_types`` get their mates (:func:`shared_mates`).
+        """
         means = {t: tuple(seats.mean(t, s) for s in range(seats.n_seats)) for t in item_types if t in seats.offsets}
         kernel: dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] = {}
         offsets = list(seats.offsets.values())
@@ -115,7 +144,14 @@ class PreparedSeats:
                     if other.residuals is not None and have.any():
                         mate_res[have, u] = other.residuals[own.mates[have, u]]
                 kernel[t] = (own.residuals, mate_res)
-        return cls(seats=seats, means=means, kernel=MappingProxyType(kernel))
+        shared: dict[str, tuple[tuple[str, ...], npt.NDArray[np.float64]]] = {}
+        if seats.neighbour_bandwidth is not None and points is not None:
+            for t in item_types:
+                if t in means or t not in points or len(points[t]) == 0:
+                    continue
+                others = {u: points[u] for u in item_types if u != t and u in points}
+                shared[t] = shared_mates(points[t], others)
+        return cls(seats=seats, means=means, kernel=MappingProxyType(kernel), shared=MappingProxyType(shared))
 
     def is_setting(self, object_type: str) -> bool:
         """Whether ``object_type`` is one of the group's setting types."""
@@ -288,6 +324,68 @@ LOCAL_REACH = 0.1
 """Length scale, metres, of the demonstrations of a shared item that count as "beside" a placed object."""
 
 
+def shared_mates(
+    points: npt.NDArray[np.float64], others: Mapping[str, npt.NDArray[np.float64]], radius: float = NEIGHBOUR_RADIUS
+) -> tuple[tuple[str, ...], npt.NDArray[np.float64]]:
+    """The mates of a shared type's training rows: the nearest training row of every other type within ``radius``.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        The shared type's training positions.
+    others : Mapping of str to ndarray of shape (m, 2)
+        The other types' training positions.
+    radius : float
+        How far a mate may stand, metres (a place setting's extent, as the setting kernel's mates).
+
+    Returns
+    -------
+    types : tuple of str
+        The other types, sorted.
+    mates : ndarray, shape (n, U, 2)
+        Row ``g``'s mate of ``types[u]`` at ``mates[g, u]``; NaN where none stood within ``radius``.
+    """
+    types = tuple(sorted(others))
+    mates = np.full((points.shape[0], len(types), 2), np.nan)
+    for u, name in enumerate(types):
+        xy = np.asarray(others[name], dtype=np.float64).reshape(-1, 2)
+        if xy.shape[0] == 0:
+            continue
+        d2 = ((points[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
+        near = np.argmin(d2, axis=1)
+        found = d2[np.arange(points.shape[0]), near] <= radius * radius
+        mates[found, u] = xy[near[found]]
+    return types, mates
+
+
+def _shared_kernel(
+    kernel: tuple[tuple[str, ...], npt.NDArray[np.float64]],
+    placed: Sequence[PlacedInSeat],
+    bandwidth: float,
+    radius: float = NEIGHBOUR_RADIUS,
+) -> npt.NDArray[np.float64] | None:
+    """Weights (n,) of a shared type's training rows, by how alike their mates are to the placed objects.
+
+    ``w_g = exp(-sum_u d_gu^2 / (2 h^2))`` over the placed types ``u`` the rows have mates of, ``d_gu`` the
+    distance from row ``g``'s mate of type ``u`` to the nearest placed object of that type (``radius`` when
+    ``g`` had none), scaled so the largest is 1. None when no placed type is one of the mates' types.
+    """
+    types, mates = kernel
+    index = {t: u for u, t in enumerate(types)}
+    found = [(index[p.object_type], p.x, p.y) for p in placed if p.object_type in index]
+    if not found or mates.shape[0] == 0:
+        return None
+    found.sort()
+    u = np.array([f[0] for f in found], dtype=np.intp)
+    xy = np.array([(f[1], f[2]) for f in found], dtype=np.float64)
+    d2 = ((mates[:, u, :] - xy[None, :, :]) ** 2).sum(axis=2)  # (n, placed)
+    d2 = np.where(np.isnan(d2), radius * radius, d2)
+    starts = np.flatnonzero(np.r_[True, u[1:] != u[:-1]])
+    total = np.minimum.reduceat(d2, starts, axis=1).sum(axis=1)  # the nearest placed object of each type
+    logs = -total / (2.0 * bandwidth * bandwidth)
+    return np.asarray(np.exp(logs - logs.max()), dtype=np.float64)
+
+
 def shared_answer(
     object_type: str,
     components: Sequence[Component],
@@ -300,6 +398,8 @@ def shared_answer(
     points: npt.NDArray[np.float64] | None = None,
     labels: npt.NDArray[np.int64] | None = None,
     local_reach: float = LOCAL_REACH,
+    kernel: tuple[tuple[str, ...], npt.NDArray[np.float64]] | None = None,
+    bandwidth: float | None = None,
 ) -> SettingsAnswer:
     """The answer for a shared type (cereal, milk, juice) of a group with seats, given placed objects.
 
@@ -314,6 +414,13 @@ def shared_answer(
     that stood beside the placed objects: to their mean weighted by ``w_n = sum_i exp(-|x_i - p_n|^2 / (2
     local_reach^2))``, by the share ``W / (W + 1)`` with ``W = sum_n w_n`` (one pseudo-demonstration at the
     component's mean).
+
+    When the group's next objects follow the setting kernel (its ``bandwidth`` h, chosen by the fit's inner
+    cross-validation over the setting items) and the training rows' mates are known (``kernel``, from
+    :func:`shared_mates`), the shared type follows the same kernel instead: each training row is weighted by
+    how alike its mates are to the placed objects (:func:`_shared_kernel`), each free component moves to the
+    weighted mean of its own rows, and it is weighted by their summed weight, so the highest-weight component
+    is where the shared type stood beside layouts most like the one on the table.
 
     Parameters
     ----------
@@ -341,7 +448,23 @@ def shared_answer(
             f"no free placement left for {object_type}: all {len(components)} of its places are taken by placed "
             "objects of that type"
         )
-    if not placed:
+    weights = None
+    shifts: dict[int, tuple[float, float]] = {j: (0.0, 0.0) for j in free}
+    if placed and kernel is not None and bandwidth is not None and labels is not None and points is not None:
+        weights = _shared_kernel(kernel, placed, bandwidth)
+    if weights is not None and points is not None and labels is not None:
+        size = max(len(components), int(labels.max()) + 1 if len(labels) else 0)
+        evidence = np.bincount(labels, weights, minlength=size).tolist()
+        sum_x = np.bincount(labels, weights * points[:, 0], minlength=size).tolist()
+        sum_y = np.bincount(labels, weights * points[:, 1], minlength=size).tolist()
+        scores = []
+        for j in free:
+            mx, my = components[j].mean
+            scores.append(evidence[j] + 1e-12 * components[j].weight)
+            e = evidence[j]
+            shifts[j] = (sum_x[j] / e - mx, sum_y[j] / e - my) if e > 0.0 else (0.0, 0.0)
+        step = Step.RELATIONAL
+    elif not placed:
         scores = [components[j].weight for j in free]
         step = Step.CUT
     else:
@@ -353,8 +476,7 @@ def shared_answer(
             scores.append(components[j].weight * (near + 1e-12))
         step = Step.RELATIONAL
     total = sum(scores)
-    shifts = {j: (0.0, 0.0) for j in free}
-    if placed and points is not None and labels is not None and len(points):
+    if weights is None and placed and points is not None and labels is not None and len(points):
         xy = np.array([(p.x, p.y) for p in placed])
         d2 = ((points[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
         near_rows = np.exp(-0.5 * d2 / (local_reach * local_reach)).sum(axis=1)
