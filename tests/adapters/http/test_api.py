@@ -23,8 +23,9 @@ from fastapi.testclient import TestClient
 from costmap_learning.adapters.cli import main
 from costmap_learning.adapters.http import ModelSource, create_app
 from costmap_learning.adapters.http.app import raster_window
-from costmap_learning.config import Config
+from costmap_learning.config import Config, FitConfig
 from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
+from costmap_learning.errors import ConfigError
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.query import Placements
 from costmap_learning.query.table_setting import set_table
@@ -495,7 +496,7 @@ def test_evaluate_without_demonstrations_is_501(client: TestClient) -> None:
         ({"object_type": "SPOON", "colour": "red", **ALICE}, 422, "colour"),
         ({"object_type": "", **ALICE}, 422, "object_type"),
         ({"object_type": "S" * 300, **ALICE}, 422, "object_type"),
-        ({"object_type": "SPOON", "seat": 0, **ALICE}, 400, "has no seats"),
+        ({"object_type": "SPOON", "seat": 3, **ALICE}, 400, "seat must be an integer in 0..2 (the group has 3 seats)"),
         ({"object_type": "SPOON", "seat": -1, **ALICE}, 422, "seat"),
     ],
 )
@@ -505,6 +506,17 @@ def test_bad_requests_get_the_packages_message(
     response = costmap(client, **body)
     assert response.status_code == status, response.text
     assert message in response.json()["detail"]
+
+
+def test_a_model_without_seats_refuses_a_seat() -> None:
+    from costmap_learning.model.cache import fit_from_file
+
+    model, _ = fit_from_file(None, Config(fit=FitConfig(method="regularised")))
+    with TestClient(create_app(ModelSource.from_model(model))) as c:
+        assert costmap(c, object_type="SPOON", **ALICE).status_code == 200
+        response = costmap(c, object_type="SPOON", seat=0, **ALICE)
+    assert response.status_code == 400, response.text
+    assert "has no seats" in response.json()["detail"]
 
 
 def test_nan_coordinates_are_400(client: TestClient) -> None:
@@ -645,7 +657,8 @@ def test_a_bug_is_a_500_and_the_app_keeps_serving(bundled_model: PlacementModel)
                 raise RuntimeError("boom")
             return super().placements(method)
 
-    source = Broken(lambda _c, _p: bundled_model, methods=("regularised", "thesis"))
+    regularised = Config(fit=FitConfig(method="regularised"))
+    source = Broken(lambda _c, _p: bundled_model, regularised, methods=("regularised", "thesis"))
     with TestClient(create_app(source), raise_server_exceptions=False) as c:
         response = costmap(c, object_type="SPOON", method="thesis", **ALICE)
         assert response.status_code == 500
@@ -713,7 +726,7 @@ def test_demonstrations_are_added_to_the_store_and_refitted(tmp_path: Path, monk
 def test_live_server_answers_every_endpoint(live_server: Any, placements: Placements) -> None:
     with httpx.Client(base_url=live_server.url, timeout=120) as c:
         assert c.get("/api/health").json()["status"] == "ok"
-        assert c.get("/api/groups").json()["methods"][0] == "regularised"
+        assert c.get("/api/groups").json()["methods"][0] == "place_settings"  # the default method first
         assert c.get("/api/model", params=ALICE).status_code == 200
         assert c.post("/api/location", json={"object_type": "BOWL", "storage": True, **ALICE}).status_code == 200
         data = costmap(c, object_type="SPOON", placed=[BOWL], **ALICE).json()
@@ -831,7 +844,7 @@ def test_each_method_is_fitted_once_on_first_use(bundled_model: PlacementModel) 
         fitted.append(config.fit.method)
         return bundled_model
 
-    source = ModelSource(fit, Config(), methods=("regularised", "thesis"))
+    source = ModelSource(fit, Config(fit=FitConfig(method="regularised")), methods=("regularised", "thesis"))
     with TestClient(create_app(source)) as c:
         assert c.get("/api/groups").json()["methods"] == ["regularised", "thesis"]
         assert fitted == ["regularised"]
@@ -840,6 +853,11 @@ def test_each_method_is_fitted_once_on_first_use(bundled_model: PlacementModel) 
         assert c.get("/api/model", params={**ALICE, "method": "thesis"}).json()["method"] == "thesis"
         assert c.get("/api/model", params=ALICE).json()["method"] == "regularised"
     assert fitted == ["regularised", "thesis"]
+
+
+def test_the_default_method_must_be_served() -> None:
+    with pytest.raises(ConfigError, match=r"default method 'place_settings' .* served methods \['regularised'\]"):
+        ModelSource(lambda _c, _p: None, Config(), methods=("regularised",))  # type: ignore[arg-type,return-value]
 
 
 def test_seats_of_a_place_settings_group_are_listed(source: ModelSource) -> None:

@@ -527,6 +527,8 @@ def test_method_and_requested_type_selectors_change_the_question(
 ) -> None:
     click_at(page, *bowl_means(api, group)[0])
     methods = page.eval_on_selector_all("#method option", "os => os.map(o => o.value)")
+    for method in methods:  # each method is fitted on first use: done here, so the page's waits are not the fits'
+        assert api.get("/api/model", params={**group, "method": method}).status_code == 200
     for method in methods:
         page.select_option("#method", method)
         settle(page)

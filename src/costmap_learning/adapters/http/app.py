@@ -431,7 +431,7 @@ def create_app(
                     {
                         "mean": [float(v) for v in d.means[j]],
                         "covariance": [[float(v) for v in row] for row in d.covariances[j]],
-                        "weight": float(d.weights[j]),
+                        "weight": _share(d.weights[j]),
                         "orientation_mean": float(d.orientation_means[j]),
                         "orientation_variance": float(d.orientation_variances[j]),
                     }
@@ -726,10 +726,15 @@ def _seats(group: Any) -> list[dict[str, Any]]:
             "facing": seat.facing,
             "side": seat.side,
             "n_settings": seat.n_settings,
-            "weight": seat.weight,
+            "weight": _share(seat.weight),
         }
         for i, seat in enumerate(model.seats)
     ]
+
+
+def _share(weight: Any) -> float:
+    """A fitted weight as the schema's share in [0, 1]: a sum's rounding (1 + 2e-16 for one component) clipped."""
+    return min(1.0, max(0.0, float(weight)))
 
 
 def _default_evaluate() -> Callable[..., Any]:

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from costmap_learning.config import FIT_METHODS, Config
 from costmap_learning.demonstrations.records import Demonstrations
-from costmap_learning.errors import QueryError, clip, did_you_mean
+from costmap_learning.errors import ConfigError, QueryError, clip, did_you_mean
 from costmap_learning.model.cache import Progress
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.objects import ObjectCatalogue
@@ -66,7 +66,7 @@ class ModelSource:
     config : Config
         The server's config; its ``[fit] method`` is the default method.
     methods : sequence of str, optional
-        The methods that may be asked for (default: :func:`known_methods`).
+        The methods that may be asked for (default: :func:`known_methods`); the config's method must be one.
     demonstrations : callable () -> Demonstrations, optional
         The demonstrations, for ``/api/evaluate``; None when the source is a saved model.
     store : DemonstrationStore, optional
@@ -81,6 +81,11 @@ class ModelSource:
         is not used.
     source_name : str
         Where the demonstrations come from (a CSV path, a store URL), reported by ``/api/evaluate``.
+
+    Raises
+    ------
+    ConfigError
+        When ``methods`` leaves out the config's own method (the one a request without a method gets).
 
     Notes
     -----
@@ -105,6 +110,11 @@ class ModelSource:
         self.config: Config = config or Config()
         self.default_method: str = self.config.fit.method
         self.methods: tuple[str, ...] = tuple(methods) if methods else known_methods(self.config)
+        if self.default_method not in self.methods:
+            raise ConfigError(
+                f"the default method {self.default_method!r} (the config's [fit] method) is not one of the served "
+                f"methods {list(self.methods)}: serve it too, or make one of them the config's method"
+            )
         self.store: Any = store
         self.catalogue: ObjectCatalogue = self.config.catalogue()
         self.vocabulary: Vocabulary | None = (
