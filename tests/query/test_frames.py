@@ -201,3 +201,20 @@ def test_a_store_read_through_table_frame_source_gives_rows_in_the_table_frame(t
         np.testing.assert_allclose(reopened.load().to_xy, local.to_xy, atol=1e-12)
     finally:
         reopened.close()
+
+
+def test_a_map_frame_exclusion_says_whether_yaw_matters_like_its_inner_one(
+    models: tuple[PlacementModel, PlacementModel],
+) -> None:
+    """A raster in the map skips the per-cell yaw scoring exactly when the table-frame raster does."""
+    here_model, _ = models
+    served = TableFramePlacements(Placements(here_model), {TABLE: HOME})
+    for requested, placed in REQUESTS:
+        inner = served.in_table(requested, placed=placed, human="ALICE", context="BREAKFAST").exclusion
+        outer = served.costmap(requested, placed=placed, human="ALICE", context="BREAKFAST").exclusion
+        assert inner is not None and outer is not None
+        assert outer.yaw_matters == getattr(inner, "yaw_matters", True)  # type: ignore[attr-defined]
+    assert {
+        served.costmap(r, placed=p, human="ALICE", context="BREAKFAST").exclusion.yaw_matters  # type: ignore[union-attr]
+        for r, p in REQUESTS
+    } == {True, False}, "the requests cover a disc (yaw does not matter) and a rectangle"

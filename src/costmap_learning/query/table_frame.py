@@ -97,6 +97,11 @@ class _InMap:
     def blocked(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
         return self.inner.blocked(self.pose.map2table_poses(poses))
 
+    @property
+    def yaw_matters(self) -> bool:
+        """The inner exclusion's: turning the poses into the table's frame does not change it."""
+        return bool(getattr(self.inner, "yaw_matters", True))
+
 
 def _ignored_in_map(ignored: IgnoredObject, pose: TablePose) -> IgnoredObject:
     x, y = (float(v) for v in pose.table2map_xy([ignored.x, ignored.y]))
