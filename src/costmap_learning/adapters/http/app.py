@@ -32,7 +32,7 @@ from fastapi.routing import APIRoute
 
 from costmap_learning._version import __version__
 from costmap_learning.adapters.http import schemas
-from costmap_learning.adapters.http.source import ModelSource
+from costmap_learning.adapters.http.source import ModelSource, Served
 from costmap_learning.errors import (
     CostmapLearningError,
     NoFreePlacementError,
@@ -41,7 +41,9 @@ from costmap_learning.errors import (
     UnknownObjectTypeError,
     clip,
 )
-from costmap_learning.query import CostmapAnswer, Placements
+from costmap_learning.geometry import TablePose
+from costmap_learning.query import CostmapAnswer
+from costmap_learning.query.table_frame import TableFramePlacements
 
 __all__ = ["MAX_BODY_BYTES", "MAX_GRID_CELLS", "STATIC_DIR", "create_app", "raster_window"]
 
@@ -179,7 +181,7 @@ def _names(request: schemas._Query) -> dict[str, str]:
     return {"kitchen": request.kitchen, "human": request.human, "table": request.table, "context": request.context}
 
 
-def _costmap(placements: Placements, request: schemas.CostmapRequest) -> CostmapAnswer:
+def _costmap(placements: Served, request: schemas.CostmapRequest) -> CostmapAnswer:
     return placements.costmap(
         request.object_type,
         location=request.location,
@@ -422,17 +424,24 @@ def create_app(
         placements = source.placements(name)
         key = placements.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
         group = placements.model.groups[key]
+        # a model learned in its table's frame is shown where that table stands in the map
+        pose = placements.table_pose(key[2]) if isinstance(placements, TableFramePlacements) else TablePose()
         items = {}
         footprints = {}
         for t, item in group.items.items():
             d = item.destination
+            means, covariances, yaws = d.means, d.covariances, d.orientation_means
+            if not pose.is_identity:
+                means = pose.table2map_xy(means)
+                covariances = pose.table2map_covariance(covariances)
+                yaws = pose.table2map_yaw(yaws)
             items[t] = {
                 "components": [
                     {
-                        "mean": [float(v) for v in d.means[j]],
-                        "covariance": [[float(v) for v in row] for row in d.covariances[j]],
+                        "mean": [float(v) for v in means[j]],
+                        "covariance": [[float(v) for v in row] for row in covariances[j]],
                         "weight": _share(d.weights[j]),
-                        "orientation_mean": float(d.orientation_means[j]),
+                        "orientation_mean": float(yaws[j]),
                         "orientation_variance": float(d.orientation_variances[j]),
                     }
                     for j in range(d.n_components)
@@ -447,7 +456,7 @@ def create_app(
             "model_version": placements.model.version,
             "items": items,
             "footprints": footprints,
-            "seats": _seats(group),
+            "seats": _seats(group, pose),
             "table": _table(source),
         }
 
@@ -466,7 +475,10 @@ def create_app(
         from costmap_learning.query.table_setting import set_table
 
         placements = source.placements(method)
-        setting = set_table(placements, kitchen=kitchen, human=human, table=table, context=context, seed=seed)
+        if isinstance(placements, TableFramePlacements):  # set in the table's frame, placed in the map
+            setting = placements.set_table(kitchen=kitchen, human=human, table=table, context=context, seed=seed)
+        else:
+            setting = set_table(placements, kitchen=kitchen, human=human, table=table, context=context, seed=seed)
         return {
             "group": dict(zip(("kitchen", "human", "table", "context"), setting.group, strict=True)),
             "steps": [
@@ -713,23 +725,32 @@ def _add_docs(app: FastAPI) -> None:
         )
 
 
-def _seats(group: Any) -> list[dict[str, Any]]:
-    """The group's learned seats (place-setting method), empty for the other methods."""
+def _seats(group: Any, pose: TablePose | None = None) -> list[dict[str, Any]]:
+    """The group's learned seats (place-setting method), empty for the other methods.
+
+    ``pose`` is where the model's frame stands in the map (its table's pose): the seats are given in the map.
+    """
     model = getattr(group, "seats", None)
     if model is None:
         return []
-    return [
-        {
-            "name": f"{seat.side} {i}",
-            "x": seat.x,
-            "y": seat.y,
-            "facing": seat.facing,
-            "side": seat.side,
-            "n_settings": seat.n_settings,
-            "weight": _share(seat.weight),
-        }
-        for i, seat in enumerate(model.seats)
-    ]
+    seats = []
+    for i, seat in enumerate(model.seats):
+        x, y, facing = seat.x, seat.y, seat.facing
+        if pose is not None and not pose.is_identity:
+            x, y = (float(v) for v in pose.table2map_xy([x, y]))
+            facing = float(pose.table2map_yaw(facing))
+        seats.append(
+            {
+                "name": f"{seat.side} {i}",
+                "x": x,
+                "y": y,
+                "facing": facing,
+                "side": seat.side,
+                "n_settings": seat.n_settings,
+                "weight": _share(seat.weight),
+            }
+        )
+    return seats
 
 
 def _share(weight: Any) -> float:

@@ -5,6 +5,11 @@ the app a source over an already fitted model (:meth:`ModelSource.from_model`). 
 returns a :class:`~costmap_learning.query.Placements` per fitting method, fitting (through the model cache)
 the first time a method is asked for; with a store it serves each method through a live model
 (:mod:`costmap_learning.model.live`) that refits in the background as demonstrations are added.
+
+With configured tables (``[tables.NAME]``, issue 11 §2) the models are learned in those tables' frames (the
+model cache does that for CSVs; a store is read through :class:`~costmap_learning.query.table_frame.
+TableFrameSource`) and every answer is served in the map frame for the table's configured pose
+(:func:`~costmap_learning.query.table_frame.map_placements`), as the CLI and the ROS node serve them.
 """
 
 from __future__ import annotations
@@ -23,14 +28,18 @@ from costmap_learning.model.cache import Progress
 from costmap_learning.model.records import PlacementModel
 from costmap_learning.objects import ObjectCatalogue
 from costmap_learning.query import Placements, Vocabulary
+from costmap_learning.query.table_frame import TableFramePlacements, TableFrameSource, map_placements
 
 if TYPE_CHECKING:
     from costmap_learning.model.live import LiveModel
 
-__all__ = ["ModelSource", "known_methods"]
+__all__ = ["ModelSource", "Served", "known_methods"]
+
+Served = Placements | TableFramePlacements
+"""What a method is served by: the model's query API, in the map frame for the configured tables."""
 
 Fitter = Callable[[Config, "Progress | None"], PlacementModel]
-LiveFactory = Callable[[Config, "Progress | None", Callable[[PlacementModel], Placements]], "LiveModel[Placements]"]
+LiveFactory = Callable[[Config, "Progress | None", Callable[[PlacementModel], Served]], "LiveModel[Served]"]
 
 
 def known_methods(config: Config) -> tuple[str, ...]:
@@ -127,8 +136,8 @@ class ModelSource:
         self.truth = truth
         self._live = live
         self._lock = threading.Lock()
-        self._served: Mapping[str, Placements] = {}
-        self._lives: Mapping[str, LiveModel[Placements]] = {}
+        self._served: Mapping[str, Served] = {}
+        self._lives: Mapping[str, LiveModel[Served]] = {}
         self._version = 0
         self.evaluation: dict[str, Any] | None = None
         self.source_name: str = source_name
@@ -188,11 +197,17 @@ class ModelSource:
         url = str(store.url)
         store_id = url if "://" in url else str(Path(url).resolve())
 
-        def live(cfg: Config, progress: Progress | None, build: Callable[[PlacementModel], Placements]) -> Any:
+        def live(cfg: Config, progress: Progress | None, build: Callable[[PlacementModel], Served]) -> Any:
             catalogue = cfg.catalogue()
-            state = default_cache_dir() / "live" / state_key(store_id, cfg.fit, catalogue) if use_cache else None
+            key = state_key(store_id, cfg.fit, catalogue)
+            rows: Any = store
+            poses = cfg.table_poses()
+            if poses:  # every fit reads the rows in their tables' frames; the saved state is that of these poses
+                rows = TableFrameSource(store, poses)
+                key = f"{key[:32]}-{cfg.frames_fingerprint()[:8]}"
+            state = default_cache_dir() / "live" / key if use_cache else None
             model = LiveModel(
-                store,
+                rows,
                 build,
                 config=cfg.fit,
                 store_id=store_id,
@@ -237,8 +252,12 @@ class ModelSource:
             f"unknown method {clip(wanted)}; known are {list(self.methods)}{did_you_mean(wanted, self.methods)}"
         )
 
-    def placements(self, method: str | None = None) -> Placements:
-        """The query API over the model of ``method`` (default: the config's), fitted on first use."""
+    def placements(self, method: str | None = None) -> Served:
+        """The query API over the model of ``method`` (default: the config's), fitted on first use.
+
+        With configured tables (``[tables.NAME]``) it is a :class:`~costmap_learning.query.table_frame.
+        TableFramePlacements`: placed objects and answers in the map frame, each table at its configured pose.
+        """
         name = self.method(method)
         live = self._lives.get(name)
         if live is not None:
@@ -266,13 +285,16 @@ class ModelSource:
                 self._version = version
             return served
 
-    def _placements(self, model: PlacementModel) -> Placements:
-        return Placements(
+    def _placements(self, model: PlacementModel) -> Served:
+        placements = Placements(
             model,
             self.vocabulary,
             lenient_names=self._lenient,
             max_abs_coordinate=self.config.loader.max_abs_coordinate,
+            catalogue=self.catalogue,
+            tables=self.config.table_frames(),
         )
+        return map_placements(placements, self.config) if self.config.tables else placements
 
     def demonstrations(self) -> Demonstrations | None:
         """The demonstrations the models are fitted on; None for a saved model."""
