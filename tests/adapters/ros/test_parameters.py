@@ -137,3 +137,22 @@ def test_cmd_ros_returns_2_in_process(capsys: pytest.CaptureFixture[str]) -> Non
     assert cli_main(["ros", "_frame_id:=["]) == 2
     err = capsys.readouterr().err
     assert err.startswith("[FATAL]") and err.count("\n") == 1
+
+
+def test_scheduler_and_table_frame_flags_set_their_parameters() -> None:
+    argv = ["ros", "--scheduler", "tcp://10.0.0.5:8786", "_x:=1", "--table-frame", "table_link"]
+    flags, ros_args = split_arguments(build_parser().parse_args(argv))
+    assert (flags["scheduler"], flags["table_frame"], ros_args) == ("tcp://10.0.0.5:8786", "table_link", ["_x:=1"])
+    params = params_from_mapping(prepare(flags, ros_args))
+    assert (params.scheduler, params.table_frame) == ("tcp://10.0.0.5:8786", "table_link")
+    flags, _ = split_arguments(node_argument_parser().parse_args([]))
+    assert (flags["scheduler"], flags["table_frame"]) == (None, None)
+    # A flag and the parameter that disagree are refused, naming the flag.
+    with pytest.raises(ConfigError, match=r"--table-frame 'a' and the parameter ~table_frame = 'b' .* disagree"):
+        prepare({"table_frame": "a"}, ["_table_frame:=b"])
+    with pytest.raises(ConfigError, match=r"--scheduler 'tcp://a:1' and the parameter ~scheduler = 'tcp://b:1'"):
+        prepare({"scheduler": "tcp://a:1"}, ["_scheduler:=tcp://b:1"])
+    epilog = parameters_epilog()
+    assert "~scheduler [unset], flag --scheduler:" in epilog and "~table_frame [unset], flag --table-frame:" in epilog
+    text = node_argument_parser().format_help()
+    assert "--scheduler ADDRESS" in text and "--table-frame FRAME" in text

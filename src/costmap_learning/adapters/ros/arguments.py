@@ -46,6 +46,8 @@ _FLAG_DESTS = (
     "config",
     "minimum_sample_size",
     "method",
+    "scheduler",
+    "table_frame",
     "equal_weights",
     "vocabulary",
     "cache_dir",
@@ -75,7 +77,19 @@ def _add_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--method",
         choices=FIT_METHODS,
-        help="fitting method; thesis is the seed procedure (default: the config's [fit] method, else regularised)",
+        help="fitting method; thesis is the seed procedure (default: the config's [fit] method, else place_settings)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="fit the groups on the Dask cluster of this scheduler, e.g. tcp://10.0.0.5:8786 (default: the "
+        "config's [fit] scheduler, else local worker processes)",
+    )
+    p.add_argument(
+        "--table-frame",
+        metavar="FRAME",
+        help="tf frame of the table: answers follow it, read per query (default: the table's pose in the "
+        "config's [tables.NAME], else where it was demonstrated)",
     )
     p.add_argument(
         "--equal-weights", action="store_true", default=None, help="equal component weights (default: the fitted ones)"

@@ -172,6 +172,7 @@ PARAMETERS: tuple[Parameter, ...] = (
         _text,
         "address of a Dask distributed scheduler (tcp://host:8786) to send the group fits to (default: the "
         "config's [fit] scheduler, else local worker processes)",
+        "--scheduler",
     ),
     Parameter(
         "table_frame",
@@ -180,6 +181,7 @@ PARAMETERS: tuple[Parameter, ...] = (
         "tf frame of the table (origin the centre of its top, x along its length): answers follow the table "
         "where tf says it is now, read per query (default: the table's pose in the config's [tables.NAME], "
         "else where it was demonstrated)",
+        "--table-frame",
     ),
     Parameter("equal_weights", False, _flag, "answer with equal component weights", "--equal-weights"),
     Parameter("columns", None, _columns, "dict of CSV column names by field, e.g. {object_type: type}"),
