@@ -212,10 +212,10 @@ def _prepare(group: Group) -> _PreparedGroup:
         for t in group.items:
             if t == o:
                 continue
-            links = group.relations[(t, o)]
-            means_t = group.items[t].destination.means
-            means_o = group.items[o].destination.means
-            spread[t] = float(np.mean([np.linalg.norm(means_t[i] - means_o[j]) for i, j in enumerate(links)]))
+            links = np.asarray(group.relations[(t, o)], dtype=np.intp)
+            # The mean distance from each component of t to the component of o it links to.
+            d = group.items[t].destination.means[: len(links)] - group.items[o].destination.means[links]
+            spread[t] = float(np.sqrt((d * d).sum(axis=1)).mean())
         base_order[o] = tuple(sorted(spread, key=lambda t: (spread[t], t)))
     points = {t: it.destination.points for t, it in group.items.items()}
     seats = None if group.seats is None else PreparedSeats.of(group.seats, list(group.items), points)

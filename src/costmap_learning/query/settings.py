@@ -347,14 +347,20 @@ def shared_mates(
     """
     types = tuple(sorted(others))
     mates = np.full((points.shape[0], len(types), 2), np.nan)
-    for u, name in enumerate(types):
-        xy = np.asarray(others[name], dtype=np.float64).reshape(-1, 2)
-        if xy.shape[0] == 0:
-            continue
-        d2 = ((points[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
-        near = np.argmin(d2, axis=1)
-        found = d2[np.arange(points.shape[0]), near] <= radius * radius
-        mates[found, u] = xy[near[found]]
+    blocks = [np.asarray(others[name], dtype=np.float64).reshape(-1, 2) for name in types]
+    if points.shape[0] == 0 or not any(b.shape[0] for b in blocks):
+        return types, mates
+    every = np.concatenate(blocks)
+    d2 = ((points[:, None, :] - every[None, :, :]) ** 2).sum(axis=2)  # (n, all other rows), one call
+    rows = np.arange(points.shape[0])
+    start = 0
+    for u, block in enumerate(blocks):
+        stop = start + block.shape[0]
+        if stop > start:
+            near = start + np.argmin(d2[:, start:stop], axis=1)
+            found = d2[rows, near] <= radius * radius
+            mates[found, u] = every[near[found]]
+        start = stop
     return types, mates
 
 
