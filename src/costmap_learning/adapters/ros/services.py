@@ -9,7 +9,10 @@ takes them from :data:`SERVICES`.
     standard deviation). The box of each component (``bottem_lefts``, ``widths``, ``heights``, z = 0) is a
     **square** centred on the mean, of side 6 sqrt(lambda_max) of the covariance, so it holds the whole
     3-sigma ellipse whichever of width and height a client takes as the x extent. CRAM takes ``height``
-    as the x extent; the Python API's boxes are the tighter axis-aligned 3-sigma rectangles.
+    as the x extent; the Python API's boxes are the tighter axis-aligned 3-sigma rectangles. Components
+    dropped for footprints (a placed object covers, or the table's edge cuts off, their whole 3-sigma core)
+    have no field on the wire: the node logs one info line per such answer naming the type, the dropped
+    indices and the reasons.
 ``get_symbolic_location`` (costmap_learning/GetSymbolicLocation, MD5 f99e5ce592d1f9719ae5bfd0ede0ea32)
     Where an object is kept (``storage`` true) or where it goes.
 ``get_costmap_grid`` (costmap_learning/GetCostmapGrid, this project's)
@@ -224,6 +227,8 @@ class PlacementServices:
         )
         if answer.ignored:
             self._warn_ignored(answer)
+        if answer.dropped:
+            _log_dropped(answer)
         if self.on_answer is not None:
             self.on_answer(answer)
         return answer
@@ -290,6 +295,20 @@ class PlacementServices:
             storage=bool(request.storage),
         )
         return GetSymbolicLocationResponse(location=location)
+
+
+def _log_dropped(answer: CostmapAnswer) -> None:
+    """One info line per answer that left components out for footprints: the type, the indices and the reasons.
+
+    The wire format has no field for it (GetCostmap stays wire-compatible), so the log says it.
+    """
+    logger.info(
+        "get_costmap: %s in %s: dropped component(s) %s: %s",
+        clip(answer.object_type),
+        "/".join(answer.group),
+        ", ".join(str(d.component) for d in answer.dropped),
+        "; ".join(f"{d.component}: {d.reason}" for d in answer.dropped)[:MESSAGE_LIMIT],
+    )
 
 
 def guarded(name: str, handler: Callable[[Any], Any]) -> Callable[[Any], Any]:
