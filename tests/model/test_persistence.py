@@ -423,6 +423,75 @@ def test_consistent_but_malformed_payload(saved: Path, damage: Any, pattern: str
     assert str(saved) in str(info.value)
 
 
+def _nan_mean(c: dict[str, Any]) -> None:
+    c["means"][0][0] = float("nan")
+
+
+def _infinite_yaw(c: dict[str, Any]) -> None:
+    yaws = decode_array(c["yaws"], "yaws").copy()
+    yaws[-1] = np.inf
+    c["yaws"] = encode_array(yaws)
+
+
+def _indefinite_covariance(c: dict[str, Any]) -> None:
+    c["covariances"][-1] = [[1.0, 2.0], [2.0, 1.0]]
+
+
+def _weights_over_one(c: dict[str, Any]) -> None:
+    c["weights"][-1] += 1e-3
+
+
+def _negative_weight(c: dict[str, Any]) -> None:
+    w = c["weights"]
+    w[0], w[-1] = -w[0], w[-1] + 2 * w[0]  # still sums to 1
+
+
+def _zero_yaw_variance(c: dict[str, Any]) -> None:
+    c["orientation_variances"][-1] = 0.0
+
+
+def _label_too_large(c: dict[str, Any]) -> None:
+    labels = decode_array(c["labels"], "labels").copy()
+    labels[-1] = len(c["weights"])
+    c["labels"] = encode_array(labels)
+
+
+def _negative_label(c: dict[str, Any]) -> None:
+    labels = decode_array(c["labels"], "labels").copy()
+    labels[0] = -1
+    c["labels"] = encode_array(labels)
+
+
+@pytest.mark.parametrize(
+    ("damage", "field"),
+    [
+        (_nan_mean, r"means: expected finite numbers"),
+        (_infinite_yaw, r"yaws: expected finite numbers"),
+        (_indefinite_covariance, r"covariances: expected positive definite"),
+        (_weights_over_one, r"weights: expected non-negative weights summing to 1"),
+        (_negative_weight, r"weights: expected non-negative weights summing to 1"),
+        (_zero_yaw_variance, r"orientation_variances: expected positive variances"),
+        (_label_too_large, r"labels: expected component indices"),
+        (_negative_label, r"labels: expected component indices"),
+    ],
+)
+@pytest.mark.parametrize("where", ["first", "middle", "last"])
+def test_a_bad_value_in_any_costmap_of_a_group_is_refused_naming_that_costmap(
+    saved: Path, damage: Any, field: str, where: str
+) -> None:
+    """A group's costmaps are checked together; a fault in any one of them is found and named."""
+    header, payload = read_document(saved)
+    group = payload["groups"][-1]
+    slots = [(item["object_type"], kind) for item in group["items"] for kind in ("storage", "destination")]
+    otype, kind = slots[{"first": 0, "middle": len(slots) // 2, "last": -1}[where]]
+    costmap = next(item for item in group["items"] if item["object_type"] == otype)[kind]
+    damage(costmap)
+    write_document(saved, header, payload)
+    name = re.escape(f"{'/'.join(group['key'])}/{otype}.{kind}.")
+    with pytest.raises(ModelFileError, match=name + field):
+        load_model(saved)
+
+
 # -- arbitrary damage, only our error -------------------------------------------------------------------
 
 JSON_VALUES = st.recursive(

@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import base64
 import binascii
+import contextlib
+import gc
 import hashlib
 import json
 import logging
@@ -173,37 +175,25 @@ def _array(value: Any, shape: tuple[int | None, ...], what: str, dtype: type = n
 
 
 def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
+    """One costmap, every field checked (:func:`_check_costmaps` of it alone)."""
+    costmap = _costmap_arrays(d, what)
+    _check_costmaps([(costmap, what)])
+    return costmap
+
+
+def _costmap_arrays(d: dict[str, Any], what: str) -> CostmapParams:
+    """One costmap with its arrays' shapes and its scalar fields checked; the arrays' values are not.
+
+    :func:`_check_costmaps` checks the values (finite, positive definite, weights, labels), for all the
+    costmaps of a group at once: a group has tens of them, of a few components each, and numpy's cost per
+    call, not the numbers, made the checks most of a group's decoding.
+    """
     means = _array(d["means"], (None, 2), f"{what}.means")
     k = means.shape[0]
     if k < 1:
         raise ModelFileError(f"{what}: expected at least one component")
-    floats = {
-        "means": means,
-        "covariances": _array(d["covariances"], (k, 2, 2), f"{what}.covariances"),
-        "weights": _array(d["weights"], (k,), f"{what}.weights"),
-        "orientation_means": _array(d["orientation_means"], (k,), f"{what}.orientation_means"),
-        "orientation_variances": _array(d["orientation_variances"], (k,), f"{what}.orientation_variances"),
-        "points": _array(decode_array(d["points"], f"{what}.points"), (None, 2), f"{what}.points"),
-    }
-    n = floats["points"].shape[0]
-    floats["yaws"] = _array(decode_array(d["yaws"], f"{what}.yaws"), (n,), f"{what}.yaws")
-    # One finiteness check for all of them; the slow search for the culprit runs only when it fails.
-    if not np.isfinite(np.concatenate([a.ravel() for a in floats.values()])).all():
-        bad = next(name for name, a in floats.items() if not np.isfinite(a).all())
-        raise ModelFileError(f"{what}.{bad}: expected finite numbers")
-    covariances, weights = floats["covariances"], floats["weights"]
-    # As numpy's eigvalsh, read the lower triangle: a symmetric 2x2 matrix is positive definite iff its first
-    # entry and its determinant are positive.
-    det = covariances[:, 0, 0] * covariances[:, 1, 1] - covariances[:, 1, 0] ** 2
-    if not (np.all(covariances[:, 0, 0] > 0.0) and np.all(det > 0.0)):
-        raise ModelFileError(f"{what}.covariances: expected positive definite matrices")
-    if np.any(weights < 0.0) or not math.isclose(float(weights.sum()), 1.0, abs_tol=1e-6):
-        raise ModelFileError(f"{what}.weights: expected non-negative weights summing to 1")
-    if np.any(floats["orientation_variances"] <= 0.0):
-        raise ModelFileError(f"{what}.orientation_variances: expected positive variances")
-    labels = _array(decode_array(d["labels"], f"{what}.labels"), (n,), f"{what}.labels", np.int64)
-    if n and (labels.min() < 0 or labels.max() >= k):
-        raise ModelFileError(f"{what}.labels: expected component indices in 0..{k - 1}")
+    points = _array(decode_array(d["points"], f"{what}.points"), (None, 2), f"{what}.points")
+    n = points.shape[0]
     # Files written before the regularised method have no background fields: they load as 0 / False.
     background = {name: d.get(name, 0.0) for name in ("background_weight", "background_area", "yaw_background_weight")}
     for name, value in background.items():
@@ -216,13 +206,13 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
         raise ModelFileError(f"{what}.yaw_symmetric: expected true or false, got {yaw_symmetric!r}")
     return CostmapParams(
         means=means,
-        covariances=covariances,
-        weights=weights,
-        orientation_means=floats["orientation_means"],
-        orientation_variances=floats["orientation_variances"],
-        points=floats["points"],
-        yaws=floats["yaws"],
-        labels=labels,
+        covariances=_array(d["covariances"], (k, 2, 2), f"{what}.covariances"),
+        weights=_array(d["weights"], (k,), f"{what}.weights"),
+        orientation_means=_array(d["orientation_means"], (k,), f"{what}.orientation_means"),
+        orientation_variances=_array(d["orientation_variances"], (k,), f"{what}.orientation_variances"),
+        points=points,
+        yaws=_array(decode_array(d["yaws"], f"{what}.yaws"), (n,), f"{what}.yaws"),
+        labels=_array(decode_array(d["labels"], f"{what}.labels"), (n,), f"{what}.labels", np.int64),
         silhouette={int(kk): float(s) for kk, s in d["silhouette"]},
         converged=bool(d["converged"]),
         background_weight=float(background["background_weight"]),
@@ -230,6 +220,59 @@ def _costmap_from_dict(d: dict[str, Any], what: str) -> CostmapParams:
         yaw_background_weight=float(background["yaw_background_weight"]),
         yaw_symmetric=yaw_symmetric,
     )
+
+
+_FLOAT_FIELDS = ("means", "covariances", "weights", "orientation_means", "orientation_variances", "points", "yaws")
+
+
+def _check_costmaps(costmaps: list[tuple[CostmapParams, str]]) -> None:
+    """Check the values of costmaps built by :func:`_costmap_arrays`; raise for the first one that is wrong.
+
+    All of them are tested at once, with a few numpy calls; only when that finds a fault are they checked
+    one by one (:func:`_check_costmap`), in order, for the message naming the costmap and the field.
+    """
+    if not costmaps:
+        return
+    params = [c for c, _ in costmaps]
+    covariances = np.concatenate([c.covariances for c in params])
+    weights = np.concatenate([c.weights for c in params])
+    starts = np.cumsum([0] + [c.n_components for c in params[:-1]])
+    labels = np.concatenate([c.labels for c in params])
+    bounds = np.repeat([c.n_components for c in params], [c.labels.shape[0] for c in params])
+    det = covariances[:, 0, 0] * covariances[:, 1, 1] - covariances[:, 1, 0] ** 2
+    fine = (
+        bool(np.isfinite(np.concatenate([getattr(c, f).ravel() for c in params for f in _FLOAT_FIELDS])).all())
+        and bool(np.all(covariances[:, 0, 0] > 0.0))
+        and bool(np.all(det > 0.0))
+        and bool(np.all(weights >= 0.0))
+        and bool(np.all(np.abs(np.add.reduceat(weights, starts) - 1.0) <= 1e-6))
+        and bool(np.all(np.concatenate([c.orientation_variances for c in params]) > 0.0))
+        and bool(np.all((labels >= 0) & (labels < bounds)))
+    )
+    if not fine:
+        for costmap, what in costmaps:
+            _check_costmap(costmap, what)
+
+
+def _check_costmap(c: CostmapParams, what: str) -> None:
+    """The value checks of :func:`_check_costmaps` for one costmap, naming the field that fails."""
+    floats = {f: getattr(c, f) for f in _FLOAT_FIELDS}
+    if not np.isfinite(np.concatenate([a.ravel() for a in floats.values()])).all():
+        bad = next(name for name, a in floats.items() if not np.isfinite(a).all())
+        raise ModelFileError(f"{what}.{bad}: expected finite numbers")
+    covariances, weights = c.covariances, c.weights
+    # As numpy's eigvalsh, read the lower triangle: a symmetric 2x2 matrix is positive definite iff its first
+    # entry and its determinant are positive.
+    det = covariances[:, 0, 0] * covariances[:, 1, 1] - covariances[:, 1, 0] ** 2
+    if not (np.all(covariances[:, 0, 0] > 0.0) and np.all(det > 0.0)):
+        raise ModelFileError(f"{what}.covariances: expected positive definite matrices")
+    if np.any(weights < 0.0) or not math.isclose(float(weights.sum()), 1.0, abs_tol=1e-6):
+        raise ModelFileError(f"{what}.weights: expected non-negative weights summing to 1")
+    if np.any(c.orientation_variances <= 0.0):
+        raise ModelFileError(f"{what}.orientation_variances: expected positive variances")
+    k, labels = c.n_components, c.labels
+    if labels.shape[0] and (labels.min() < 0 or labels.max() >= k):
+        raise ModelFileError(f"{what}.labels: expected component indices in 0..{k - 1}")
 
 
 def _group_to_dict(group: Group) -> dict[str, Any]:
@@ -311,27 +354,32 @@ def _group_from_dict(g: dict[str, Any]) -> Group:
     if g["items"] == []:
         raise ModelFileError(f"group {where} has no object types: it can answer no query; refit the model")
     items = {}
+    costmaps: list[tuple[CostmapParams, str]] = []
     for it in g["items"]:
         otype = str(it["object_type"])
+        storage = _costmap_arrays(it["storage"], f"{where}/{otype}.storage")
+        destination = _costmap_arrays(it["destination"], f"{where}/{otype}.destination")
+        costmaps += [(storage, f"{where}/{otype}.storage"), (destination, f"{where}/{otype}.destination")]
         items[otype] = Item(
             object_type=otype,
-            storage=_costmap_from_dict(it["storage"], f"{where}/{otype}.storage"),
-            destination=_costmap_from_dict(it["destination"], f"{where}/{otype}.destination"),
+            storage=storage,
+            destination=destination,
             storage_location=str(it["storage_location"]),
             destination_location=str(it["destination_location"]),
         )
+    _check_costmaps(costmaps)
     relations = {}
+    components = {t: item.destination.n_components for t, item in items.items()}
     for a, b, links in g["relations"]:
         if a not in items or b not in items or a == b:
             raise ModelFileError(f"{where}: relation {a}->{b} names an unknown or the same type")
-        links = tuple(int(j) for j in links)
-        if len(links) != items[a].destination.n_components or any(
-            not 0 <= j < items[b].destination.n_components for j in links
-        ):
+        links = tuple(map(int, links))
+        if len(links) != components[a] or (links and (min(links) < 0 or max(links) >= components[b])):
             raise ModelFileError(f"{where}: relation {a}->{b} has component indices out of range")
         relations[(str(a), str(b))] = links
-    missing = sorted((a, b) for a in items for b in items if a != b and (a, b) not in relations)
-    if missing:
+    # Every relation names two different known types, so all ordered pairs are there iff there are as many.
+    if len(relations) != len(items) * (len(items) - 1):
+        missing = sorted((a, b) for a in items for b in items if a != b and (a, b) not in relations)
         raise ModelFileError(
             f"{where}: every ordered pair of object types needs a relation; missing {missing[:3]}"
             f"{' ...' if len(missing) > 3 else ''}"
@@ -531,6 +579,25 @@ def _indexed_document(model: PlacementModel) -> tuple[bytes, list[bytes]]:
     return _dumps({**_model_fields_to_dict(model), "groups": entries}), lines
 
 
+@contextlib.contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector paused for a group's decoding (no cycles are made there).
+
+    A group line parses into thousands of lists and dicts at once; left on, the collector would run several
+    times per decode and move those temporaries into its older generations, whose collections walk every
+    object the process holds: a cost that grows with the groups decoded so far, not with the group at hand.
+    Several threads may decode at once: only the one that found the collector running turns it back on.
+    """
+    running = gc.isenabled()
+    if running:
+        gc.disable()
+    try:
+        yield
+    finally:
+        if running:
+            gc.enable()
+
+
 def _mismatch(path: Path) -> ModelFileError:
     return ModelFileError(
         f"model file {path} is truncated or was modified after it was saved (checksum mismatch); "
@@ -628,7 +695,8 @@ def _read_indexed(path: Path, file: BinaryIO, header: dict[str, Any], verify_all
     def decode(i: int, raw: bytes) -> Group:
         where = "/".join(keys[i])
         try:
-            group = _group_from_dict(json.loads(raw))
+            with _collector_paused():
+                group = _group_from_dict(json.loads(raw))
         except ModelFileError as exc:
             raise ModelFileError(f"model file {path}: {exc}") from exc
         except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
