@@ -18,7 +18,9 @@ query does not depend on how it was fitted), saved, and measured:
   (interpreter start-up, imports and the master's registration included) are printed.
 
 Targets: p50 at the largest N within 1.2x of the p50 at 1 group, for the first query, the repeated query
-and the spellings. Run: ``.venv/bin/python benchmarks/scale.py [--sizes 1 100 1000 3000] [--ros]``.
+and the spellings. The first query's CPU p50 is printed too: wall times on a shared machine vary more than
+the ratio to measure. The groups copied are fitted by the default method unless ``--method`` says otherwise.
+Run: ``.venv/bin/python benchmarks/scale.py [--sizes 1 100 1000 3000] [--ros] [--method M]``.
 """
 
 from __future__ import annotations
@@ -150,15 +152,17 @@ def measure(model: PlacementModel, n: int, tmp: Path) -> dict[str, float]:
 
     # First queries: fresh (lazily loaded) models, one first query per group, 200 groups or all of them.
     firsts: list[float] = []
+    firsts_cpu: list[float] = []  # CPU seconds of the same calls: less disturbed by the other processes
     while len(firsts) < 200:
         placements = Placements(load_model(path, key=None))
         keys = list(placements.model.groups)
         rng.shuffle(keys)
         for key in keys[: 200 - len(firsts)]:
             otype = sorted(item_counts(placements.model, key))[0][0]
-            start = time.perf_counter()
+            cpu, start = time.process_time(), time.perf_counter()
             placements.costmap(otype, **names_of(key))
             firsts.append(time.perf_counter() - start)
+            firsts_cpu.append(time.process_time() - cpu)
 
     key = keys[0]
     otype = sorted(item_counts(placements.model, key))[0][0]
@@ -176,6 +180,7 @@ def measure(model: PlacementModel, n: int, tmp: Path) -> dict[str, float]:
         # percentiles() gives milliseconds
         "first": percentiles(firsts)[0],
         "first99": percentiles(firsts)[1],
+        "first_cpu": percentiles(firsts_cpu)[0],
         "repeated": percentiles(repeated)[0],
         "repeated99": percentiles(repeated)[1],
         "respelled": percentiles(respelled)[0],
@@ -186,7 +191,7 @@ def measure(model: PlacementModel, n: int, tmp: Path) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 100, 1000, 3000], help="group counts")
-    parser.add_argument("--method", default="regularised", help="fitting method of the groups copied")
+    parser.add_argument("--method", default=FitConfig().method, help="fitting method of the groups copied")
     parser.add_argument("--ros", action="store_true", help="also the real node's start to ready (needs roscore)")
     args = parser.parse_args()
     model, _ = fit_from_file(None, Config(fit=FitConfig(method=args.method)))
@@ -206,7 +211,7 @@ def main() -> None:
                 f"{n:>5} groups: file {r['size'] / 1e6:7.2f} MB ({r['size'] / n / 1e3:.1f} kB per group), "
                 f"index load {r['load'] * 1e3:6.1f} ms, ready {r['ready'] * 1e3:6.1f} ms (a new process: "
                 f"{r['fresh']:.2f} s from its first line, {r['fresh_whole']:.2f} s in all); costmap p50/p99 (us): "
-                f"first {r['first'] * 1e3:.0f}/{r['first99'] * 1e3:.0f}, repeated "
+                f"first {r['first'] * 1e3:.0f}/{r['first99'] * 1e3:.0f} (CPU p50 {r['first_cpu'] * 1e3:.0f}), repeated "
                 f"{r['repeated'] * 1e3:.2f}/{r['repeated99'] * 1e3:.2f}, new spelling each "
                 f"{r['respelled'] * 1e3:.2f}/{r['respelled99'] * 1e3:.2f}"
             )
@@ -214,7 +219,8 @@ def main() -> None:
     if lo != hi:
         a, b = results[lo], results[hi]
         print(
-            f"{hi} vs {lo} groups, p50 ratio (target <= 1.2): first query {b['first'] / a['first']:.2f}, repeated "
+            f"{hi} vs {lo} groups, p50 ratio (target <= 1.2): first query {b['first'] / a['first']:.2f} (CPU "
+            f"{b['first_cpu'] / a['first_cpu']:.2f}), repeated "
             f"{b['repeated'] / a['repeated']:.2f}, new spelling each {b['respelled'] / a['respelled']:.2f}; "
             f"bytes per group {b['size'] / hi / (a['size'] / lo):.2f}x"
         )

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import logging
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from costmap_learning.config import Config, FitConfig, LoaderConfig
@@ -210,6 +212,43 @@ def test_missing_data_file_is_a_data_error(tmp_path: Path, cache_dir: Path) -> N
     with pytest.raises(DataFileError, match="does not exist"):
         load_or_fit(tmp_path / "absent.csv", cache_dir=cache_dir)
     assert not cache_dir.exists()
+
+
+def test_the_streamed_hash_is_the_hash_of_the_bytes(tmp_path: Path) -> None:
+    from costmap_learning.demonstrations.csv_loader import read_data_file
+    from costmap_learning.model.cache import _file_sha256
+
+    rng = np.random.default_rng(0)
+    for size in (0, 1, (1 << 20) - 1, 1 << 20, (3 << 20) + 7):  # empty, within, at and past the 1 MiB chunks
+        path = tmp_path / f"f{size}.csv"
+        path.write_bytes(rng.integers(0, 256, size, dtype=np.uint8).tobytes())
+        assert _file_sha256(path) == read_data_file(path)[1] == hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_an_unreadable_data_path_is_the_loaders_error(tmp_path: Path, cache_dir: Path) -> None:
+    from costmap_learning.errors import DataFileError
+
+    with pytest.raises(DataFileError, match="is a directory"):
+        load_or_fit(tmp_path, cache_dir=cache_dir)
+    assert not cache_dir.exists()
+
+
+def test_a_file_changed_between_hash_and_fit_is_cached_under_the_bytes_fitted(
+    small_csv: Path, cache_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from costmap_learning.model import cache
+
+    original = small_csv.read_bytes()
+    monkeypatch.setattr(cache, "_file_sha256", lambda path: hashlib.sha256(original).hexdigest())
+    with small_csv.open("a", encoding="utf-8") as f:  # changed after it was hashed, before it is read
+        f.write(original.decode().splitlines()[1] + "\n")
+    model, info = load_or_fit(small_csv, cache_dir=cache_dir)
+    fitted = hashlib.sha256(small_csv.read_bytes()).hexdigest()
+    assert not info.hit and model.data_sha256 == fitted
+    assert info.path == cache.cache_entry(fitted, Config(), cache_dir) and info.path.is_file()
+    monkeypatch.undo()
+    again, info2 = load_or_fit(small_csv, cache_dir=cache_dir)
+    assert info2.hit and info2.path == info.path and again.same_as(model)
 
 
 def test_loader_settings_are_part_of_the_key(small_csv: Path, cache_dir: Path) -> None:
