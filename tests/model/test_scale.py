@@ -10,7 +10,9 @@ import hashlib
 import json
 import os
 import re
+import traceback
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -24,7 +26,7 @@ from costmap_learning.demonstrations.fast_csv import parse_fast
 from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey, LoadReport
 from costmap_learning.errors import DataFileError, ModelFileError, SchedulerError, UnknownNameError
-from costmap_learning.model import fitting
+from costmap_learning.model import fitting, persistence
 from costmap_learning.model.fitting import fit_model, group_rows, storage_locations
 from costmap_learning.model.persistence import (
     FORMAT,
@@ -389,6 +391,65 @@ def test_a_malformed_group_fails_on_first_use_naming_it_and_the_others_still_ser
     with pytest.raises(ModelFileError, match=rf"{re.escape(str(path))}: {re.escape('/'.join(bad))}/.*weights"):
         loaded.groups[bad]
     assert loaded.groups[good].same_as(four_group_model.groups[good])
+
+
+@pytest.fixture
+def eager_collector() -> Any:
+    """The cyclic garbage collector on, with a generation-0 threshold of 1 (a collection at nearly every
+    allocation of a container); yields a list that gets, for each collection that starts, the names of the
+    functions on the stack then."""
+    was_on, thresholds = gc.isenabled(), gc.get_threshold()
+    started: list[set[str]] = []
+
+    def seen(phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            started.append({frame.name for frame in traceback.extract_stack()})
+
+    gc.enable()
+    gc.set_threshold(1, 10, 10)
+    gc.callbacks.append(seen)
+    yield started
+    gc.callbacks.remove(seen)
+    gc.set_threshold(*thresholds)
+    if not was_on:
+        gc.disable()
+
+
+def test_no_garbage_collection_runs_while_a_group_is_parsed_and_built(
+    four_group_model: PlacementModel, tmp_path: Path, eager_collector: list[set[str]]
+) -> None:
+    """A group line parses into thousands of containers; the collector would otherwise walk every object the
+    process holds several times per decode (a first query's cost would grow with the groups decoded so far)."""
+    path = save_model(four_group_model, tmp_path / "m.json", key=None)
+    loaded = load_model(path, key=None)
+    key = list(loaded.groups)[1]
+    inside = {"raw_decode", "_group_from_dict"}
+    persistence._group_from_dict(json.loads(_lines(path)[3]))  # outside a decode, collections run in both
+    assert {"raw_decode", "_group_from_dict"} <= set().union(*eager_collector), "the threshold should collect"
+    eager_collector.clear()
+    group = loaded.groups[key]
+    assert gc.isenabled()
+    assert [names & inside for names in eager_collector if names & inside] == []
+    assert group.same_as(four_group_model.groups[key])
+
+
+def test_the_collector_is_back_on_after_a_failed_decode_and_stays_off_if_it_was(
+    four_group_model: PlacementModel, tmp_path: Path, eager_collector: list[int]
+) -> None:
+    path = save_model(four_group_model, tmp_path / "m.json", key=None)
+    lines = _lines(path)
+    group = json.loads(lines[3])
+    group["relations"][0][2] = [99]
+    lines[3] = json.dumps(group).encode()
+    path.write_bytes(_rehash(lines))
+    loaded = load_model(path, key=None)
+    good, bad = list(loaded.groups)[:2]
+    with pytest.raises(ModelFileError, match="component indices out of range"):
+        loaded.groups[bad]
+    assert gc.isenabled()
+    gc.disable()
+    loaded.groups[good]
+    assert not gc.isenabled()  # a caller's choice is kept
 
 
 def test_index_damage_is_refused_at_load(four_group_model: PlacementModel, tmp_path: Path) -> None:
