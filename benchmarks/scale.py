@@ -35,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 sys.path.append(sys.path.pop(0))  # benchmarks/ last: benchmarks/http.py must not shadow the standard library
@@ -42,6 +43,7 @@ sys.path.append(sys.path.pop(0))  # benchmarks/ last: benchmarks/http.py must no
 from _common import node_ready, percentiles, roscore, time_calls
 
 from costmap_learning.config import Config, FitConfig
+from costmap_learning.demonstrations.records import GroupKey as Key
 from costmap_learning.model.cache import cache_entry, fit_from_file, read_data_file
 from costmap_learning.model.persistence import item_counts, load_model, save_model
 from costmap_learning.model.records import Group, PlacementModel
@@ -128,6 +130,37 @@ def ros_ready(path: Path, n: int, tmp: Path, env: dict[str, str]) -> dict[str, f
     return out
 
 
+def first_query_times(path: Path, rng: random.Random) -> Iterator[tuple[float, float, Placements, list[Key]]]:
+    """First queries, each of another group, without end: (wall s, CPU s, the Placements, its shuffled keys).
+
+    Fresh (lazily loaded) models, one first query per group: all of one model's groups in turn (a 1-group
+    model is loaded again for each), so a model of N groups holds up to N decoded ones while it is measured.
+    """
+    while True:
+        placements = Placements(load_model(path, key=None))
+        keys = list(placements.model.groups)
+        rng.shuffle(keys)
+        for key in keys:
+            otype = sorted(item_counts(placements.model, key))[0][0]
+            cpu, start = time.process_time(), time.perf_counter()
+            placements.costmap(otype, **names_of(key))
+            yield time.perf_counter() - start, time.process_time() - cpu, placements, keys
+
+
+def interleaved_first_queries(paths: dict[int, Path], rounds: int = 8, per_round: int = 50) -> dict[int, float]:
+    """First-query CPU p50 (s) per group count, measured in alternating rounds, so that the other processes'
+    load, which drifts over minutes, weighs on each count alike (the per-size figures are measured minutes
+    apart). Each count's model is kept across its rounds: a large one ends with rounds x per_round decoded
+    groups."""
+    rng = random.Random(1)
+    streams = {n: first_query_times(path, rng) for n, path in paths.items()}
+    cpu: dict[int, list[float]] = {n: [] for n in paths}
+    for _ in range(rounds):
+        for n, stream in streams.items():
+            cpu[n] += [next(stream)[1] for _ in range(per_round)]
+    return {n: statistics.median(samples) for n, samples in cpu.items()}
+
+
 def measure(model: PlacementModel, n: int, tmp: Path) -> dict[str, float]:
     big = replicated(model, n)
     path = save_model(big, tmp / f"m{n}.json", key=None)
@@ -150,20 +183,11 @@ def measure(model: PlacementModel, n: int, tmp: Path) -> dict[str, float]:
         placements.costmap(otype, **names_of(key))
         readies.append(time.perf_counter() - start)
 
-    # First queries: fresh (lazily loaded) models, one first query per group, 200 groups or all of them.
-    firsts: list[float] = []
-    firsts_cpu: list[float] = []  # CPU seconds of the same calls: less disturbed by the other processes
-    while len(firsts) < 200:
-        placements = Placements(load_model(path, key=None))
-        keys = list(placements.model.groups)
-        rng.shuffle(keys)
-        for key in keys[: 200 - len(firsts)]:
-            otype = sorted(item_counts(placements.model, key))[0][0]
-            cpu, start = time.process_time(), time.perf_counter()
-            placements.costmap(otype, **names_of(key))
-            firsts.append(time.perf_counter() - start)
-            firsts_cpu.append(time.process_time() - cpu)
-
+    stream = first_query_times(path, rng)
+    timed = [next(stream) for _ in range(200)]
+    firsts, firsts_cpu = [t[0] for t in timed], [t[1] for t in timed]
+    placements, keys = timed[-1][2], timed[-1][3]
+    del timed, stream
     key = keys[0]
     otype = sorted(item_counts(placements.model, key))[0][0]
     names = names_of(key)
@@ -215,15 +239,18 @@ def main() -> None:
                 f"{r['repeated'] * 1e3:.2f}/{r['repeated99'] * 1e3:.2f}, new spelling each "
                 f"{r['respelled'] * 1e3:.2f}/{r['respelled99'] * 1e3:.2f}"
             )
-    lo, hi = min(results), max(results)
-    if lo != hi:
-        a, b = results[lo], results[hi]
-        print(
-            f"{hi} vs {lo} groups, p50 ratio (target <= 1.2): first query {b['first'] / a['first']:.2f} (CPU "
-            f"{b['first_cpu'] / a['first_cpu']:.2f}), repeated "
-            f"{b['repeated'] / a['repeated']:.2f}, new spelling each {b['respelled'] / a['respelled']:.2f}; "
-            f"bytes per group {b['size'] / hi / (a['size'] / lo):.2f}x"
-        )
+        lo, hi = min(results), max(results)
+        if lo != hi:
+            a, b = results[lo], results[hi]
+            alternating = interleaved_first_queries({lo: Path(tmp) / f"m{lo}.json", hi: Path(tmp) / f"m{hi}.json"})
+            print(
+                f"{hi} vs {lo} groups, p50 ratio (target <= 1.2): first query {b['first'] / a['first']:.2f} (CPU "
+                f"{b['first_cpu'] / a['first_cpu']:.2f}; in alternating rounds, 8 x 50 each: CPU p50 "
+                f"{alternating[hi] * 1e3:.2f} vs {alternating[lo] * 1e3:.2f} ms, "
+                f"{alternating[hi] / alternating[lo]:.2f}), repeated {b['repeated'] / a['repeated']:.2f}, new "
+                f"spelling each {b['respelled'] / a['respelled']:.2f}; bytes per group "
+                f"{b['size'] / hi / (a['size'] / lo):.2f}x"
+            )
 
 
 if __name__ == "__main__":
