@@ -15,7 +15,7 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from costmap_learning._version import __version__
 from costmap_learning.adapters.cli_common import (
@@ -42,13 +42,14 @@ from costmap_learning.adapters.cli_common import (
     load_csv_model,
     load_store_model,
     map_placements_from_args,
+    number_list,
     open_store_from_args,
     parse_placed_arg,
     print_json,
     store_url_from_args,
     warn_ignored,
 )
-from costmap_learning.errors import CostmapLearningError, ModelFileError, NoFreePlacementError, QueryError
+from costmap_learning.errors import ConfigError, CostmapLearningError, ModelFileError, NoFreePlacementError, QueryError
 
 if TYPE_CHECKING:
     from costmap_learning.config import Config
@@ -61,6 +62,8 @@ MAX_GROUPS = 100_000
 
 MAX_SEED = 2**63 - 1
 MAX_SAMPLES = 1_000_000
+MAX_SEAT = 1_000
+"""Largest ``--seat`` accepted by the parser; a seat the group does not have is refused by the query."""
 
 
 # -- commands ---------------------------------------------------------------------------------------------
@@ -170,6 +173,7 @@ def cmd_query_costmap(args: argparse.Namespace, out: TextIO) -> int:
         location=location,
         placed=placed,
         equal_weights=args.equal_weights,
+        seat=args.seat,
         **group_args(args),
     )
     if answer.ignored:
@@ -217,6 +221,15 @@ def _print_setting(setting: TableSetting, out: TextIO) -> None:
     print(file=out)
 
 
+_GENERATOR_OPTIONS = {
+    "table_pose": "--table-pose",
+    "skip_probability": "--skip-probability",
+    "skipped_types": "--skip-type",
+    "seat_use": "--seat-use",
+}
+"""The GeneratorConfig fields that ``generate`` sets from options, and the options' names in its messages."""
+
+
 def cmd_generate(args: argparse.Namespace, out: TextIO) -> int:
     """Write generated demonstrations to a CSV."""
     from dataclasses import replace
@@ -228,7 +241,22 @@ def cmd_generate(args: argparse.Namespace, out: TextIO) -> int:
     )
 
     config = large_generator_config(args.groups, seed=args.seed) if args.groups is not None else GeneratorConfig()
-    config = replace(config, seed=args.seed)
+    options: dict[str, Any] = {"seed": args.seed}
+    if args.table_pose is not None:
+        options["table_pose"] = args.table_pose
+    if args.skip_probability is not None:
+        options["skip_probability"] = args.skip_probability
+    if args.skip_type:
+        options["skipped_types"] = tuple(dict.fromkeys(args.skip_type))
+    if args.seat_use is not None:
+        options["seat_use"] = args.seat_use
+    try:
+        config = replace(config, **options)  # GeneratorConfig checks the values
+    except ConfigError as exc:
+        message = str(exc)
+        for name, option in _GENERATOR_OPTIONS.items():
+            message = message.replace(name, option)
+        raise ConfigError(f"generate: {message}") from None
     generated = generate_demonstrations(config)
     generated.write_csv(args.output)
     groups = len(generated.seats)
@@ -352,6 +380,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=bounded_int(0, MAX_SEED), default=0, metavar="N", help="seed of the samples")
     p.add_argument("--equal-weights", action="store_true", help="give every returned component the same weight")
+    p.add_argument(
+        "--seat",
+        type=bounded_int(0, MAX_SEAT),
+        default=None,
+        metavar="N",
+        help="answer for seat N of the group's learned seats (place_settings models; see inspect) "
+        "(default: the seat the placed objects start, or any)",
+    )
     p.add_argument("--compact", action="store_true", help="print the JSON on one line")
     add_source(p)
     add_group(p)
@@ -369,6 +405,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_group(p)
     p.set_defaults(func=cmd_demo)
 
+    from costmap_learning.demonstrations.generator import SETTING_OFFSETS  # numpy and the config only
+
+    setting_types = list(SETTING_OFFSETS)
     p = sub.add_parser(
         "generate",
         help="write generated demonstrations to a CSV",
@@ -383,6 +422,37 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="N",
         help="about N (kitchen, human, context) groups (default: the bundled data's 4)",
+    )
+    p.add_argument(
+        "--table-pose",
+        type=number_list(3, 3),
+        default=None,
+        metavar="X,Y,YAW",
+        help="the table's pose in the map (metres, radians): destinations are generated in its frame and moved; "
+        "a negative x needs the = form, --table-pose=-1,2,0.5 (default: 0,0,0, the table where the config says)",
+    )
+    p.add_argument(
+        "--skip-probability",
+        type=bounded_float(0.0, 1.0),
+        default=None,
+        metavar="P",
+        help="chance in [0, 1) that a person leaves one setting item out of a setting (default 0)",
+    )
+    p.add_argument(
+        "--skip-type",
+        action="append",
+        default=[],
+        choices=list(setting_types),
+        metavar="TYPE",
+        help=f"a setting type nobody uses (never laid); repeat for each; one of {', '.join(setting_types)}",
+    )
+    p.add_argument(
+        "--seat-use",
+        type=number_list(1),
+        default=None,
+        metavar="P1,P2,...",
+        help="per seat, the chance in (0, 1] that it is set in an episode (default: every seat in every episode; "
+        "seats not listed: always)",
     )
     p.set_defaults(func=cmd_generate)
 

@@ -55,6 +55,7 @@ __all__ = [
     "is_model_file",
     "map_placements_from_args",
     "model_from_args",
+    "number_list",
     "open_store_from_args",
     "parse_placed_arg",
     "placements_from_args",
@@ -220,6 +221,35 @@ def bounded_float(low: float, high: float, *, low_open: bool = False) -> Callabl
         return value
 
     parse.__name__ = "number"
+    return parse
+
+
+def number_list(least: int, most: int | None = None) -> Callable[[str], tuple[float, ...]]:
+    """An argparse ``type`` accepting ``least`` to ``most`` comma-separated finite numbers, e.g. ``0.5,1.2,0``.
+
+    The range of each number is left to the record that takes them (it names its field); a wrong count or a
+    word that is not a number is refused here, naming its position (argparse names the option).
+    """
+    count = f"{least}" if most == least else f"at least {least}" if most is None else f"{least} to {most}"
+
+    def parse(text: str) -> tuple[float, ...]:
+        parts = [part.strip() for part in text.split(",")]
+        if not least <= len(parts) <= (most if most is not None else len(parts)):
+            raise argparse.ArgumentTypeError(
+                f"expected {count} comma-separated numbers, got {len(parts)} in {clip(text)}"
+            )
+        values = []
+        for i, part in enumerate(parts, 1):
+            try:
+                value = float(part)
+            except ValueError:
+                value = math.nan
+            if not math.isfinite(value):
+                raise argparse.ArgumentTypeError(f"number {i} must be a finite number, got {clip(part)}")
+            values.append(value)
+        return tuple(values)
+
+    parse.__name__ = "numbers"
     return parse
 
 
