@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import pytest
@@ -115,3 +116,46 @@ def test_the_readme_vocabulary_with_objects_loads_as_a_catalogue(tmp_path: Path)
     for text in with_objects:
         catalogue = ObjectCatalogue.from_file(_write(tmp_path, text))
         assert catalogue.get("BowlLarge").symmetric and catalogue.get("SpoonSoup").object_class == "cutlery"
+
+
+# -- a typo'd [objects.<VRType>] is a warning with did-you-mean ------------------------------------------
+
+
+def _unknown_warnings(caplog: pytest.LogCaptureFixture) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.name == "costmap_learning.objects" and r.levelname == "WARNING"]
+
+
+def test_an_objects_table_of_a_typod_type_warns_with_did_you_mean(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = _write(tmp_path, '[types]\nBOWL = ["BowlLarge"]\n\n[objects.BowlLarg]\nclass = "dishes"\n')
+    with caplog.at_level(logging.WARNING, logger="costmap_learning.objects"):
+        catalogue = ObjectCatalogue.from_file(path)
+        ObjectCatalogue.from_file(path)  # read again by the same process: warned once
+    messages = _unknown_warnings(caplog)
+    assert len(messages) == 1, messages
+    assert f"{path} [objects.BowlLarg]: 'BowlLarg' is not a known VR type" in messages[0]
+    assert "did you mean 'BowlLarge'?" in messages[0]
+    # The entry is kept (a new type is allowed), and the real type keeps its default.
+    assert catalogue.get("BowlLarg").object_class == "dishes"
+    assert catalogue.get("BowlLarge") == DEFAULT_OBJECTS["BowlLarge"]
+
+
+def test_an_objects_table_of_a_type_named_in_types_or_known_is_silent(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = _write(
+        tmp_path,
+        '[types]\nTEAPOT = ["Teapot"]\n\n[objects.Teapot]\nclass = "shared food"\n\n'
+        '[objects.Cup]\nclass = "drinkware"\n',
+    )
+    with caplog.at_level(logging.WARNING, logger="costmap_learning.objects"):
+        ObjectCatalogue.from_file(path)
+    assert _unknown_warnings(caplog) == []
+
+
+def test_an_unknown_type_far_from_every_known_one_lists_the_known_types(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level(logging.WARNING, logger="costmap_learning.objects"):
+        ObjectCatalogue.from_tables({"Zzzqx": {"class": "other"}}, where="far.toml")
+    (message,) = _unknown_warnings(caplog)
+    assert "far.toml [objects.Zzzqx]" in message and "known types are PlateClassic28, " in message

@@ -14,7 +14,10 @@ Every VR type of SPEC 2.2 has an entry in :data:`DEFAULT_OBJECTS`. A vocabulary 
     footprint = {shape = "rectangle", length = 0.22, width = 0.02}   # length along the object's own x axis
 
 A table replaces the whole default entry of its type; keys left out take the values of an unknown type
-(class ``"other"``, no footprint, not symmetric).
+(class ``"other"``, no footprint, not symmetric). A table for a type that is neither a known VR type (the
+defaults below) nor named in the same file's ``[types]`` is kept, but logged as a warning with the nearest
+known type ("did you mean 'BowlLarge'?"), since a typo there would otherwise leave the real type's entry
+unchanged without a word; name a new type in ``[types]`` to declare it.
 
 Default sizes
 -------------
@@ -53,14 +56,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import sys
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, cast
 
-from costmap_learning.errors import ConfigError, clip
+from costmap_learning.errors import ConfigError, clip, did_you_mean
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -68,6 +72,12 @@ else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
 __all__ = ["DEFAULT_OBJECTS", "OBJECT_CLASSES", "Footprint", "ObjectCatalogue", "ObjectInfo"]
+
+logger = logging.getLogger(__name__)
+
+_WARNED_LIMIT = 256
+_warned_unknown: set[tuple[str, str]] = set()
+"""(file, type) pairs already warned about, so a file read by every command of a process warns once."""
 
 OBJECT_CLASSES: tuple[str, ...] = ("dishes", "cutlery", "drinkware", "shared food", "other")
 """The classes an object type may belong to."""
@@ -215,11 +225,15 @@ class ObjectCatalogue:
             raise ConfigError(f"cannot read vocabulary file {path}: {exc.strerror or exc}") from exc
         except (tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
             raise ConfigError(f"vocabulary file {path} is not valid TOML: {exc}") from exc
-        return cls.from_tables(data.get("objects", {}), where=str(path))
+        return cls.from_tables(data.get("objects", {}), where=str(path), named=_named_vr_types(data.get("types")))
 
     @classmethod
-    def from_tables(cls, tables: Any, *, where: str = "vocabulary") -> ObjectCatalogue:
+    def from_tables(cls, tables: Any, *, where: str = "vocabulary", named: Iterable[str] = ()) -> ObjectCatalogue:
         """The defaults with ``tables`` (VR type → ``{class, symmetric, footprint}``, as TOML reads them) merged in.
+
+        An entry for a type that is neither a default (a known VR type) nor in ``named`` (the VR types of the
+        same file's ``[types]``) is kept, and logged as a warning once per ``where`` with the nearest known
+        type: ``[objects.BowlLarg]`` is most likely a typo of ``BowlLarge``.
 
         Raises
         ------
@@ -229,9 +243,35 @@ class ObjectCatalogue:
         if not isinstance(tables, dict):
             raise ConfigError(f"{where}: [objects] must be a table of [objects.<VRType>] tables, got {clip(tables)}")
         objects = _default_objects()
+        declared = set(named)
         for object_type, table in tables.items():
             objects[object_type] = _parse_entry(object_type, table, f"{where} [objects.{object_type}]")
+            if object_type not in DEFAULT_OBJECTS and object_type not in declared:
+                _warn_unknown(object_type, where, [*DEFAULT_OBJECTS, *sorted(declared)])
         return cls(objects)
+
+
+def _named_vr_types(types: Any) -> list[str]:
+    """The VR types a ``[types]`` table names (planner type → list of VR types); its errors are Vocabulary's."""
+    if not isinstance(types, dict):
+        return []
+    return [v for values in types.values() if isinstance(values, list) for v in values if isinstance(v, str)]
+
+
+def _warn_unknown(object_type: str, where: str, known: list[str]) -> None:
+    if (where, object_type) in _warned_unknown:
+        return
+    if len(_warned_unknown) >= _WARNED_LIMIT:
+        _warned_unknown.clear()
+    _warned_unknown.add((where, object_type))
+    logger.warning(
+        "%s [objects.%s]: %s is not a known VR type and not named in this file's [types]; its entry applies only "
+        "to rows of that exact type%s (name it in [types] to declare a new type)",
+        where,
+        object_type if len(object_type) <= 64 else clip(object_type),
+        clip(object_type),
+        did_you_mean(object_type, known) or f"; known types are {', '.join(known)}",
+    )
 
 
 _ENTRY_KEYS = ("class", "footprint", "symmetric")
