@@ -49,10 +49,18 @@ from costmap_learning.adapters.cli_common import (
     store_url_from_args,
     warn_ignored,
 )
-from costmap_learning.errors import ConfigError, CostmapLearningError, ModelFileError, NoFreePlacementError, QueryError
+from costmap_learning.errors import (
+    ConfigError,
+    CostmapLearningError,
+    ModelFileError,
+    NoFreePlacementError,
+    QueryError,
+    did_you_mean,
+)
 
 if TYPE_CHECKING:
     from costmap_learning.config import Config
+    from costmap_learning.model.records import PlacementModel
     from costmap_learning.query.table_setting import TableSetting
 
 __all__ = ["build_parser", "main"]
@@ -99,7 +107,7 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
         print(line, file=out)
     for line in fit_report_lines(model):
         print(line, file=out)
-    for line in _frame_lines(config):
+    for line in _frame_lines(config, model):
         print(line, file=out)
     if args.output is not None:
         try:
@@ -126,18 +134,31 @@ def cmd_inspect(args: argparse.Namespace, out: TextIO) -> int:
         model = load_csv_model(args, args.source, config)
     for line in inspect_lines(model):
         print(line, file=out)
-    for line in _frame_lines(config):
+    for line in _frame_lines(config, model):
         print(line, file=out)
     return EXIT_OK
 
 
-def _frame_lines(config: Config) -> list[str]:
-    """One line per configured table: its rows are learned in its frame, which stands there in the map."""
-    return [
-        f"table {t.name}: destinations learned in its frame (origin the centre of its {t.length:g} x {t.width:g} m "
-        f"top), which stands at x={t.x:+.4f} y={t.y:+.4f} yaw={t.yaw:+.4f} in the map"
-        for t in config.tables
-    ]
+def _frame_lines(config: Config, model: PlacementModel) -> list[str]:
+    """One line per configured table: its rows are learned in its frame, which stands there in the map.
+
+    A configured table that no group of the model is at (a typo in ``[tables.NAME]``, or too few rows) says so
+    instead, with the tables the model has.
+    """
+    at = sorted({key[2] for key in model.groups})
+    lines = []
+    for t in config.tables:
+        if t.name not in at:
+            lines.append(
+                f"table {t.name}: configured, but no group of the model is at it (the model's tables: "
+                f"{', '.join(at) or 'none'}){did_you_mean(t.name, at)}; nothing is learned in its frame"
+            )
+            continue
+        lines.append(
+            f"table {t.name}: destinations learned in its frame (origin the centre of its {t.length:g} x {t.width:g} "
+            f"m top), which stands at x={t.x:+.4f} y={t.y:+.4f} yaw={t.yaw:+.4f} in the map"
+        )
+    return lines
 
 
 def _group_dict(key: tuple[str, str, str, str]) -> dict[str, str]:

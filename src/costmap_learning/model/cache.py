@@ -24,11 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+import numpy as np
+
 from costmap_learning._version import __version__
-from costmap_learning.config import Config, LoaderConfig
+from costmap_learning.config import Config, LoaderConfig, TableRect
 from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA, parse_demonstrations, read_data_file
 from costmap_learning.demonstrations.records import Demonstrations, LoadReport
-from costmap_learning.errors import ModelFileError
+from costmap_learning.errors import ModelFileError, clip, did_you_mean
 from costmap_learning.model.persistence import read_model, save_model
 from costmap_learning.model.records import SCHEMA_VERSION, PlacementModel
 from costmap_learning.model.signing import FROM_ENVIRONMENT, ModelKey, resolve_key
@@ -45,6 +47,7 @@ __all__ = [
     "in_table_frames",
     "load_or_fit",
     "load_or_fit_store",
+    "seat_tables",
 ]
 
 logger = logging.getLogger(__name__)
@@ -109,14 +112,73 @@ def cache_entry(data_sha256: str, config: Config, cache_dir: str | Path | None =
     return Path(cache_dir or default_cache_dir()) / f"{cache_key(data_sha256, config)[:40]}.model.json"
 
 
+def seat_tables(config: Config) -> dict[str, TableRect]:
+    """The top whose edges hold each table's seats, in the frame its rows are learned in, by ``table_name``.
+
+    A configured ``[tables.NAME]`` gives its centred top, ``±length/2 × ±width/2`` (its rows are learned in
+    its frame, :func:`in_table_frames`); a table without one is learned in the map, on the ``[table]``
+    rectangle (``config.table``; :func:`fit_model`'s ``table``).
+    """
+    return {
+        t.name: TableRect(t.name, -t.length / 2.0, t.length / 2.0, -t.width / 2.0, t.width / 2.0) for t in config.tables
+    }
+
+
+OFF_TOP_MARGIN = 0.02
+"""Metres a row's destination may lie beyond its configured table's edge and still count as on its top (the
+margin :func:`~costmap_learning.model.seats.seat_table` allows)."""
+
+
 def in_table_frames(demos: Demonstrations, config: Config) -> Demonstrations:
-    """The rows as every fit of this module learns them: in the frames of the config's tables (if any)."""
+    """The rows as every fit of this module learns them: in the frames of the config's tables (if any).
+
+    A configured table that no row names (a typo in ``[tables.NAME]``) and a configured table most of whose
+    rows lie off its top in its frame (a wrong pose or size) are logged as warnings; the fit goes on: the
+    first table's pose is then unused, the second's rows are learned where they are.
+    """
     poses = config.table_poses()
     if not poses:
         return demos
     from costmap_learning.geometry import demonstrations_in_table_frame
 
-    return demonstrations_in_table_frame(demos, poses)
+    moved = demonstrations_in_table_frame(demos, poses)
+    _check_tables(demos, moved, config)
+    return moved
+
+
+def _check_tables(demos: Demonstrations, moved: Demonstrations, config: Config) -> None:
+    """Warn about configured tables that no row names, or whose rows mostly lie off their top."""
+    names = sorted({str(t) for t in np.unique(demos.table)})
+    shown = ", ".join(clip(n) for n in names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")
+    for t in config.tables:
+        rows = demos.table == t.name
+        n = int(rows.sum())
+        if n == 0:
+            logger.warning(
+                "[tables.%s]: no row names table %r (the rows' tables: %s)%s; its pose and size are not used",
+                t.name,
+                t.name,
+                shown or "none",
+                did_you_mean(t.name, names),
+            )
+            continue
+        half = np.array([t.length / 2.0, t.width / 2.0]) + OFF_TOP_MARGIN
+        off = int((np.abs(moved.to_xy[rows]) > half).any(axis=1).sum())
+        if 2 * off > n:
+            logger.warning(
+                "[tables.%s]: %d of the %d rows of table %r lie off its %g x %g m top at x=%g y=%g yaw=%g (more "
+                "than %g m beyond its edge); is its pose or size right? They are learned where they lie",
+                t.name,
+                off,
+                n,
+                t.name,
+                t.length,
+                t.width,
+                t.x,
+                t.y,
+                t.yaw,
+                OFF_TOP_MARGIN,
+            )
 
 
 def fit_from_file(
