@@ -164,6 +164,7 @@ def run_fit_cli(
 
     timer = threading.Timer(budget, stop) if budget else None
     last: tuple[int, float] = (0, 0.0)
+    tail: list[str] = []  # the last stderr lines, printed if the fit fails
     with PeakSampler([proc.pid]) as sampler:
         if timer is not None:
             timer.start()
@@ -175,6 +176,7 @@ def run_fit_cli(
                 first_line = line.strip()
             if match := _PROGRESS.search(line):
                 last = (int(match.group(1)), now)
+            tail = [*tail[-4:], line.rstrip()]
         code = proc.wait()
     if timer is not None:
         timer.cancel()
@@ -182,7 +184,7 @@ def run_fit_cli(
     if stopped.is_set():
         return FitRun(wall, first_at, first_line, sampler.peak, sampler.peak_pss, sampler.cpu_seconds, last)
     if code != 0:
-        raise SystemExit(f"fit of {csv} failed with exit code {code}")
+        raise SystemExit(f"fit of {csv} failed with exit code {code} after {wall:.0f} s:\n" + "\n".join(tail))
     return FitRun(wall, first_at, first_line, sampler.peak, sampler.peak_pss, sampler.cpu_seconds)
 
 
