@@ -147,18 +147,32 @@ def first_query_times(path: Path, rng: random.Random) -> Iterator[tuple[float, f
             yield time.perf_counter() - start, time.process_time() - cpu, placements, keys
 
 
-def interleaved_first_queries(paths: dict[int, Path], rounds: int = 8, per_round: int = 50) -> dict[int, float]:
-    """First-query CPU p50 (s) per group count, measured in alternating rounds, so that the other processes'
-    load, which drifts over minutes, weighs on each count alike (the per-size figures are measured minutes
-    apart). Each count's model is kept across its rounds: a large one ends with rounds x per_round decoded
-    groups."""
+def interleaved(paths: dict[int, Path], rounds: int = 8, per_round: int = 50) -> dict[str, dict[int, float]]:
+    """p50s (s) per group count, measured in alternating rounds, so that the other processes' load, which
+    drifts over minutes, weighs on each count alike (the per-size figures are measured minutes apart).
+
+    Per round and count: ``per_round`` first queries (CPU seconds), then 500 repeated queries and 500 with a
+    new spelling of the names each (wall) on the group queried first. Each count's model is kept across its
+    rounds: a large one ends with rounds x per_round decoded groups.
+    """
     rng = random.Random(1)
     streams = {n: first_query_times(path, rng) for n, path in paths.items()}
-    cpu: dict[int, list[float]] = {n: [] for n in paths}
+    out: dict[str, dict[int, list[float]]] = {k: {n: [] for n in paths} for k in ("first", "repeated", "respelled")}
     for _ in range(rounds):
         for n, stream in streams.items():
-            cpu[n] += [next(stream)[1] for _ in range(per_round)]
-    return {n: statistics.median(samples) for n, samples in cpu.items()}
+            timed = [next(stream) for _ in range(per_round)]
+            out["first"][n] += [t[1] for t in timed]
+            placements, key = timed[-1][2], timed[-1][3][0]  # the first group of the current pass: decoded
+            otype = sorted(item_counts(placements.model, key))[0][0]
+            names = names_of(key)
+            out["repeated"][n] += time_calls(lambda: placements.costmap(otype, **names), 500)  # noqa: B023
+            spellings = iter([{level: respell(v, rng) for level, v in names.items()} for _ in range(550)])
+            out["respelled"][n] += time_calls(
+                lambda: placements.costmap(otype, **next(spellings)),  # noqa: B023
+                500,
+                warmup=50,
+            )
+    return {k: {n: statistics.median(v) for n, v in per_n.items()} for k, per_n in out.items()}
 
 
 def measure(model: PlacementModel, n: int, tmp: Path) -> dict[str, float]:
@@ -242,14 +256,20 @@ def main() -> None:
         lo, hi = min(results), max(results)
         if lo != hi:
             a, b = results[lo], results[hi]
-            alternating = interleaved_first_queries({lo: Path(tmp) / f"m{lo}.json", hi: Path(tmp) / f"m{hi}.json"})
+            alt = interleaved({lo: Path(tmp) / f"m{lo}.json", hi: Path(tmp) / f"m{hi}.json"})
             print(
-                f"{hi} vs {lo} groups, p50 ratio (target <= 1.2): first query {b['first'] / a['first']:.2f} (CPU "
-                f"{b['first_cpu'] / a['first_cpu']:.2f}; in alternating rounds, 8 x 50 each: CPU p50 "
-                f"{alternating[hi] * 1e3:.2f} vs {alternating[lo] * 1e3:.2f} ms, "
-                f"{alternating[hi] / alternating[lo]:.2f}), repeated {b['repeated'] / a['repeated']:.2f}, new "
-                f"spelling each {b['respelled'] / a['respelled']:.2f}; bytes per group "
-                f"{b['size'] / hi / (a['size'] / lo):.2f}x"
+                f"{hi} vs {lo} groups, p50 ratio (target <= 1.2), one size after the other: first query "
+                f"{b['first'] / a['first']:.2f} (CPU {b['first_cpu'] / a['first_cpu']:.2f}), repeated "
+                f"{b['repeated'] / a['repeated']:.2f}, new spelling each {b['respelled'] / a['respelled']:.2f}; "
+                f"bytes per group {b['size'] / hi / (a['size'] / lo):.2f}x"
+            )
+            print(
+                f"{hi} vs {lo} groups, p50 in 8 alternating rounds: first query CPU {alt['first'][hi] * 1e3:.2f} vs "
+                f"{alt['first'][lo] * 1e3:.2f} ms ({alt['first'][hi] / alt['first'][lo]:.2f}), repeated "
+                f"{alt['repeated'][hi] * 1e6:.2f} vs {alt['repeated'][lo] * 1e6:.2f} us "
+                f"({alt['repeated'][hi] / alt['repeated'][lo]:.2f}), new spelling each "
+                f"{alt['respelled'][hi] * 1e6:.2f} vs {alt['respelled'][lo] * 1e6:.2f} us "
+                f"({alt['respelled'][hi] / alt['respelled'][lo]:.2f})"
             )
 
 
