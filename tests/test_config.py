@@ -350,12 +350,14 @@ def test_tables_load_with_their_pose_and_size(tmp_path: Path) -> None:
     assert Config().tables == () and Config().table_poses() == {}
 
 
-def test_the_frames_fingerprint_follows_the_poses_only() -> None:
+def test_the_frames_fingerprint_follows_the_poses_and_sizes() -> None:
     a = Config(tables=(TableConfig("t", 1.0, 2.0, 1.0, 1.0, yaw=0.1),))
     b = Config(tables=(TableConfig("t", 1.0, 2.0, 1.0, 1.0, yaw=0.2),))
-    c = Config(tables=(TableConfig("t", 1.0, 2.0, 3.0, 1.0, yaw=0.1),))
-    assert a.frames_fingerprint() != b.frames_fingerprint()
-    assert a.frames_fingerprint() == c.frames_fingerprint()
+    c = Config(tables=(TableConfig("t", 1.0, 2.0, 3.0, 1.0, yaw=0.1),))  # a longer top: other seats
+    assert len({a.frames_fingerprint(), b.frames_fingerprint(), c.frames_fingerprint()}) == 3
+    assert (
+        a.frames_fingerprint() == Config(tables=(TableConfig("t", 1.0, 2.0, 1.0, 1.0, yaw=0.1),)).frames_fingerprint()
+    )
 
 
 @pytest.mark.parametrize(

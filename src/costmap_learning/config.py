@@ -346,11 +346,12 @@ class Config:
         return {t.name: t.frame() for t in self.tables}
 
     def frames_fingerprint(self) -> str:
-        """A hash of the configured table poses, which change the fitted model; "" when there are none."""
+        """A hash of the configured tables' poses and sizes, which change the fitted model (the frame the rows
+        are learned in; the top whose edges hold the seats); "" when there are none."""
         if not self.tables:
             return ""
-        poses = sorted((t.name, t.x, t.y, t.yaw) for t in self.tables)
-        return hashlib.sha256(json.dumps(poses).encode()).hexdigest()
+        tables = sorted((t.name, t.x, t.y, t.yaw, t.length, t.width) for t in self.tables)
+        return hashlib.sha256(json.dumps(tables).encode()).hexdigest()
 
     def catalogue(self) -> ObjectCatalogue:
         """The object catalogue: the defaults, with the ``[objects.*]`` tables of the vocabulary file over them.

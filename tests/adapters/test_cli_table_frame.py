@@ -164,9 +164,9 @@ def test_the_table_pose_is_part_of_the_cache_key(scenes: dict[str, tuple[Path, P
     turned = Config(tables=(TableConfig(TABLE, HOME.x, HOME.y, LENGTH, WIDTH, yaw=0.5),))
     keys = {cache_key("d" * 64, c) for c in (plain, at_home, turned)}
     assert len(keys) == 3
-    # The size of the top is not part of it: it changes no fit, only the footprint test.
+    # The size of the top is part of it too: its edges hold the seats (place_settings).
     wider = Config(tables=(TableConfig(TABLE, HOME.x, HOME.y, LENGTH, WIDTH + 1.0, yaw=0.5),))
-    assert cache_key("d" * 64, wider) == cache_key("d" * 64, turned)
+    assert cache_key("d" * 64, wider) != cache_key("d" * 64, turned)
 
 
 def test_fit_and_inspect_say_which_tables_are_learned_in_their_frames(

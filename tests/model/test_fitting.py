@@ -120,11 +120,16 @@ def test_bundled_data_shape(bundled_model: PlacementModel) -> None:
 
 
 def test_minimum_sample_size_leaves_types_out(real_data: Path) -> None:
-    model, report = fit_from_file(real_data, Config(fit=FitConfig(minimum_sample_size=20)))
+    model, report = fit_from_file(real_data, Config(fit=FitConfig(minimum_sample_size=20, method="regularised")))
     group = _only_group(model)
     assert set(group.left_out) == {"HohesCOrange", "SpoonDessert"}
     assert not set(group.left_out) & set(group.items)
     assert {t for _, t, _ in report.below_minimum} == {"HohesCOrange", "SpoonDessert"}
+    # place_settings keeps the sparse setting type (cutlery): it borrows from its class in the seat model.
+    model, _ = fit_from_file(real_data, Config(fit=FitConfig(minimum_sample_size=20, method="place_settings")))
+    group = _only_group(model)
+    assert set(group.left_out) == {"HohesCOrange"}
+    assert group.seats is not None and "SpoonDessert" in group.items and "SpoonDessert" in group.seats.offsets
 
 
 def test_nothing_fittable_is_a_clear_error(real_data: Path) -> None:

@@ -262,11 +262,12 @@ def _fit(
 ) -> PlacementModel:
     """The real fit of ``demos`` with ``method``, serial (the evaluation should not flood a shared machine)."""
     # As the real fit: the configured catalogue; each group's background covers the padded rectangle of its
-    # destinations (fit_model takes no table).
+    # destinations; the seats sit on the [table] rectangle's edges when it holds the placements (the rows
+    # are evaluated in the map frame, so a [tables.NAME] top does not apply).
     fit = replace(config.fit, method=method, n_jobs=1)
     if minimum is not None:
         fit = replace(fit, minimum_sample_size=minimum)
-    return fit_model(demos, fit, catalogue=catalogue)
+    return fit_model(demos, fit, catalogue=catalogue, table=config.table)
 
 
 def _score_method(

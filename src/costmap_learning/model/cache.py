@@ -103,7 +103,9 @@ def cache_key(data_sha256: str, config: Config) -> str:
     }
     frames = config.frames_fingerprint()
     if frames:  # only then: the keys of configs without tables stay what they were
-        parts["tables"] = frames
+        parts["tables"] = frames  # poses and sizes
+    if config.table != TableRect():  # [table] holds the seats of the tables learned in the map (fit_model's table)
+        parts["table"] = dataclasses.asdict(config.table)
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 
@@ -249,6 +251,8 @@ def _fit_bytes(
         source=source,
         progress=progress,
         catalogue=config.catalogue(),
+        tables=seat_tables(config),
+        table=config.table,
     )
     return model, report
 
@@ -466,5 +470,7 @@ def _fit_store(
         source=f"store {store.url}",
         progress=progress,
         catalogue=config.catalogue(),
+        tables=seat_tables(config),
+        table=config.table,
     )
     return model, snap.report, snap.content_version

@@ -22,7 +22,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 
 import numpy as np
@@ -35,7 +35,7 @@ from costmap_learning.errors import DataFileError, SchedulerError
 from costmap_learning.model.methods import TABLE_PADDING, fit_destination, fit_storage
 from costmap_learning.model.records import Group, Item, PlacementModel
 from costmap_learning.model.relations import nearest_components
-from costmap_learning.model.seats import PLACE_SETTINGS, fit_place_settings, seat_table
+from costmap_learning.model.seats import PLACE_SETTINGS, fit_place_settings, is_setting_class, seat_table
 from costmap_learning.objects import ObjectCatalogue
 
 __all__ = ["fit_model", "group_rows", "most_frequent", "storage_locations", "take_rows"]
@@ -69,16 +69,29 @@ def _padded_bounds(xy: npt.NDArray[np.float64]) -> tuple[float, float, float, fl
     return float(low[0]), float(high[0]), float(low[1]), float(high[1])
 
 
+MIN_BORROWING_ROWS = 2
+"""Fewest rows of a setting type that the ``place_settings`` method fits below ``minimum_sample_size``: its
+offset and spread are borrowed from its class in the seat model (two rows give a direction and a spread)."""
+
+
 def _fit_group(
     key: GroupKey,
     demos: Demonstrations,
     storage: dict[tuple[str, str], str],
     config: FitConfig,
     catalogue: ObjectCatalogue | None = None,
+    seat_top: TableRect | None = None,
 ) -> Group | None:
-    """The group's model; None when no object type has enough rows (the model leaves such groups out)."""
+    """The group's model; None when no object type has enough rows (the model leaves such groups out).
+
+    With the ``place_settings`` method a setting type (dishes, cutlery, drinkware) with fewer than
+    ``minimum_sample_size`` rows, but at least :data:`MIN_BORROWING_ROWS`, is kept when the group's seat model
+    gives it an offset: it borrows its offset and spread from its class. ``seat_top`` is the table whose edges
+    hold the seats, in the rows' frame (:func:`~costmap_learning.model.seats.seat_table`'s ``default``).
+    """
     items: dict[str, Item] = {}
     left_out: dict[str, int] = {}
+    borrowing: dict[str, int] = {}  # setting types below minimum_sample_size that the seat model may carry
     catalogue = catalogue or ObjectCatalogue()
     # The background of a regularised costmap covers the group's table: the padded rectangle of all its
     # destinations, of every type.
@@ -87,8 +100,14 @@ def _fit_group(
         rows = demos.object_type == otype
         n = int(rows.sum())
         if n < config.minimum_sample_size:
-            left_out[otype] = n
-            continue
+            if not (
+                config.method == PLACE_SETTINGS
+                and n >= MIN_BORROWING_ROWS
+                and is_setting_class(catalogue.get(otype).object_class)
+            ):
+                left_out[otype] = n
+                continue
+            borrowing[otype] = n
         destination = fit_destination(
             demos.to_xy[rows], demos.to_yaw[rows], config, object_type=otype, catalogue=catalogue, table=table
         )
@@ -111,7 +130,8 @@ def _fit_group(
             storage_location=storage[(key[0], otype)],
             destination_location=most_frequent(str(v) for v in demos.to_location[rows]),
         )
-    if not items:
+    if len(items) == len(borrowing):  # no type of its own size: the group answers nothing
+        left_out.update(borrowing)
         logger.warning(
             "group %s left out of the model: no object type has minimum_sample_size=%d rows (%s)",
             "/".join(key),
@@ -121,7 +141,12 @@ def _fit_group(
         return None
     seats = None
     if config.method == PLACE_SETTINGS:  # seats learned jointly from all setting items of the group
-        items, seats = fit_place_settings(demos, items, config, catalogue=catalogue, table=seat_table(demos.to_xy))
+        table = seat_table(demos.to_xy, default=seat_top)
+        items, seats = fit_place_settings(demos, items, config, catalogue=catalogue, table=table)
+        for otype, n in borrowing.items():  # kept only where the seat model carries them
+            if seats is None or otype not in seats.offsets:
+                del items[otype]
+                left_out[otype] = n
     relations = {
         (a, b): nearest_components(items[a].destination.means, items[b].destination.means)
         for a in items
@@ -220,8 +245,8 @@ def _watched(pool: multiprocessing.pool.Pool, results: Iterator[Group | None]) -
                 ) from None
 
 
-Job = tuple[GroupKey, Demonstrations, dict[tuple[str, str], str], FitConfig, ObjectCatalogue | None]
-"""One group's fit: (key, rows, storage locations, config, object catalogue)."""
+Job = tuple[GroupKey, Demonstrations, dict[tuple[str, str], str], FitConfig, ObjectCatalogue | None, TableRect | None]
+"""One group's fit: (key, rows, storage locations, config, object catalogue, the top that holds its seats)."""
 
 
 _LIMITED: list[object] = []
@@ -240,7 +265,7 @@ def _single_threaded() -> None:
 
 
 def _fit_job(job: Job) -> Group | None:
-    """:func:`_fit_group` of one (key, rows, storage locations, config, catalogue) job, as a worker runs it.
+    """:func:`_fit_group` of one (key, rows, storage locations, config, catalogue, seat top) job, as a worker runs it.
 
     scikit-learn's parameter validation and finiteness checks are skipped: the rows were validated by the
     loader and the parameters by :class:`FitConfig`, and on a few dozen rows these checks cost as much as
@@ -315,6 +340,8 @@ def fit_model(
     progress: Progress | None = None,
     scheduler: str | None = None,
     catalogue: ObjectCatalogue | None = None,
+    tables: Mapping[str, TableRect] | None = None,
+    table: TableRect | None = None,
 ) -> PlacementModel:
     """Fit every group of the demonstrations.
 
@@ -335,12 +362,22 @@ def fit_model(
     catalogue : ObjectCatalogue, optional
         Which object types are rotationally symmetric, their classes and footprints (the config's
         vocabulary file, :meth:`Config.catalogue`); by default :data:`~costmap_learning.objects.DEFAULT_OBJECTS`.
+    tables : mapping of str to TableRect, optional
+        By ``table_name``, the top whose edges hold the seats (``place_settings``), in the frame the rows are
+        given in: for a configured ``[tables.NAME]`` its centred top
+        (:func:`~costmap_learning.model.cache.seat_tables`).
+    table : TableRect, optional
+        The top of the other tables (the config's ``[table]``); IslandArea when omitted. Either is used only
+        when it holds the group's placements, else the placements' rectangle
+        (:func:`~costmap_learning.model.seats.seat_table`).
 
     Returns
     -------
     PlacementModel
         Every group with at least one object type of ``minimum_sample_size`` rows; the other groups are
-        left out, with a warning, since they could answer no query.
+        left out, with a warning, since they could answer no query. With ``place_settings``, setting types of
+        :data:`MIN_BORROWING_ROWS` to ``minimum_sample_size - 1`` rows are kept too, borrowing from their
+        class in the seat model.
 
     Raises
     ------
@@ -357,7 +394,8 @@ def fit_model(
     storage = storage_locations(demos)
     keys, rows = group_rows(demos)
     jobs: Iterator[Job] = (
-        (key, take_rows(demos, r), storage, config, catalogue) for key, r in zip(keys, rows, strict=True)
+        (key, take_rows(demos, r), storage, config, catalogue, (tables or {}).get(key[2], table))
+        for key, r in zip(keys, rows, strict=True)
     )
     n_jobs = min(config.n_jobs, len(keys))
     groups: dict[GroupKey, Group] = {}

@@ -56,7 +56,7 @@ from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
-from costmap_learning.config import FitConfig
+from costmap_learning.config import FitConfig, TableRect
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey
 from costmap_learning.errors import CostmapLearningError, DataFileError, ModelFileError
 from costmap_learning.model.persistence import LazyGroups, load_model, save_model
@@ -146,20 +146,27 @@ def kitchen_groups(all_groups: Iterable[GroupKey], changed: Collection[GroupKey]
 
 
 def fit_groups(
-    demos: Demonstrations, config: FitConfig, catalogue: ObjectCatalogue | None = None
+    demos: Demonstrations,
+    config: FitConfig,
+    catalogue: ObjectCatalogue | None = None,
+    tables: Mapping[str, TableRect] | None = None,
+    table: TableRect | None = None,
 ) -> dict[GroupKey, Group]:
     """Fit every group of ``demos`` in this process (one worker); groups that qualify for no type are left out.
 
     The groups' storage locations are those of ``demos`` alone; :func:`refit` replaces them with the
     kitchen's. Runs in the live model's worker process. ``catalogue`` is the object catalogue of the fit
-    (the config's vocabulary file); the defaults when omitted.
+    (the config's vocabulary file); the defaults when omitted. ``tables`` and ``table`` are the tops whose
+    edges hold the seats, as :func:`~costmap_learning.model.fitting.fit_model` takes them.
     """
     from costmap_learning.model.fitting import fit_model  # sklearn is imported only when fitting
 
     if demos.n_rows == 0:
         return {}
     try:
-        fitted = fit_model(demos, dataclasses.replace(config, n_jobs=1), catalogue=catalogue)
+        fitted = fit_model(
+            demos, dataclasses.replace(config, n_jobs=1), catalogue=catalogue, tables=tables, table=table
+        )
     except DataFileError:  # no group has a type with minimum_sample_size rows
         return {}
     return dict(fitted.groups)
@@ -396,6 +403,8 @@ def _refit_job(
     config: FitConfig,
     catalogue: ObjectCatalogue | None,
     save: _SaveJob | None,
+    tables: Mapping[str, TableRect] | None = None,
+    table: TableRect | None = None,
 ) -> tuple[dict[GroupKey, Group], dict[tuple[str, str], str], str]:
     """In the worker process: fit the changed groups; also write the merged model file when ``save`` says so.
 
@@ -415,7 +424,8 @@ def _refit_job(
             _WORKER_STORE.append(rows())
         store = _WORKER_STORE[0]
         demos = store.load(kitchen_groups(store.groups_changed_since(0) | set(model_keys), changed))
-    fitted, storage = fit_changed(demos, changed, config, functools.partial(fit_groups, catalogue=catalogue))
+    fit = functools.partial(fit_groups, catalogue=catalogue, tables=tables, table=table)
+    fitted, storage = fit_changed(demos, changed, config, fit)
     if save is None:
         return fitted, storage, "not asked to save"
     try:
@@ -535,6 +545,9 @@ class LiveModel(Generic[T]):
         rows are read here and sent to the worker.
     catalogue : ObjectCatalogue, optional
         The object catalogue of every fit (the config's vocabulary file); the defaults when omitted.
+    tables, table : optional
+        The tops whose edges hold the seats of every fit, as :func:`~costmap_learning.model.fitting.fit_model`
+        takes them (:func:`~costmap_learning.model.cache.seat_tables` and the config's ``[table]``).
     worker_nice : int
         How much lower than this process's the worker process's CPU priority is (``os.nice``; 0 keeps it).
         The default, 10, leaves the worker about a tenth of a CPU's share when it competes with the serving
@@ -557,8 +570,12 @@ class LiveModel(Generic[T]):
         opener: Callable[[], DemonstrationSource] | None = None,
         catalogue: ObjectCatalogue | None = None,
         worker_nice: int = 10,
+        tables: Mapping[str, TableRect] | None = None,
+        table: TableRect | None = None,
     ) -> None:
         self.store = store
+        self.tables = None if tables is None else dict(tables)
+        self.table = table
         self.worker_nice = worker_nice
         self.catalogue = catalogue
         self.opener = opener
@@ -728,6 +745,8 @@ class LiveModel(Generic[T]):
             source=self.source,
             progress=progress,
             catalogue=self.catalogue,
+            tables=self.tables,
+            table=self.table,
         )
         model = dataclasses.replace(fitted, version=version)
         snapshot = Snapshot(
@@ -820,7 +839,16 @@ class LiveModel(Generic[T]):
                     self.source,
                     resolve_key(self.key),
                 )
-            job = (rows, changed, tuple(current.model.groups), current.model.fit_config, self.catalogue, save)
+            job = (
+                rows,
+                changed,
+                tuple(current.model.groups),
+                current.model.fit_config,
+                self.catalogue,
+                save,
+                self.tables,
+                self.table,
+            )
             fitted, storage, unsaved = self._in_worker(_refit_job, *job)
             if unsaved and save is not None:
                 logger.warning("the refit worker did not save model version %d (%s); saving it here", version, unsaved)
@@ -847,7 +875,7 @@ class LiveModel(Generic[T]):
 
     def _fit(self, demos: Demonstrations, config: FitConfig) -> Mapping[GroupKey, Group]:
         """Fit groups in the refit thread itself (``processes=False``)."""
-        return fit_groups(demos, config, self.catalogue)
+        return fit_groups(demos, config, self.catalogue, self.tables, self.table)
 
     def _run(self) -> None:
         while not self._stop.is_set():

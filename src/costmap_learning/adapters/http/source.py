@@ -188,7 +188,7 @@ class ModelSource:
         for other writers) in a worker process and swaps the new model in at once. ``use_cache=False``
         keeps no state on disk.
         """
-        from costmap_learning.model.cache import default_cache_dir
+        from costmap_learning.model.cache import default_cache_dir, seat_tables
         from costmap_learning.model.live import LiveModel, state_key
 
         use_cache = kwargs.pop("use_cache", True)
@@ -215,6 +215,8 @@ class ModelSource:
                 source=url,
                 poll_period=poll_period,
                 catalogue=catalogue,
+                tables=seat_tables(cfg),  # the tops whose edges hold the seats, as the cache's fits
+                table=cfg.table,
             )
             model.start(progress=progress)
             return model

@@ -53,7 +53,7 @@ from costmap_learning.adapters.ros.services import (  # noqa: E402
 from costmap_learning.adapters.ros.table_frame import bounding_rect, follower  # noqa: E402
 from costmap_learning.config import Config  # noqa: E402
 from costmap_learning.errors import ConfigError, CostmapLearningError  # noqa: E402
-from costmap_learning.model.cache import default_cache_dir, load_or_fit  # noqa: E402
+from costmap_learning.model.cache import default_cache_dir, load_or_fit, seat_tables  # noqa: E402
 from costmap_learning.model.live import LiveModel, Snapshot, state_key  # noqa: E402
 from costmap_learning.model.persistence import load_model  # noqa: E402
 from costmap_learning.query import CostmapAnswer, Placements, Vocabulary  # noqa: E402
@@ -159,6 +159,8 @@ def start_live(params: NodeParams, config: Config, url: str) -> tuple[LiveModel[
         poll_period=params.refit_period,
         opener=opener,
         catalogue=config.catalogue(),
+        tables=seat_tables(config),  # the tops whose edges hold the seats, as the cache's fits
+        table=config.table,
     )
     with fit_progress(logger=logger) as progress:
         snapshot = live.start(background=False, progress=progress)
