@@ -553,6 +553,33 @@ def test_arbitrary_damage_gives_only_model_file_error(
         assert isinstance(exc, ModelFileError)
 
 
+def _int_paths(node: Any, path: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    """Every path to an int (not a bool) in a JSON document."""
+    if isinstance(node, dict):
+        return [p for k, v in node.items() for p in _int_paths(v, (*path, k))]
+    if isinstance(node, list):
+        return [p for i, v in enumerate(node) for p in _int_paths(v, (*path, i))]
+    return [path] if isinstance(node, int) and not isinstance(node, bool) else []
+
+
+def test_an_int_too_large_for_int64_anywhere_is_a_model_file_error(small_payload: dict[str, Any], tmp_path: Path) -> None:
+    # The fuzz test above once drew 2**70 for a seat count: numpy raised OverflowError past the file checks.
+    paths = _int_paths(small_payload)
+    assert any("seat_counts" in p for p in paths), "the payload has seats (place_settings is the default)"
+    for path in paths:
+        payload = copy.deepcopy(small_payload)
+        node = payload
+        for step in path[:-1]:
+            node = node[step]
+        node[path[-1]] = 2**70
+        file = tmp_path / "damaged.json"
+        write_document(file, valid_header(), payload)
+        try:
+            load_model(file)
+        except CostmapLearningError as exc:
+            assert isinstance(exc, ModelFileError), path
+
+
 # -- empty models and groups ------------------------------------------------------------------------------------
 
 

@@ -154,7 +154,7 @@ def decode_array(value: Any, what: str) -> np.ndarray:
         raise ModelFileError(f"{what}: expected a list of non-negative sizes as shape, got {shape!r}")
     try:
         raw = base64.b64decode(value["base64"], validate=True)
-    except (TypeError, ValueError, binascii.Error) as exc:
+    except (TypeError, ValueError, OverflowError, binascii.Error) as exc:
         raise ModelFileError(f"{what}: base64 data is corrupt ({exc})") from exc
     if len(raw) != dtype.itemsize * math.prod(shape):
         raise ModelFileError(f"{what}: {len(raw)} bytes do not fill shape {shape}")
@@ -416,7 +416,7 @@ def model_from_dict(payload: dict[str, Any]) -> PlacementModel:
         return _model_from_fields(payload, groups)
     except ModelFileError:
         raise
-    except (KeyError, TypeError, ValueError, AttributeError, IndexError, ConfigError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError, ConfigError) as exc:
         raise ModelFileError(f"malformed model payload ({type(exc).__name__}: {exc})") from exc
 
 
@@ -677,7 +677,7 @@ def _read_indexed(path: Path, file: BinaryIO, header: dict[str, Any], verify_all
         raise ModelFileError(f"model file {path}: {exc}") from exc
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ModelFileError(f"model file {path}: index is not valid JSON: {exc}") from exc
-    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
         raise ModelFileError(f"model file {path}: malformed index ({type(exc).__name__}: {exc})") from exc
     if body_start + offset != size:
         raise _mismatch(path)
@@ -701,7 +701,7 @@ def _read_indexed(path: Path, file: BinaryIO, header: dict[str, Any], verify_all
             raise ModelFileError(f"model file {path}: {exc}") from exc
         except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
             raise ModelFileError(f"model file {path}: group {where} is not valid JSON: {exc}") from exc
-        except (KeyError, TypeError, ValueError, AttributeError, IndexError, ConfigError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError, ConfigError) as exc:
             raise ModelFileError(
                 f"model file {path}: group {where} is malformed ({type(exc).__name__}: {exc})"
             ) from exc

@@ -1521,7 +1521,7 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
                 else _positive(data["neighbour_bandwidth"], "neighbour_bandwidth")
             ),
         )
-    except (KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError, ConfigError) as exc:
         detail = f"missing field {exc}" if isinstance(exc, KeyError) else str(exc)
         raise ModelFileError(f"{what}: malformed seat model ({detail}); refit the model") from exc
 
