@@ -562,7 +562,9 @@ def _int_paths(node: Any, path: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
     return [path] if isinstance(node, int) and not isinstance(node, bool) else []
 
 
-def test_an_int_too_large_for_int64_anywhere_is_a_model_file_error(small_payload: dict[str, Any], tmp_path: Path) -> None:
+def test_an_int_too_large_for_int64_anywhere_is_a_model_file_error(
+    small_payload: dict[str, Any], tmp_path: Path
+) -> None:
     # The fuzz test above once drew 2**70 for a seat count: numpy raised OverflowError past the file checks.
     paths = _int_paths(small_payload)
     assert any("seat_counts" in p for p in paths), "the payload has seats (place_settings is the default)"
