@@ -77,7 +77,9 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 DEFAULT_METHODS = ("thesis", "regularised")
-"""The methods ``evaluate`` compares when none are named: the seed procedure and the default."""
+"""The methods :func:`evaluate` compares when none are named: the seed procedure and the per-type mixtures.
+
+The CLI's ``evaluate`` compares every method the model code knows (``place_settings``, the default, too)."""
 
 NEARBY_RADIUS = 0.35
 """The stand-in's radius, metres: the nearest object of every other type this close to the row is placed."""
