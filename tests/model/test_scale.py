@@ -731,3 +731,28 @@ def test_the_catalogue_given_to_fit_model_reaches_every_group(four_groups: Demon
         assert not default.groups[key].items["SpoonSoup"].destination.yaw_symmetric
         assert declared.groups[key].items["SpoonSoup"].destination.yaw_symmetric
         assert declared.groups[key].items["BowlLarge"].same_as(default.groups[key].items["BowlLarge"])
+
+
+def test_leaving_a_pool_whose_idle_workers_were_killed_does_not_hang() -> None:
+    """An idle worker blocks holding the task queue's lock; killed there, Pool.terminate() used to wait for ever."""
+    import signal
+    import threading
+    import time
+
+    from costmap_learning.model.fitting import _worker_pool
+
+    done: list[bool] = []
+
+    def run() -> None:
+        with _worker_pool(2) as pool:
+            workers = list(pool._pool)  # type: ignore[attr-defined]
+            time.sleep(0.5)  # both idle: one of them is blocked reading the task queue, holding its lock
+            for worker in workers:
+                os.kill(worker.pid, signal.SIGKILL)
+                worker.join(timeout=10)
+        done.append(True)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(timeout=120)
+    assert done, "leaving the pool hung on the lock a killed worker held"

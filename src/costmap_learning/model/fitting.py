@@ -211,12 +211,41 @@ def _worker_pool(n_jobs: int) -> Iterator[multiprocessing.pool.Pool]:
     finally:
         if main_thread:
             signal.signal(signal.SIGINT, handler)
+    started = list(getattr(pool, "_pool", []))
     try:
         if interrupted:
             raise KeyboardInterrupt
         yield pool
     finally:
+        if any(p.exitcode is not None for p in started):
+            _free_a_dead_workers_lock(pool)
         pool.terminate()
+
+
+def _free_a_dead_workers_lock(pool: multiprocessing.pool.Pool) -> None:
+    """Make ``pool.terminate()`` safe after a worker died: end every worker, then free the task queue's lock.
+
+    A worker waiting for a task holds the task queue's read lock while it blocks. Killed there (SIGKILL, out
+    of memory) it never releases it, and ``Pool.terminate()`` waits for that lock for ever (it drains the
+    queue under it). Once no worker is alive and none is restarted, nobody can hold the lock legitimately.
+    """
+    handler = getattr(pool, "_worker_handler", None)
+    if handler is not None:
+        handler._state = multiprocessing.pool.TERMINATE  # no more replacements
+        handler.join(timeout=5.0)
+    for process in list(getattr(pool, "_pool", [])):
+        if process.exitcode is None:
+            process.kill()
+        process.join(timeout=5.0)
+    lock = getattr(getattr(pool, "_inqueue", None), "_rlock", None)
+    if lock is None:
+        return
+    if not lock.acquire(timeout=0.5):  # held by a worker that is gone
+        logger.debug("freeing the task queue lock of a dead worker")
+    try:
+        lock.release()
+    except ValueError:  # not held after all
+        pass
 
 
 _WATCH_INTERVAL_S = 1.0
