@@ -218,34 +218,32 @@ def _worker_pool(n_jobs: int) -> Iterator[multiprocessing.pool.Pool]:
         yield pool
     finally:
         if any(p.exitcode is not None for p in started):
-            _free_a_dead_workers_lock(pool)
-        pool.terminate()
+            _abandon(pool)
+        else:
+            pool.terminate()
 
 
-def _free_a_dead_workers_lock(pool: multiprocessing.pool.Pool) -> None:
-    """Make ``pool.terminate()`` safe after a worker died: end every worker, then free the task queue's lock.
+def _abandon(pool: multiprocessing.pool.Pool) -> None:
+    """End the workers of a pool one of whose workers died, without ``pool.terminate()``.
 
-    A worker waiting for a task holds the task queue's read lock while it blocks. Killed there (SIGKILL, out
-    of memory) it never releases it, and ``Pool.terminate()`` waits for that lock for ever (it drains the
-    queue under it). Once no worker is alive and none is restarted, nobody can hold the lock legitimately.
+    ``terminate()`` cannot be trusted once a worker was killed (SIGKILL, out of memory): the dead worker may
+    have held the task queue's read lock (an idle worker blocks holding it), the result queue's write lock
+    (while sending a result), or left half a result in the pipe, and ``terminate()`` waits on each of these
+    for ever. So the pool stops replacing workers, its workers are killed, and its finalizer (which would
+    call ``terminate()`` at exit) is cancelled; its handler threads are daemons and are left behind.
     """
     handler = getattr(pool, "_worker_handler", None)
     if handler is not None:
         handler._state = multiprocessing.pool.TERMINATE  # no more replacements
         handler.join(timeout=5.0)
+    pool._state = multiprocessing.pool.TERMINATE  # type: ignore[attr-defined]  # no "still running" warning
     for process in list(getattr(pool, "_pool", [])):
         if process.exitcode is None:
             process.kill()
         process.join(timeout=5.0)
-    lock = getattr(getattr(pool, "_inqueue", None), "_rlock", None)
-    if lock is None:
-        return
-    if not lock.acquire(timeout=0.5):  # held by a worker that is gone
-        logger.debug("freeing the task queue lock of a dead worker")
-    try:
-        lock.release()
-    except ValueError:  # not held after all
-        pass
+    finalizer = getattr(pool, "_terminate", None)
+    if finalizer is not None:
+        finalizer.cancel()
 
 
 _WATCH_INTERVAL_S = 1.0
