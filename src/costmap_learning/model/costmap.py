@@ -16,7 +16,8 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
 from costmap_learning.circular import circular_mean_variance
-from costmap_learning.errors import NotFittedError, QueryError
+from costmap_learning.errors import NotFittedError
+from costmap_learning.model.density import checked_rows
 from costmap_learning.model.records import CostmapParams
 from costmap_learning.model.selection import select_n_components, silhouette_scores
 
@@ -59,14 +60,7 @@ class CostmapEstimator:
 
     def fit(self, xy: npt.ArrayLike, yaw: npt.ArrayLike) -> CostmapEstimator:
         """Fit the mixture to ``xy`` (shape (n, 2)) and the orientation models to ``yaw`` (shape (n,))."""
-        points = np.asarray(xy, dtype=np.float64)
-        yaws = np.asarray(yaw, dtype=np.float64)
-        if points.ndim != 2 or points.shape[1] != 2:
-            raise QueryError(f"expected positions of shape (n, 2), got {points.shape}")
-        if yaws.shape != (points.shape[0],):
-            raise QueryError(f"expected {points.shape[0]} yaws to match the positions, got shape {yaws.shape}")
-        if points.shape[0] == 0 or not (np.isfinite(points).all() and np.isfinite(yaws).all()):
-            raise QueryError("expected at least one row and only finite positions and yaws")
+        points, yaws = checked_rows(xy, yaw)
 
         if self.n_components is None:
             scores = silhouette_scores(points, self.k_min, self.k_max, self.random_state, self.n_init)

@@ -26,6 +26,7 @@ from costmap_learning.errors import QueryError
 from costmap_learning.model.records import CostmapParams
 
 __all__ = [
+    "checked_rows",
     "component_log_densities",
     "gaussian_log_densities",
     "logsumexp",
@@ -252,3 +253,16 @@ def yaw_log_density(params: CostmapParams, components: npt.ArrayLike, yaws: npt.
     if c <= 0.0:
         return wrapped
     return np.asarray(np.logaddexp(math.log1p(-c) + wrapped, math.log(c) - LOG_2PI), dtype=np.float64)
+
+
+def checked_rows(xy: npt.ArrayLike, yaw: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Positions (n, 2) and yaws (n,) as float arrays; :class:`QueryError` if malformed, empty or not finite."""
+    points = np.asarray(xy, dtype=np.float64)
+    yaws = np.asarray(yaw, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 2:
+        raise QueryError(f"expected positions of shape (n, 2), got {points.shape}")
+    if yaws.shape != (points.shape[0],):
+        raise QueryError(f"expected {points.shape[0]} yaws to match the positions, got shape {yaws.shape}")
+    if points.shape[0] == 0 or not (np.isfinite(points).all() and np.isfinite(yaws).all()):
+        raise QueryError("expected at least one row and only finite positions and yaws")
+    return points, yaws

@@ -41,9 +41,10 @@ import numpy.typing as npt
 
 from costmap_learning.circular import MIN_RESULTANT, MIN_VARIANCE
 from costmap_learning.config import FIT_METHODS, FitConfig, TableRect
-from costmap_learning.errors import ConfigError, NotFittedError, QueryError
+from costmap_learning.errors import ConfigError, NotFittedError
 from costmap_learning.model.density import (
     LOG_2PI,
+    checked_rows,
     gaussian_log_densities,
     logsumexp,
     wrapped_normal_log_pdf,
@@ -372,7 +373,7 @@ def fit_storage(xy: npt.ArrayLike, yaw: npt.ArrayLike, n_components: int, random
     QueryError
         If the arrays are malformed.
     """
-    points, yaws = _checked_rows(xy, yaw)
+    points, yaws = checked_rows(xy, yaw)
     k = max(1, min(n_components, _n_distinct(points)))
     weights, means, covariances, converged = _em(points, k, random_state, STORAGE_REG_COVAR)
     logs = _component_logs(weights, means, covariances, points)
@@ -415,19 +416,6 @@ def _kfold(n: int, folds: int, random_state: int) -> list[tuple[npt.NDArray[np.i
         out.append((np.flatnonzero(~held), np.flatnonzero(held)))
         start += size
     return out
-
-
-def _checked_rows(xy: npt.ArrayLike, yaw: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Positions (n, 2) and yaws (n,) as float arrays; :class:`QueryError` if malformed, empty or not finite."""
-    points = np.asarray(xy, dtype=np.float64)
-    yaws = np.asarray(yaw, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 2:
-        raise QueryError(f"expected positions of shape (n, 2), got {points.shape}")
-    if yaws.shape != (points.shape[0],):
-        raise QueryError(f"expected {points.shape[0]} yaws to match the positions, got shape {yaws.shape}")
-    if points.shape[0] == 0 or not (np.isfinite(points).all() and np.isfinite(yaws).all()):
-        raise QueryError("expected at least one row and only finite positions and yaws")
-    return points, yaws
 
 
 def _component_logs(
@@ -699,7 +687,7 @@ class RegularisedCostmapEstimator:
 
     def fit(self, xy: npt.ArrayLike, yaw: npt.ArrayLike) -> RegularisedCostmapEstimator:
         """Fit to positions ``xy`` (shape (n, 2)) and yaws ``yaw`` (shape (n,)); returns ``self``."""
-        points, yaws = _checked_rows(xy, yaw)
+        points, yaws = checked_rows(xy, yaw)
         area = placement_area(points, self.table)
         k, bics, (weights, means, covariances), converged = self._select_k(points)
         floor, shrinkage, background, yaw_floor, yaw_shrinkage, yaw_background = self._cross_validate(
