@@ -25,6 +25,10 @@ from costmap_learning.model.seats import (
     YAW_SPREAD_FLOORS,
     SeatEstimator,
     SeatFrame,
+    _yaw_cv_totals,
+    _yaw_log_pdf,
+    _yaw_pools,
+    _yaw_under_background,
     kernel_shift,
     nearest_side,
     seat_model_from_dict,
@@ -311,6 +315,57 @@ def test_yaw_floor_and_background_are_chosen_per_type_and_reach_the_costmap() ->
     data["offsets"]["KnifeTable"]["yaw_background"] = 1.5
     with pytest.raises(ModelFileError, match="yaw_background"):
         seat_model_from_dict(data)
+
+
+def test_the_vectorised_yaw_cross_validation_equals_fitting_every_fold_and_background_alone() -> None:
+    rng = np.random.default_rng(5)
+    relative = np.concatenate([math.pi + rng.normal(0.0, 0.08, 20), rng.uniform(-math.pi, math.pi, 3)])
+    est = SeatEstimator()
+    folds = est._inner_folds(len(relative))
+    floors, backgrounds = np.array([0.03, 0.1, 0.3]), np.array([0.0, 0.02, 0.1])
+    expected = np.zeros((floors.size, backgrounds.size))
+    for held in folds:
+        train = np.setdiff1d(np.arange(len(relative)), held)
+        for b, background in enumerate(backgrounds):
+            mean, variance = _yaw_under_background(relative[train], float(background))
+            for f, floor in enumerate(floors):
+                expected[f, b] += _yaw_log_pdf(relative[held], mean, max(variance, floor**2), float(background)).sum()
+    np.testing.assert_allclose(_yaw_cv_totals(relative, folds, floors, backgrounds), expected, rtol=1e-10)
+
+
+def test_a_classs_non_symmetric_types_share_one_yaw_floor_and_background_and_symmetric_types_choose_alone() -> None:
+    # Two cutlery types' relative yaws: knives tight, spoons tight but one laid the other way round.
+    rng = np.random.default_rng(2)
+    knives = math.pi + rng.normal(0.0, 0.05, 12)
+    spoons = np.concatenate([math.pi + rng.normal(0.0, 0.05, 8), [0.0]])
+    names, class_of = ["KnifeTable", "PlateClassic28", "SpoonSoup"], ["cutlery", "dishes", "cutlery"]
+    assert _yaw_pools(names, class_of, [False, True, False]) == {"class:cutlery": [0, 2], "type:PlateClassic28": [1]}
+    assert _yaw_pools(names, class_of, None) == {"class:cutlery": [0, 2], "class:dishes": [1]}
+    est = SeatEstimator()
+    floors, backgrounds = np.array(sorted(est.yaw_floors)), np.array(sorted(est.yaw_backgrounds))
+    pooled = est._choose_yaw([knives, spoons])
+    # By hand: the (floor, background) of the summed inner-CV table of both types, each type its own mean.
+    totals = sum(_yaw_cv_totals(x, est._inner_folds(len(x)), floors, backgrounds) for x in (knives, spoons))
+    f, b = divmod(int(np.argmax(totals)), backgrounds.size)
+    for x, (mean, variance, floor, background) in zip((knives, spoons), pooled, strict=True):
+        assert (floor, background) == (floors[f], backgrounds[b])
+        own_mean, own_variance = _yaw_under_background(x, float(backgrounds[b]))
+        assert mean == own_mean
+        assert variance == max(own_variance, floors[f] ** 2)
+    # The knives alone (no reversed item among them) would choose a smaller background than the pool.
+    ((_, _, _, alone),) = est._choose_yaw([knives])
+    assert alone < pooled[0][3]
+    # Through the fit: the knives and spoons of a generated group share their background.
+    demos = generate_demonstrations(
+        GeneratorConfig(humans=("ALICE",), contexts=("BREAKFAST",), human_shift=0.0, position_sigma=0.01)
+    )
+    rows, _report = parse_demonstrations(demos.to_csv_text().encode(), "generated")
+    model = fit_model(rows, FitConfig(method="place_settings", n_jobs=1))
+    (group,) = model.groups.values()
+    assert group.seats is not None
+    cutlery = [o for o in group.seats.offsets.values() if o.object_class == "cutlery"]
+    assert len(cutlery) >= 2
+    assert len({o.yaw_background for o in cutlery}) == 1
 
 
 def _settings_with_shifts(setting_shift: float) -> tuple:  # type: ignore[type-arg]

@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from costmap_learning.circular import circular_mean_variance, wrap_angle, wrap_angles
+from costmap_learning.circular import MIN_RESULTANT, MIN_VARIANCE, circular_mean_variance, wrap_angle, wrap_angles
 from costmap_learning.config import FitConfig, TableRect
 from costmap_learning.demonstrations.records import Demonstrations
 from costmap_learning.errors import ConfigError, ModelFileError, NotFittedError, QueryError
@@ -102,12 +102,14 @@ SPREAD_SCALES: tuple[float, ...] = (1.0, 1.25, 1.5, 2.0)
 """Candidate factors by which every seat spread is widened after the floor (real placements have heavier tails
 than one Gaussian per seat); chosen with the floor by the same inner cross-validation."""
 
-YAW_SPREAD_FLOORS: tuple[float, ...] = (0.05, 0.1, 0.15, 0.2, 0.3)
-"""Candidate floors, radians (a standard deviation), of a setting type's relative-yaw spread; chosen per type by
-the same inner cross-validation."""
+YAW_SPREAD_FLOORS: tuple[float, ...] = (0.03, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3)
+"""Candidate floors, radians (a standard deviation), of a setting type's relative-yaw spread, in steps of about
+1.5x; one is chosen per class (its non-symmetric types together; a symmetric type alone) by the same inner
+cross-validation."""
 
-YAW_BACKGROUNDS: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2)
-"""Candidate shares of a setting type's uniform yaw background; chosen per type by the inner cross-validation."""
+YAW_BACKGROUNDS: tuple[float, ...] = (0.01, 0.02, 0.035, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3)
+"""Candidate shares of a setting type's uniform yaw background, in steps of about 1.5x; chosen with the floor, per
+class, by the inner cross-validation."""
 
 SHIFT_PRIORS: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
 """Candidate pseudo-items at no shift of a started setting's next object (:mod:`costmap_learning.query.settings`)."""
@@ -424,9 +426,10 @@ class SeatEstimator:
         Candidate factors that widen every spread (floored) and seat spread, chosen jointly with the floor
         (``spread_scale_`` after the fit; 1 when ``min_spread`` is fixed).
     yaw_floors, yaw_backgrounds : sequence of float
-        Candidate relative-yaw spread floors (radians) and yaw background shares, chosen per setting type by
-        the same inner cross-validation (one value fixes it); the wrapped normal is fitted under its
-        background by a few EM steps.
+        Candidate relative-yaw spread floors (radians) and yaw background shares, chosen by the same inner
+        cross-validation (one value fixes it), one pair per class for its non-symmetric setting types together
+        and one per symmetric type; each type's wrapped normal is its own, fitted under the background by a
+        few EM steps.
     shift_priors, shift_reaches : sequence of float
         Candidates for the model's ``shift_prior`` and ``shift_reach`` (how the next object of a started
         setting follows its placed items), chosen by the same inner cross-validation.
@@ -600,7 +603,8 @@ class SeatEstimator:
                 local, t_idx, best.labels, k_best, class_of, self.min_spread_
             )
         mates = _mate_index(pts, t_idx, best.labels, len(names), setting_episodes)
-        self._finish(best, pts, yaws[setting], t_idx, names, class_of, episode_of, setting, table, mates)
+        symmetric = [catalogue.get(t).symmetric for t in names]
+        self._finish(best, pts, yaws[setting], t_idx, names, class_of, episode_of, setting, table, mates, symmetric)
         self.shift_prior_, self.shift_reach_, self.neighbour_bandwidth_ = self._choose_shift(
             folds, pts, t_idx, class_of, setting_episodes
         )
@@ -840,28 +844,36 @@ class SeatEstimator:
                 return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, float(bandwidths[int(np.argmin(kernel_mean))])
         return pairs[best_pair][0], pairs[best_pair][1], None
 
-    def _choose_yaw(self, relative: npt.NDArray[np.float64]) -> tuple[float, float, float, float]:
-        """(mean, variance, floor, background) of one type's relative yaws, floor and background by inner CV.
+    def _choose_yaw(self, relatives: Sequence[npt.NDArray[np.float64]]) -> list[tuple[float, float, float, float]]:
+        """(mean, variance, floor, background) of each of some types' relative yaws, one floor and background.
 
-        The wrapped normal under a background does not depend on the floor, so each fold is fitted once per
-        background and the floors are scored in closed form (ties: the smaller floor, then background).
+        The types of ``relatives`` share one yaw floor and one yaw background share, chosen by inner
+        cross-validation over all of their items together (the held-out log-likelihoods of every type's own
+        folds are summed), while each type keeps its own wrapped normal. Pooling the choice lets a type with
+        few items borrow the evidence of its class (a single dessert spoon laid askew says little about how
+        often cutlery is). The wrapped normal under a background does not depend on the floor, so each fold is
+        fitted once per background and the floors are scored in closed form (ties: the smaller floor, then
+        background).
         """
         floors = sorted(float(f) for f in self.yaw_floors)
         backgrounds = sorted(float(b) for b in self.yaw_backgrounds)
-        folds = self._inner_folds(len(relative))
         best_floor, best_background = floors[0], backgrounds[0]
-        if len(floors) * len(backgrounds) > 1 and folds:
+        if len(floors) * len(backgrounds) > 1:
             totals = np.zeros((len(floors), len(backgrounds)))
-            for held in folds:
-                train = np.setdiff1d(np.arange(len(relative)), held)
-                for b, background in enumerate(backgrounds):
-                    mean, variance = _yaw_under_background(relative[train], background)
-                    variances = np.maximum(variance, np.square(floors))[:, None]  # (F, 1)
-                    totals[:, b] += _yaw_log_pdf(relative[held][None, :], mean, variances, background).sum(axis=1)
-            f_best, b_best = divmod(int(np.argmax(totals)), len(backgrounds))
-            best_floor, best_background = floors[f_best], backgrounds[b_best]
-        mean, variance = _yaw_under_background(relative, best_background)
-        return mean, max(variance, best_floor**2, MIN_YAW_VARIANCE), best_floor, best_background
+            scored = False
+            for relative in relatives:
+                folds = self._inner_folds(len(relative))
+                if folds:
+                    scored = True
+                    totals += _yaw_cv_totals(relative, folds, np.array(floors), np.array(backgrounds))
+            if scored:
+                f_best, b_best = divmod(int(np.argmax(totals)), len(backgrounds))
+                best_floor, best_background = floors[f_best], backgrounds[b_best]
+        out = []
+        for relative in relatives:
+            mean, variance = _yaw_under_background(relative, best_background)
+            out.append((mean, max(variance, best_floor**2, MIN_YAW_VARIANCE), best_floor, best_background))
+        return out
 
     def _seat_origins(
         self,
@@ -940,8 +952,14 @@ class SeatEstimator:
         setting: npt.NDArray[np.bool_],
         table: TableRect,
         mates: npt.NDArray[np.int64] | None = None,
+        symmetric: Sequence[bool] | None = None,
     ) -> None:
-        """Turn the best state into the fitted records, seats sorted by edge then along it."""
+        """Turn the best state into the fitted records, seats sorted by edge then along it.
+
+        ``symmetric`` (per type of ``names``; default none) says which types are rotationally symmetric: each
+        of them chooses its yaw floor and background alone, the others together with their class's
+        (:meth:`_choose_yaw`).
+        """
         k = state.origins.shape[0]
         along = [
             float(state.origins[s, 1] if state.sides[s] in ("x_max", "x_min") else state.origins[s, 0])
@@ -976,13 +994,18 @@ class SeatEstimator:
         position = np.zeros(len(pts), dtype=np.int64)  # each item's index among the items of its type
         for t in range(len(names)):
             position[t_idx == t] = np.arange(int((t_idx == t).sum()))
+        # One yaw floor and background per yaw pool (a class's non-symmetric types; each symmetric type alone).
+        yaw_models: dict[int, tuple[float, float, float, float]] = {}
+        for members in _yaw_pools(names, class_of, symmetric).values():
+            chosen = self._choose_yaw([relative[t_idx == t] for t in members])
+            yaw_models.update(zip(members, chosen, strict=True))
         offsets: dict[str, SeatOffset] = {}
         for t, name in enumerate(names):
             mine = t_idx == t
             own_mates = None
             if mates is not None:
                 own_mates = np.where(mates[mine] >= 0, position[np.maximum(mates[mine], 0)], -1).astype(np.int64)
-            yaw_mean, yaw_var, _, yaw_background = self._choose_yaw(relative[mine])
+            yaw_mean, yaw_var, _, yaw_background = yaw_models[t]
             offsets[name] = SeatOffset(
                 object_type=name,
                 object_class=class_of[t],
@@ -1231,6 +1254,18 @@ def _costs(
     return np.asarray(0.5 * maha + 0.5 * log_det[:, None] - np.log(np.maximum(weights, 1e-12))[None, :])
 
 
+def _yaw_pools(names: Sequence[str], class_of: Sequence[str], symmetric: Sequence[bool] | None) -> dict[str, list[int]]:
+    """The types (indices into ``names``) that share a yaw floor and background: a class's non-symmetric types.
+
+    A rotationally symmetric type is a pool of its own: its yaw says nothing about how its class is turned.
+    """
+    pools: dict[str, list[int]] = {}
+    for t, name in enumerate(names):
+        own = symmetric is not None and symmetric[t]
+        pools.setdefault(f"type:{name}" if own else f"class:{class_of[t]}", []).append(t)
+    return pools
+
+
 def _yaw_under_background(yaws: npt.NDArray[np.float64], background: float) -> tuple[float, float]:
     """(mean, variance) of a wrapped normal fitted to ``yaws`` under a uniform yaw background of share ``background``.
 
@@ -1243,6 +1278,55 @@ def _yaw_under_background(yaws: npt.NDArray[np.float64], background: float) -> t
         keep = wrapped / (wrapped + background / (2.0 * math.pi))
         mean, variance = circular_mean_variance(yaws, keep)
     return mean, variance
+
+
+def _circular_moments(
+    angles: npt.NDArray[np.float64], weights: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """:func:`~costmap_learning.circular.circular_mean_variance` of ``angles`` (n,) under each row of ``weights``
+    (..., n) at once: means and wrapped-normal variances of shape (...)."""
+    total = weights.sum(axis=-1)
+    c = (weights @ np.cos(angles)) / total
+    s = (weights @ np.sin(angles)) / total
+    r = np.hypot(c, s)
+    flat = r < MIN_RESULTANT
+    mean = np.where(flat, 0.0, np.arctan2(s, c))
+    resultant = np.minimum(np.maximum(r, MIN_RESULTANT), 1.0)
+    variance = np.where(flat, -2.0 * math.log(MIN_RESULTANT), -2.0 * np.log(resultant))
+    return mean, np.maximum(variance, MIN_VARIANCE)
+
+
+def _yaw_cv_totals(
+    relative: npt.NDArray[np.float64],
+    folds: list[npt.NDArray[np.int64]],
+    floors: npt.NDArray[np.float64],
+    backgrounds: npt.NDArray[np.float64],
+) -> npt.NDArray[np.float64]:
+    """Summed held-out ``_yaw_log_pdf`` of ``relative`` over ``folds``, per (floor, background), shape (F, B).
+
+    Every fold's wrapped normal is fitted on its training items under every background at once, as
+    :func:`_yaw_under_background` fits one (the same EM steps), and the floors are applied in closed form.
+    """
+    n = relative.shape[0]
+    held = np.zeros((len(folds), n))
+    for f, rows in enumerate(folds):
+        held[f, rows] = 1.0
+    train = np.broadcast_to((1.0 - held)[:, None, :], (len(folds), backgrounds.size, n))  # (Fo, B, n)
+    mean, variance = _circular_moments(relative, train)  # (Fo, B)
+    bg = backgrounds[None, :, None]
+    em = (backgrounds > 0.0)[None, :] & ((n - held.sum(axis=1)) > 2)[:, None]  # as _yaw_under_background
+    for _ in range(YAW_EM_STEPS if em.any() else 0):
+        logs = wrapped_normal_log_pdf(relative[None, None, :], mean[..., None], variance[..., None])
+        wrapped = np.exp(logs) * (1.0 - bg)
+        keep = wrapped / (wrapped + bg / (2.0 * math.pi))
+        step_mean, step_variance = _circular_moments(relative, keep * train)
+        mean, variance = np.where(em, step_mean, mean), np.where(em, step_variance, variance)
+    variances = np.maximum(variance[..., None], np.square(floors))  # (Fo, B, F)
+    logs = wrapped_normal_log_pdf(relative[None, None, None, :], mean[..., None, None], variances[..., None])
+    with np.errstate(divide="ignore"):
+        mixed = np.logaddexp(np.log1p(-bg)[..., None] + logs, (np.log(bg) - math.log(2.0 * math.pi))[..., None])
+    logs = np.where((backgrounds > 0.0)[None, :, None, None], mixed, logs)  # (Fo, B, F, n)
+    return np.asarray(np.einsum("obfn,on->fb", logs, held), dtype=np.float64)
 
 
 def _yaw_log_pdf(
