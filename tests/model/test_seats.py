@@ -35,6 +35,7 @@ from costmap_learning.model.seats import (
     seat_model_to_dict,
     seat_table,
 )
+from costmap_learning.query import Placements
 
 TABLE = TableRect()
 
@@ -462,11 +463,115 @@ def test_the_setting_kernel_by_hand() -> None:
     assert kernel_shift(np.zeros((0, 2)), np.zeros((0, 1, 2)), np.zeros((1, 2)), 0.05).tolist() == [0.0, 0.0]
 
 
-def _mirrored_settings() -> tuple:  # type: ignore[type-arg]
+def test_the_setting_kernels_slope_by_hand() -> None:
+    # A huge bandwidth weighs both training items alike: the plain answer is their mean residual (0.05, 0); their
+    # knives' mean residual is (0.05, 0), the placed knife lies at (0.1, 0), 0.05 beyond: slope b adds b * 0.05.
+    residuals = np.array([[0.0, 0.0], [0.1, 0.0]])
+    mates = np.array([[[0.0, 0.0]], [[0.1, 0.0]]])
+    placed = np.array([[0.1, 0.0]])
+    for slope, forward in ((0.0, 0.05), (0.5, 0.075), (1.0, 0.1)):
+        assert kernel_shift(residuals, mates, placed, 1e6, slope=slope) == pytest.approx([forward, 0.0], abs=1e-9)
+    # Only items with a mate of the placed type make its mean: (0, 0) here, so the gap is the placed (0, 0.05).
+    lonely = kernel_shift(
+        np.array([[0.0, 0.2], [0.0, -0.1]]), np.array([[[np.nan, np.nan]], [[0.0, 0.0]]]), np.array([[0.0, 0.05]]), 1e6
+    )
+    sloped = kernel_shift(
+        np.array([[0.0, 0.2], [0.0, -0.1]]),
+        np.array([[[np.nan, np.nan]], [[0.0, 0.0]]]),
+        np.array([[0.0, 0.05]]),
+        1e6,
+        slope=1.0,
+    )
+    assert sloped - lonely == pytest.approx([0.0, 0.05], abs=1e-9)
+    # Two placed types: the gaps (0.02, 0) and (0, 0.04) are averaged.
+    two = kernel_shift(np.zeros((1, 2)), np.zeros((1, 2, 2)), np.array([[0.02, 0.0], [0.0, 0.04]]), 0.05, slope=1.0)
+    assert two == pytest.approx([0.01, 0.02], abs=1e-12)
+    # A placed item far from every setting moves the answer by at most one bandwidth: the nearest item (0.1, 0)
+    # takes all the weight, its knife is 9.9 m short of the placed one, and the gap is cut to 0.05.
+    far = kernel_shift(residuals, mates, np.array([[10.0, 0.0]]), 0.05, slope=1.0)
+    assert far == pytest.approx([0.1 + 0.05, 0.0], abs=1e-12)
+    # Settings moved as a whole (every item of a setting has the same residual): at slope 1 the answer is the
+    # placed item's residual, whatever the bandwidth weighs.
+    rng = np.random.default_rng(4)
+    moved = rng.normal(0.0, 0.03, (20, 2))
+    query = np.array([[0.013, -0.021]])
+    rigid = kernel_shift(moved, moved[:, None, :], query, np.array([0.01, 0.03, 0.1]), slope=1.0)
+    np.testing.assert_allclose(rigid, np.repeat(query, 3, axis=0), atol=1e-12)
+
+
+def test_the_kernel_slope_is_chosen_by_inner_cross_validation_where_settings_also_move_as_a_whole() -> None:
+    # Mirrored settings need the kernel (which side the glass goes); settings moved by 3 cm as a whole need its
+    # slope: the kernel's neighbours are other settings, moved differently.
+    xy, yaw, types, episodes, _frames = _mirrored_settings(0.03)
+    est = SeatEstimator().fit(xy, yaw, types, table=TABLE, episodes=episodes)
+    assert est.neighbour_bandwidth_ is not None
+    assert est.neighbour_slope_ >= 0.5
+    flat = SeatEstimator(neighbour_slopes=(0.0,)).fit(xy, yaw, types, table=TABLE, episodes=episodes)
+    assert flat.neighbour_slope_ == 0.0
+    # Without the kernel's neighbours to move from, the slope is 0.
+    parametric = SeatEstimator(neighbour_bandwidths=()).fit(xy, yaw, types, table=TABLE, episodes=episodes)
+    assert parametric.neighbour_bandwidth_ is None and parametric.neighbour_slope_ == 0.0
+    # Saved and read back; a file without it reads as 0; a slope outside [0, 1] is refused, naming the field.
+    model = est.model()
+    assert model is not None and model.neighbour_slope == est.neighbour_slope_
+    data = json.loads(json.dumps(seat_model_to_dict(model)))
+    assert data["neighbour_slope"] == est.neighbour_slope_
+    assert seat_model_from_dict(data).same_as(model)
+    assert not seat_model_from_dict(data).same_as(dataclasses.replace(model, neighbour_slope=0.0))
+    del data["neighbour_slope"]
+    assert seat_model_from_dict(data).neighbour_slope == 0.0
+    data["neighbour_slope"] = 1.5
+    with pytest.raises(ModelFileError, match="neighbour_slope"):
+        seat_model_from_dict(data)
+    # Settings that do not move as a whole keep the kernel's plain answer.
+    xy, yaw, types, episodes, _frames = _mirrored_settings(0.0)
+    assert SeatEstimator().fit(xy, yaw, types, table=TABLE, episodes=episodes).neighbour_slope_ == 0.0
+
+
+def test_the_next_object_answer_follows_the_kernel_slope() -> None:
+    xy, yaw, types, episodes, _frames = _mirrored_settings(0.03)
+    header = "kitchen_name,human_name,context,object-type,from-location,from-x,from-y,from-orient,to-location,"
+    header += "to-x,to-y,to-orient,arm,table_name,episode"
+    lines = [header] + [
+        f"K,H,C,{t},Drawer,0,0,0,IslandArea,{float(x)!r},{float(y)!r},{float(a)!r},RIGHT,rectangular_table,{e}"
+        for (x, y), a, t, e in zip(xy, yaw, types, episodes, strict=True)
+    ]
+    rows, _report = parse_demonstrations(("\n".join(lines) + "\n").encode(), "mirrored")
+    model = fit_model(rows, FitConfig(method="place_settings", n_jobs=1))
+    (key,) = model.groups
+    seats = model.groups[key].seats
+    assert seats is not None and seats.neighbour_slope > 0.0
+    s = next(i for i, seat in enumerate(seats.seats) if seat.side == "x_max")
+    frame = seats.seats[s]
+    # A right-handed setting moved 4 cm into the table and 3 cm to the left: the glass follows it.
+    knife = frame.to_map(0.12 + 0.04, -0.17 + 0.03)
+    plate = frame.to_map(0.14 + 0.04, 0.0 + 0.03)
+    truth = frame.to_map(0.3 + 0.04, 0.2 + 0.03)
+
+    def error(placements: Placements) -> float:
+        answer = placements.costmap(
+            "GlassRound",
+            kitchen="K",
+            human="H",
+            table="rectangular_table",
+            context="C",
+            placed=[("KnifeTable", *knife), ("PlateClassic28", *plate)],
+        )
+        best = max(answer.components, key=lambda c: c.weight)
+        return math.hypot(best.mean[0] - truth[0], best.mean[1] - truth[1])
+
+    sloped = error(Placements(model))
+    group = dataclasses.replace(model.groups[key], seats=dataclasses.replace(seats, neighbour_slope=0.0))
+    flat = error(Placements(dataclasses.replace(model, groups={**model.groups, key: group})))
+    assert sloped < 0.015 < flat
+
+
+def _mirrored_settings(setting_shift: float = 0.0) -> tuple:  # type: ignore[type-arg]
     """Two seats, 24 episodes; a left-handed setting (every third) mirrors the knife and the glass.
 
     Where the knife lies says which side the glass goes: the opposite of where a shift of the setting by the
-    knife's residual would put it.
+    knife's residual would put it. With ``setting_shift``, each setting is also moved as a whole by
+    N(0, setting_shift) along both axes.
     """
     rng = np.random.default_rng(11)
     seats = [
@@ -478,9 +583,10 @@ def _mirrored_settings() -> tuple:  # type: ignore[type-arg]
         side = -1.0 if e % 3 == 0 else 1.0
         layout = {"PlateClassic28": (0.14, 0.0), "KnifeTable": (0.12, -0.17 * side), "GlassRound": (0.3, 0.2 * side)}
         for seat in seats:
+            moved = rng.normal(0.0, setting_shift, 2) if setting_shift > 0 else np.zeros(2)
             for otype, (forward, left) in layout.items():
                 noise = rng.normal(0.0, 0.004, 2)
-                xy.append(seat.to_map(forward + noise[0], left + noise[1]))
+                xy.append(seat.to_map(forward + moved[0] + noise[0], left + moved[1] + noise[1]))
                 yaw.append(seat.facing)
                 types.append(otype)
                 episodes.append(f"e{e}")
@@ -506,7 +612,13 @@ def test_the_setting_kernel_is_chosen_where_the_layout_is_no_shift_and_survives_
     s = next(i for i, seat in enumerate(model.seats) if seat.side == "x_max")
     left_knife = np.array([[0.12, 0.17]]) - knife.per_seat[s]
     own = glass.mates[:, names.index("KnifeTable")]
-    shift = kernel_shift(glass.residuals, knife.residuals[own][:, None, :], left_knife, model.neighbour_bandwidth)
+    shift = kernel_shift(
+        glass.residuals,
+        knife.residuals[own][:, None, :],
+        left_knife,
+        model.neighbour_bandwidth,
+        slope=model.neighbour_slope,
+    )
     forward, left = glass.per_seat[s] + shift
     assert math.hypot(forward - 0.3, left - (-0.2)) < 0.01
     # Saved and read back exactly; a mate that is no training item is refused, naming the field.

@@ -121,6 +121,11 @@ NEIGHBOUR_BANDWIDTHS: tuple[float, ...] = (0.01, 0.02, 0.03, 0.05, 0.1)
 """Candidate bandwidths, metres, of the next object's setting kernel (:func:`kernel_shift`): chosen, or the
 parametric shift (:data:`SHIFT_PRIORS` x :data:`SHIFT_REACHES`) instead, by the same inner cross-validation."""
 
+NEIGHBOUR_SLOPES: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+"""Candidate slopes of the setting kernel (:func:`kernel_shift`): how much of the started setting's offset from
+its kernel neighbours' settings the next object follows (0: the neighbours' own answer; 1: the setting moved
+as a whole); chosen with the bandwidth by the same inner cross-validation."""
+
 DEFAULT_SHIFT_PRIOR = 0.5
 """The shift prior of seat models saved before it was chosen by cross-validation (and with too few items)."""
 
@@ -330,6 +335,9 @@ class SeatModel:
         The bandwidth, metres, of the setting kernel (:func:`kernel_shift`) that moves a started setting's
         next object, when the inner cross-validation chose it over the parametric shift; None: the shift by
         ``shift_prior`` and ``shift_reach``.
+    neighbour_slope : float
+        The setting kernel's slope (:func:`kernel_shift`), chosen with its bandwidth; 0 (models saved before
+        it was learned): the kernel neighbours' own answer.
     """
 
     seats: tuple[SeatFrame, ...]
@@ -340,6 +348,7 @@ class SeatModel:
     shift_prior: float = DEFAULT_SHIFT_PRIOR
     shift_reach: float = DEFAULT_SHIFT_REACH
     neighbour_bandwidth: float | None = None
+    neighbour_slope: float = 0.0
 
     @property
     def n_seats(self) -> int:
@@ -372,6 +381,7 @@ class SeatModel:
             and dict(self.scores) == dict(other.scores)
             and (self.shift_prior, self.shift_reach) == (other.shift_prior, other.shift_reach)
             and self.neighbour_bandwidth == other.neighbour_bandwidth
+            and self.neighbour_slope == other.neighbour_slope
             and list(self.offsets) == list(other.offsets)
             and all(self.offsets[t].same_as(other.offsets[t]) for t in self.offsets)
         )
@@ -436,6 +446,8 @@ class SeatEstimator:
     neighbour_bandwidths : sequence of float
         Candidate bandwidths of the setting kernel (:func:`kernel_shift`), competing with the shift pairs in the
         same inner cross-validation; empty: the parametric shift only.
+    neighbour_slopes : sequence of float
+        Candidate slopes of the setting kernel, in [0, 1], chosen with its bandwidth; empty: 0.
     min_seat_spacing : float
         Seat counts whose solution puts two seats of one edge closer than this, metres, are not taken.
     n_iter : int
@@ -459,6 +471,7 @@ class SeatEstimator:
         shift_priors: Sequence[float] = SHIFT_PRIORS,
         shift_reaches: Sequence[float] = SHIFT_REACHES,
         neighbour_bandwidths: Sequence[float] = NEIGHBOUR_BANDWIDTHS,
+        neighbour_slopes: Sequence[float] = NEIGHBOUR_SLOPES,
         min_seat_spacing: float = MIN_SEAT_SPACING,
         n_iter: int = 25,
         random_state: int = 0,
@@ -475,6 +488,7 @@ class SeatEstimator:
         self.shift_priors = shift_priors
         self.shift_reaches = shift_reaches
         self.neighbour_bandwidths = neighbour_bandwidths
+        self.neighbour_slopes = neighbour_slopes
         self.min_seat_spacing = min_seat_spacing
         self.n_iter = n_iter
         self.random_state = random_state
@@ -555,6 +569,7 @@ class SeatEstimator:
         self.scores_: dict[int, float] = {}
         self.shift_prior_, self.shift_reach_ = DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH
         self.neighbour_bandwidth_: float | None = None
+        self.neighbour_slope_ = 0.0
         if not setting.any():
             self.seats_: tuple[SeatFrame, ...] = ()
             self.offsets_: dict[str, SeatOffset] = {}
@@ -605,7 +620,7 @@ class SeatEstimator:
         mates = _mate_index(pts, t_idx, best.labels, len(names), setting_episodes)
         symmetric = [catalogue.get(t).symmetric for t in names]
         self._finish(best, pts, yaws[setting], t_idx, names, class_of, episode_of, setting, table, mates, symmetric)
-        self.shift_prior_, self.shift_reach_, self.neighbour_bandwidth_ = self._choose_shift(
+        self.shift_prior_, self.shift_reach_, self.neighbour_bandwidth_, self.neighbour_slope_ = self._choose_shift(
             folds, pts, t_idx, class_of, setting_episodes
         )
         return self
@@ -764,8 +779,8 @@ class SeatEstimator:
         t_idx: npt.NDArray[np.int64],
         class_of: list[str],
         episodes: npt.NDArray[np.str_] | None,
-    ) -> tuple[float, float, float | None]:
-        """(shift prior, shift reach, kernel bandwidth or None) by inner cross-validation.
+    ) -> tuple[float, float, float | None, float]:
+        """(shift prior, shift reach, kernel bandwidth or None, kernel slope) by inner cross-validation.
 
         Each held-out setting item is the next object of its setting under the fold's own seats
         (:meth:`_fold_states`): its mates (:func:`_mate_index`: the other items of its episode at its seat,
@@ -773,17 +788,19 @@ class SeatEstimator:
         placed, the fold's offsets are fitted on its training items, and every candidate answers: each pair of
         :data:`SHIFT_PRIORS` x :data:`SHIFT_REACHES` (the parametric shift), and the setting kernel
         (:func:`kernel_shift`) over the fold's training items of the type with each of
-        ``neighbour_bandwidths``. The candidate whose answers lie nearest on average to where the items stood
-        is taken (ties: the first; the shift pairs come first, the smaller prior and reach first).
+        ``neighbour_bandwidths`` x ``neighbour_slopes``. The candidate whose answers lie nearest on average to
+        where the items stood is taken (ties: the first; the shift pairs come first, the smaller prior and reach
+        first, then the smaller slope and bandwidth). The slope is 0 unless the kernel is chosen.
         """
         pairs = [(float(p), float(r)) for p in self.shift_priors for r in self.shift_reaches]
         bandwidths = np.array(sorted(float(h) for h in self.neighbour_bandwidths), dtype=np.float64)
+        slopes = np.array(sorted(float(b) for b in self.neighbour_slopes) or [0.0], dtype=np.float64)
         if not folds or not pairs:
-            return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, None
+            return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, None, 0.0
         priors = np.array([p for p, _ in pairs])
         reaches = np.array([r for _, r in pairs])
         errors: list[npt.NDArray[np.float64]] = []  # (items, pairs) per fold
-        kernel_errors: list[npt.NDArray[np.float64]] = []  # (items, bandwidths) per fold and type
+        kernel_errors: list[npt.NDArray[np.float64]] = []  # (items, slopes x bandwidths) per fold and type
         n_types = len(class_of)
         for fold in folds:
             state, held, train, labels = fold.state, fold.held, fold.train, fold.labels
@@ -822,7 +839,7 @@ class SeatEstimator:
                     rows = np.flatnonzero(t_idx[q] == t)
                     same = np.flatnonzero(in_train & (t_idx == t))
                     if same.size == 0:
-                        kernel = np.zeros((bandwidths.size, rows.size, 2))
+                        kernel = np.zeros((slopes.size, bandwidths.size, rows.size, 2))
                     else:
                         their = train_mates[same]  # (g, T)
                         mate_res = np.where((their >= 0)[:, :, None], residual_all[np.maximum(their, 0)], np.nan)
@@ -831,18 +848,21 @@ class SeatEstimator:
                         total = np.where(has[rows][:, None, :], gap, 0.0).sum(axis=2)  # (h, g)
                         logs = -total[None] / (2.0 * bandwidths[:, None, None] ** 2)  # (B, h, g)
                         kw = np.exp(logs - logs.max(axis=2, keepdims=True))
-                        kernel = np.einsum("bhg,gj->bhj", kw, residual_all[same]) / kw.sum(axis=2)[:, :, None]
-                    off = (local[q[rows]] - target[rows])[None] - kernel  # (B, h, 2)
-                    kernel_errors.append(np.hypot(off[..., 0], off[..., 1]).T)
+                        plain = np.einsum("bhg,gj->bhj", kw, residual_all[same]) / kw.sum(axis=2)[:, :, None]
+                        trend = _kernel_trend(kw, mate_res, residual[rows], has[rows], bandwidths)  # (B, h, 2)
+                        kernel = plain[None] + slopes[:, None, None, None] * trend[None]  # (S, B, h, 2)
+                    off = (local[q[rows]] - target[rows])[None, None] - kernel  # (S, B, h, 2)
+                    kernel_errors.append(np.hypot(off[..., 0], off[..., 1]).reshape(-1, rows.size).T)
         if not errors:
-            return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, None
+            return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, None, 0.0
         pair_mean = np.concatenate(errors).mean(axis=0)
         best_pair = int(np.argmin(pair_mean))
         if kernel_errors:
-            kernel_mean = np.concatenate(kernel_errors).mean(axis=0)
+            kernel_mean = np.concatenate(kernel_errors).mean(axis=0)  # slope-major, then bandwidth
             if float(kernel_mean.min()) < float(pair_mean[best_pair]):
-                return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, float(bandwidths[int(np.argmin(kernel_mean))])
-        return pairs[best_pair][0], pairs[best_pair][1], None
+                s_best, h_best = divmod(int(np.argmin(kernel_mean)), bandwidths.size)
+                return DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH, float(bandwidths[h_best]), float(slopes[s_best])
+        return pairs[best_pair][0], pairs[best_pair][1], None, 0.0
 
     def _choose_yaw(self, relatives: Sequence[npt.NDArray[np.float64]]) -> list[tuple[float, float, float, float]]:
         """(mean, variance, floor, background) of each of some types' relative yaws, one floor and background.
@@ -1065,6 +1085,7 @@ class SeatEstimator:
             shift_prior=self.shift_prior_,
             shift_reach=self.shift_reach_,
             neighbour_bandwidth=self.neighbour_bandwidth_,
+            neighbour_slope=self.neighbour_slope_,
         )
 
 
@@ -1092,13 +1113,18 @@ def kernel_shift(
     placed: npt.NDArray[np.float64],
     bandwidth: float | npt.NDArray[np.float64],
     radius: float = NEIGHBOUR_RADIUS,
+    slope: float = 0.0,
 ) -> npt.NDArray[np.float64]:
     """The setting kernel: where the next object stood in the training settings most like the started one.
 
     Each training item ``g`` of the requested type is weighted by
     ``exp(-sum_u d_gu^2 / (2 h^2))`` over the placed types ``u``, ``d_gu`` the distance between the placed
     item's residual and the residual of ``g``'s own mate of type ``u`` (``radius`` when ``g`` had none), and the
-    answer moves by the weighted mean of the training items' residuals. All in the seat frame.
+    answer moves by the weighted mean of the training items' residuals. With a ``slope`` b it moves further by
+    b times the mean, over the placed types, of how far each placed item lies from the weighted mean of the
+    same type's mates of those items, each such gap at most ``h`` long (a local-linear correction: b = 1 moves
+    the answer with the started setting's offset from its kernel neighbours, as if the setting were moved as a
+    whole; it moves by at most ``b h``). All in the seat frame.
 
     Parameters
     ----------
@@ -1112,6 +1138,8 @@ def kernel_shift(
         ``h``, metres; several give one shift each.
     radius : float
         The distance charged for a missing mate.
+    slope : float
+        ``b``; 0 (the default): the weighted mean alone.
 
     Returns
     -------
@@ -1127,7 +1155,39 @@ def kernel_shift(
         logs = -total[None, :] / (2.0 * h[:, None] ** 2)  # (B, n)
         w = np.exp(logs - logs.max(axis=1, keepdims=True))
         out = (w @ residuals) / w.sum(axis=1, keepdims=True)
+        if slope != 0.0:
+            every = np.ones(placed.shape[:1], dtype=bool)
+            out = out + slope * _kernel_trend(w[:, None, :], mate_residuals, placed[None], every[None], h)[:, 0]
     return out[0] if np.ndim(bandwidth) == 0 else out
+
+
+def _kernel_trend(
+    weights: npt.NDArray[np.float64],
+    mate_residuals: npt.NDArray[np.float64],
+    placed: npt.NDArray[np.float64],
+    has: npt.NDArray[np.bool_],
+    bandwidths: npt.NDArray[np.float64],
+) -> npt.NDArray[np.float64]:
+    """The setting kernel's local-linear correction at slope 1, per bandwidth and query, shape (B, h, 2).
+
+    ``weights`` (B, h, g): the kernel weights of the ``g`` training items for ``h`` queries under each of the
+    ``bandwidths`` (B,); ``mate_residuals`` (g, U, 2), NaN for no mate; ``placed`` (h, U, 2) the queries' placed
+    residuals, counted where ``has`` (h, U). For each placed type the gap between the placed residual and the
+    weighted mean of the training items' mates of that type (only items with such a mate count; a type none of
+    them has is passed over), shortened to at most the bandwidth (the kernel's neighbours say how a setting
+    moves only within about that distance of theirs, so a placed item far from every setting moves the answer
+    by at most one bandwidth), averaged over the placed types.
+    """
+    have = ~np.isnan(mate_residuals[..., 0])  # (g, U)
+    w = weights[..., None] * have[None, None]  # (B, h, g, U)
+    total = w.sum(axis=2)  # (B, h, U)
+    mean = np.einsum("bhgu,guj->bhuj", w, np.nan_to_num(mate_residuals)) / np.where(total > 0, total, 1.0)[..., None]
+    ok = (total > 0) & has[None]
+    gap = np.where(ok[..., None], placed[None] - mean, 0.0)  # (B, h, U, 2)
+    length = np.hypot(gap[..., 0], gap[..., 1])
+    reach = np.asarray(bandwidths, dtype=np.float64).reshape(-1, 1, 1)
+    gap = gap * np.minimum(1.0, reach / np.maximum(length, 1e-300))[..., None]
+    return np.asarray(gap.sum(axis=2) / np.maximum(ok.sum(axis=2), 1)[..., None], dtype=np.float64)
 
 
 def _mate_index(
@@ -1350,6 +1410,14 @@ def _share(value: Any, what: str) -> float:
     return share
 
 
+def _slope(value: Any, what: str) -> float:
+    """``value`` as a slope in [0, 1]; ValueError naming ``what`` otherwise."""
+    slope = float(value)
+    if not 0.0 <= slope <= 1.0:
+        raise ValueError(f"{what} must be in [0, 1], got {value!r}")
+    return slope
+
+
 def _positive(value: Any, what: str) -> float:
     """``value`` as a finite positive float; ValueError naming ``what`` otherwise."""
     number = float(value)
@@ -1491,6 +1559,7 @@ def seat_model_to_dict(seats: SeatModel) -> dict[str, Any]:
         "shift_prior": seats.shift_prior,
         "shift_reach": None if math.isinf(seats.shift_reach) else seats.shift_reach,
         **({} if seats.neighbour_bandwidth is None else {"neighbour_bandwidth": seats.neighbour_bandwidth}),
+        **({} if seats.neighbour_slope == 0.0 else {"neighbour_slope": seats.neighbour_slope}),
         "seats": [
             {"x": s.x, "y": s.y, "facing": s.facing, "side": s.side, "n_settings": s.n_settings, "weight": s.weight}
             for s in seats.seats
@@ -1604,6 +1673,7 @@ def seat_model_from_dict(data: Any, what: str = "seats") -> SeatModel:
                 if data.get("neighbour_bandwidth") is None
                 else _positive(data["neighbour_bandwidth"], "neighbour_bandwidth")
             ),
+            neighbour_slope=_slope(data.get("neighbour_slope", 0.0), "neighbour_slope"),
         )
     except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError, ConfigError) as exc:
         detail = f"missing field {exc}" if isinstance(exc, KeyError) else str(exc)

@@ -312,7 +312,8 @@ def _kernel_shift(
     columns = sorted(sums)
     residuals, mate_res = kernel
     query = np.array([[sums[u][0] / sums[u][2], sums[u][1] / sums[u][2]] for u in columns]).reshape(-1, 2)
-    forward, left = (float(v) for v in kernel_shift(residuals, mate_res[:, columns], query, bandwidth))
+    shift = kernel_shift(residuals, mate_res[:, columns], query, bandwidth, slope=seats.neighbour_slope)
+    forward, left = (float(v) for v in shift)
     c, s = math.cos(frame.facing), math.sin(frame.facing)
     return forward * c - left * s, forward * s + left * c
 
