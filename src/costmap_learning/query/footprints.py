@@ -26,9 +26,11 @@ plates, two bowls, two cups, two pieces of cutlery, or a cereal box and anything
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -87,8 +89,7 @@ CORE_POINTS = 1 + len(_RINGS) * _ANGLES
 3-sigma ellipses."""
 
 
-@dataclass(frozen=True)
-class PlacedFootprint:
+class PlacedFootprint(NamedTuple):
     """A placed object as the footprint test sees it: its type, outline and pose (same frame as the answer)."""
 
     object_type: str
@@ -183,6 +184,44 @@ def core_poses(component: Component) -> npt.NDArray[np.float64]:
     return np.asarray(_cores([component])[0], dtype=np.float64)
 
 
+_PROBES = tuple(1 + 2 * _ANGLES + i for i in (0, 8, 4, 12, 2, 6, 10, 14))
+"""Core points tried one by one before the whole core is tested: half of the 3-sigma ring, spread around it
+(the points farthest from a placed object that covers the mean, so usually one of the first is free)."""
+
+
+def _probe_offsets(covariance: tuple[tuple[float, float], tuple[float, float]]) -> tuple[tuple[float, float], ...]:
+    """The offsets from a component's mean of its :data:`_PROBES` core points, for its ``covariance``; memoised.
+
+    The same arithmetic as :func:`_cores` (one component's Cholesky factor times the unit core), so
+    ``mean + offset`` is, bit for bit, the pose :func:`_cores` gives.
+    """
+    try:
+        return _memo_probe_offsets(covariance)
+    except TypeError:  # a covariance given as arrays is not hashable: computed, not memoised
+        return _compute_probe_offsets(covariance)
+
+
+def _compute_probe_offsets(
+    covariance: tuple[tuple[float, float], tuple[float, float]],
+) -> tuple[tuple[float, float], ...]:
+    chol = np.linalg.cholesky(np.array([covariance], dtype=np.float64))
+    offsets = np.einsum("pj,kij->kpi", _CORE_OFFSETS, chol)[0]
+    return tuple((float(offsets[i, 0]), float(offsets[i, 1])) for i in _PROBES)
+
+
+_memo_probe_offsets = functools.lru_cache(maxsize=4096)(_compute_probe_offsets)
+
+
+def _core_has_a_free_probe(component: Component, exclusion: FootprintExclusion) -> bool:
+    """Whether one of the component's :data:`_PROBES` core points is free, testing them one at a time."""
+    mx, my = component.mean
+    yaw = component.orientation.mean
+    for dx, dy in _probe_offsets(component.covariance):
+        if not exclusion.blocked_few([(mx + dx, my + dy, yaw)])[0]:
+            return True
+    return False
+
+
 def exclude_blocked(answer: CostmapAnswer, exclusion: FootprintExclusion, *, drop: bool = True) -> CostmapAnswer:
     """``answer`` with ``exclusion`` attached and, if ``drop``, the components whose 3-sigma core is blocked left out.
 
@@ -199,11 +238,19 @@ def exclude_blocked(answer: CostmapAnswer, exclusion: FootprintExclusion, *, dro
         means = [(c.mean[0], c.mean[1], c.orientation.mean) for c in components]
         at_mean = exclusion.blocked_few(means)
         if any(at_mean):
-            suspects = [j for j, blocked in enumerate(at_mean) if blocked]
-            cores = _cores([components[j] for j in suspects])[:, 1:]
-            core_blocked = exclusion.blocked(cores.reshape(-1, 3)).reshape(cores.shape[:2])
-            whole = [bool(b) for b in np.all(core_blocked, axis=1).tolist()]
-            gone = [j for j, all_blocked in zip(suspects, whole, strict=True) if all_blocked]
+            # A core with one free point is not fully blocked: a few points in floats first, usually enough;
+            # only the components whose probes are all blocked get the whole vectorised core test.
+            suspects = [
+                j
+                for j, blocked in enumerate(at_mean)
+                if blocked and not _core_has_a_free_probe(components[j], exclusion)
+            ]
+            gone: list[int] = []
+            if suspects:
+                cores = _cores([components[j] for j in suspects])[:, 1:]
+                core_blocked = exclusion.blocked(cores.reshape(-1, 3)).reshape(cores.shape[:2])
+                whole = [bool(b) for b in np.all(core_blocked, axis=1).tolist()]
+                gone = [j for j, all_blocked in zip(suspects, whole, strict=True) if all_blocked]
             for j in gone:
                 reason = f"its 3-sigma core is blocked: the mean {exclusion.why(means[j])}"
                 dropped.append(Dropped(components[j].index, reason))

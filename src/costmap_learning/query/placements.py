@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from numbers import Real
 from typing import Any, NamedTuple
 
@@ -58,7 +58,7 @@ from costmap_learning.query.footprints import (
     table_of_placements,
 )
 from costmap_learning.query.group_index import GroupNameIndex, LazyPrepared
-from costmap_learning.query.settings import PlacedInSeat, PreparedSeats, settings_answer, shared_answer
+from costmap_learning.query.settings import PlacedInSeat, PreparedSeats, SharedRows, settings_answer, shared_answer
 from costmap_learning.query.vocabulary import Vocabulary
 
 __all__ = ["MAX_ABS_COORDINATE", "URDF_LINKS", "PlacedObject", "Placements"]
@@ -69,6 +69,9 @@ _MEMO_NAME_CHARS = 256
 """Requests whose names are longer than this in total are answered without memoising the names."""
 
 _MEMO_ENTRIES = 4096
+
+_UNRESOLVED = "\x00unresolved"
+"""Marks a placed type not yet looked up in :attr:`Placements._type_memo` (no type has this name)."""
 
 URDF_LINKS: Mapping[str, str] = {
     "SinkDrawerLeftTop": "sink_area_left_upper_drawer_main",
@@ -185,6 +188,8 @@ class _PreparedGroup:
     known: Mapping[str, str]
     base_order: Mapping[str, tuple[str, ...]]
     seats: PreparedSeats | None = None
+    shared_rows: Mapping[str, SharedRows] = field(default_factory=dict)
+    """Per shared type of a group with seats, its training rows and their mates, for :func:`shared_answer`."""
 
 
 def _storage_names(location: str) -> frozenset[str]:
@@ -219,7 +224,12 @@ def _prepare(group: Group) -> _PreparedGroup:
         base_order[o] = tuple(sorted(spread, key=lambda t: (spread[t], t)))
     points = {t: it.destination.points for t, it in group.items.items()}
     seats = None if group.seats is None else PreparedSeats.of(group.seats, list(group.items), points)
-    return _PreparedGroup(group, items, {t.casefold(): t for t in group.items}, base_order, seats)
+    shared_rows = {}
+    if seats is not None:
+        for t, it in group.items.items():
+            if not seats.is_setting(t):
+                shared_rows[t] = SharedRows.of(it.destination.points, it.destination.labels, seats.shared.get(t))
+    return _PreparedGroup(group, items, {t.casefold(): t for t in group.items}, base_order, seats, shared_rows)
 
 
 _LEVELS = ("kitchen", "human", "table", "context")
@@ -409,6 +419,10 @@ class Placements:
         # Keyed by the id of a prepared component tuple, which lives as long as this object.
         self._reweighted_memo: dict[tuple[int, tuple[int, ...], bool], tuple[Component, ...]] = {}
         self._falls_memo: dict[tuple[GroupKey, str, float, float], tuple[str | None, int]] = {}
+        # (group, requested type as sent) -> its prepared item; (group, placed type as sent) -> its VR type in
+        # the group, None if unknown.
+        self._target_memo: dict[tuple[GroupKey, str], _PreparedItem] = {}
+        self._type_memo: dict[tuple[GroupKey, str], str | None] = {}
         self._answer_memo: dict[tuple[GroupKey, str, tuple[PlacedObject, ...], bool, int | None], CostmapAnswer] = {}
         self.footprints: bool = bool(footprints)
         self.catalogue: ObjectCatalogue = catalogue or ObjectCatalogue()
@@ -531,9 +545,15 @@ class Placements:
         hit = self._falls_memo.get(memo_key)
         if hit is not None:
             return hit
-        t = self.vocabulary.resolve(p.object_type, group.known)
+        name = p.object_type
+        type_key = (key, name)
+        t = self._type_memo.get(type_key, _UNRESOLVED)
+        if t is _UNRESOLVED:
+            t = self.vocabulary.resolve(name, group.known)
+            if len(name) <= _MEMO_NAME_CHARS and len(self._type_memo) < _MEMO_ENTRIES:
+                self._type_memo[type_key] = t
         result = (t, -1) if t is None else (t, most_probable_component(group.items[t].terms, p.x, p.y))
-        if len(p.object_type) > _MEMO_NAME_CHARS:
+        if len(name) > _MEMO_NAME_CHARS:
             return result
         if len(self._falls_memo) >= 65536:
             self._falls_memo.clear()
@@ -647,7 +667,13 @@ class Placements:
         """
         key = self.resolve_group(kitchen=kitchen, human=human, table=table, context=context)
         group = self._groups[key]
-        target = self._item(group, object_type)
+        target = self._target_memo.get((key, object_type)) if type(object_type) is str else None
+        if target is None:
+            target = self._item(group, object_type)
+            if type(object_type) is str and len(object_type) <= _MEMO_NAME_CHARS:
+                if len(self._target_memo) >= _MEMO_ENTRIES:
+                    self._target_memo.clear()
+                self._target_memo[(key, object_type)] = target
         o = target.item.object_type
         objects = parse_placed(placed, max_abs_coordinate=self.max_abs_coordinate)
         loc = _text(location, "location")
@@ -672,9 +698,10 @@ class Placements:
         hit = self._answer_memo.get(memo_key)
         if hit is not None:
             return hit
-        answer = self._placed_answer(key, group, target, objects, equal_weights, seat)
+        falls = [self._falls_into(key, group, p) for p in objects]
+        answer = self._placed_answer(key, group, target, objects, falls, equal_weights, seat)
         if self.footprints:
-            answer = self._with_footprints(key, group, answer, objects)
+            answer = self._with_footprints(key, group, answer, objects, falls)
         if sum(len(p.object_type) for p in objects) <= _MEMO_NAME_CHARS:
             if len(self._answer_memo) >= _MEMO_ENTRIES:
                 self._answer_memo.clear()
@@ -699,9 +726,17 @@ class Placements:
         return hit
 
     def _with_footprints(
-        self, key: GroupKey, group: _PreparedGroup, answer: CostmapAnswer, objects: tuple[PlacedObject, ...]
+        self,
+        key: GroupKey,
+        group: _PreparedGroup,
+        answer: CostmapAnswer,
+        objects: tuple[PlacedObject, ...],
+        falls: Sequence[tuple[str | None, int]] = (),
     ) -> CostmapAnswer:
-        """``answer`` with the footprint exclusion of its placed objects; blocked components dropped."""
+        """``answer`` with the footprint exclusion of its placed objects; blocked components dropped.
+
+        ``falls`` holds :meth:`_falls_into` of each of ``objects``, when the caller has it already.
+        """
         o = answer.object_type
         if not objects:
             exclusion = self._exclusion_memo.get((key, o))
@@ -713,8 +748,9 @@ class Placements:
         placed = []
         info = self.catalogue.get(o)
         memo = self._footprint_memo
-        for p in objects:
-            t, j = self._falls_into(key, group, p)
+        if len(falls) != len(objects):
+            falls = [self._falls_into(key, group, p) for p in objects]
+        for p, (t, j) in zip(objects, falls, strict=True):
             yaw = group.items[t].destination[j].orientation.mean if t is not None else 0.0
             name = t or p.object_type
             known = memo.get((o, name))
@@ -733,10 +769,13 @@ class Placements:
         group: _PreparedGroup,
         target: _PreparedItem,
         objects: tuple[PlacedObject, ...],
+        falls: Sequence[tuple[str | None, int]],
         equal_weights: bool,
         seat: int | None = None,
     ) -> CostmapAnswer:
         """Steps 1 to 5 of SPEC 4.2 for ``target`` given the (validated, non-empty) placed ``objects``.
+
+        ``falls`` holds :meth:`_falls_into` of each of ``objects``.
 
         A setting type of a group with seats is answered from its seats instead (:func:`settings_answer`).
         """
@@ -747,13 +786,12 @@ class Placements:
         ignored: list[IgnoredObject] = []
         own: set[int] = set()
         base: dict[str, list[int]] = {}
-        for p in objects:
-            t, j = self._falls_into(key, group, p)
+        for p, (t, j) in zip(objects, falls, strict=True):
             if t is None:
                 ignored.append(IgnoredObject(p.object_type, p.x, p.y, "object type not known in this group"))
                 continue
             if seats is not None:
-                in_seats.append(PlacedInSeat(t, j if seats.is_setting(t) else -1, p.x, p.y))
+                in_seats.append(PlacedInSeat(t, j if t in seats.means else -1, p.x, p.y))
                 in_components.append(j)
             if t == o:
                 own.add(j)
@@ -772,10 +810,8 @@ class Placements:
                     [p for p, _ in others],
                     [c for _, c in others],
                     equal_weights=equal_weights,
-                    points=target.item.destination.points,
-                    labels=target.item.destination.labels,
-                    kernel=seats.shared.get(o),
                     bandwidth=seats.seats.neighbour_bandwidth,
+                    rows=group.shared_rows[o],
                 )
             return CostmapAnswer(
                 object_type=o,

@@ -63,6 +63,7 @@ __all__ = [
     "PlacedInSeat",
     "PreparedSeats",
     "SettingsAnswer",
+    "SharedRows",
     "settings_answer",
     "shared_answer",
     "shared_mates",
@@ -364,8 +365,94 @@ def shared_mates(
     return types, mates
 
 
+@dataclass(frozen=True, eq=False)
+class SharedRows:
+    """A shared type's training rows, and their mates, prepared once for :func:`shared_answer`.
+
+    A query then costs a few vector operations over the rows, with nothing rebuilt per call. Make it with
+    :meth:`of`.
+
+    Attributes
+    ----------
+    points : ndarray, shape (n, 2)
+        The training positions.
+    labels : ndarray of int, shape (n,)
+        The component each row belongs to.
+    xs, ys : ndarray, shape (n,)
+        The columns of ``points``, contiguous.
+    size : int
+        One more than the largest label (0 without rows).
+    masks : tuple of ndarray of bool, shape (n,) each
+        ``labels == j`` for ``j`` in ``range(size)``.
+    types : tuple of str
+        The mates' types (:func:`shared_mates`); empty without mates.
+    index : Mapping of str to int
+        The position of each of ``types``.
+    mate_x, mate_y, missing : tuple of ndarray, shape (n,) each
+        Per mate type: the x and y of each row's mate, and whether the row has none (its x or y is NaN).
+    mate_pairs : tuple of tuple of (float, float) or None
+        The same as plain floats, per mate type and row (None: no mate), for groups of few rows
+        (:data:`FEW_ROWS`), where a loop over floats is cheaper than numpy's per-call cost.
+    """
+
+    points: npt.NDArray[np.float64]
+    labels: npt.NDArray[np.int64]
+    xs: npt.NDArray[np.float64]
+    ys: npt.NDArray[np.float64]
+    size: int
+    masks: tuple[npt.NDArray[np.bool_], ...]
+    types: tuple[str, ...] = ()
+    index: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))
+    mate_x: tuple[npt.NDArray[np.float64], ...] = ()
+    mate_y: tuple[npt.NDArray[np.float64], ...] = ()
+    missing: tuple[npt.NDArray[np.bool_], ...] = ()
+    mate_pairs: tuple[tuple[tuple[float, float] | None, ...], ...] = ()
+
+    @classmethod
+    def of(
+        cls,
+        points: npt.NDArray[np.float64],
+        labels: npt.NDArray[np.int64],
+        kernel: tuple[tuple[str, ...], npt.NDArray[np.float64]] | None = None,
+    ) -> SharedRows:
+        """Prepare the rows ``points`` (n, 2) with their ``labels`` (n,) and, if given, their mates (``kernel``).
+
+        ``kernel`` is what :func:`shared_mates` returns for these rows: the mate types and the mates,
+        shape (n, U, 2), NaN where a row has none.
+        """
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        labels = np.asarray(labels)
+        size = int(labels.max()) + 1 if len(labels) else 0
+        masks = tuple(labels == j for j in range(size))
+        xs, ys = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+        if kernel is None:
+            return cls(points, labels, xs, ys, size, masks)
+        types, mates = kernel
+        mate_x = tuple(np.ascontiguousarray(mates[:, u, 0]) for u in range(len(types)))
+        mate_y = tuple(np.ascontiguousarray(mates[:, u, 1]) for u in range(len(types)))
+        missing = tuple(np.isnan(x) | np.isnan(y) for x, y in zip(mate_x, mate_y, strict=True))
+        index = MappingProxyType({t: u for u, t in enumerate(types)})
+        pairs = tuple(
+            tuple(None if gone else (x, y) for x, y, gone in zip(mx.tolist(), my.tolist(), miss.tolist(), strict=True))
+            for mx, my, miss in zip(mate_x, mate_y, missing, strict=True)
+        )
+        return cls(points, labels, xs, ys, size, masks, tuple(types), index, mate_x, mate_y, missing, pairs)
+
+    @property
+    def has_mates(self) -> bool:
+        """Whether the rows were prepared with their mates (the setting kernel)."""
+        return bool(self.types)
+
+
+_SEQUENTIAL_SUM = 8
+"""numpy sums fewer than this many values along a contiguous axis one after the other (above, pairwise)."""
+
+FEW_ROWS = 64
+"""Up to this many training rows, :func:`_shared_kernel` loops over plain floats instead of calling numpy."""
+
+
 def _shared_kernel(
-    kernel: tuple[tuple[str, ...], npt.NDArray[np.float64]],
+    rows: SharedRows,
     placed: Sequence[PlacedInSeat],
     bandwidth: float,
     radius: float = NEIGHBOUR_RADIUS,
@@ -375,21 +462,75 @@ def _shared_kernel(
     ``w_g = exp(-sum_u d_gu^2 / (2 h^2))`` over the placed types ``u`` the rows have mates of, ``d_gu`` the
     distance from row ``g``'s mate of type ``u`` to the nearest placed object of that type (``radius`` when
     ``g`` had none), scaled so the largest is 1. None when no placed type is one of the mates' types.
+
+    Computed per placed type over the prepared columns; the sum over the types is taken in the order (and
+    so with the rounding) of numpy's sum over a row of them, so the weights equal those of the one-array
+    form bit for bit.
     """
-    types, mates = kernel
-    index = {t: u for u, t in enumerate(types)}
-    found = [(index[p.object_type], p.x, p.y) for p in placed if p.object_type in index]
-    if not found or mates.shape[0] == 0:
+    index = rows.index
+    found = sorted((index[p.object_type], p.x, p.y) for p in placed if p.object_type in index)
+    if not found or rows.points.shape[0] == 0:
         return None
-    found.sort()
-    u = np.array([f[0] for f in found], dtype=np.intp)
-    xy = np.array([(f[1], f[2]) for f in found], dtype=np.float64)
-    d2 = ((mates[:, u, :] - xy[None, :, :]) ** 2).sum(axis=2)  # (n, placed)
-    d2 = np.where(np.isnan(d2), radius * radius, d2)
-    starts = np.flatnonzero(np.r_[True, u[1:] != u[:-1]])
-    total = np.minimum.reduceat(d2, starts, axis=1).sum(axis=1)  # the nearest placed object of each type
+    r2 = radius * radius
+    groups = len({f[0] for f in found})
+    if rows.points.shape[0] <= FEW_ROWS and groups < _SEQUENTIAL_SUM:
+        return _shared_kernel_few(rows, found, bandwidth, r2)
+    columns: list[npt.NDArray[np.float64]] = []
+    i = 0
+    while i < len(found):
+        u = found[i][0]
+        mx, my = rows.mate_x[u], rows.mate_y[u]
+        nearest: npt.NDArray[np.float64] | None = None
+        while i < len(found) and found[i][0] == u:
+            dx = mx - found[i][1]
+            dy = my - found[i][2]
+            d2 = dx * dx + dy * dy
+            nearest = d2 if nearest is None else np.minimum(nearest, d2)
+            i += 1
+        assert nearest is not None
+        columns.append(np.where(rows.missing[u], r2, nearest))
+    if len(columns) < _SEQUENTIAL_SUM:
+        total = columns[0]
+        for column in columns[1:]:
+            total = total + column
+    else:
+        total = np.stack(columns, axis=1).sum(axis=1)
     logs = -total / (2.0 * bandwidth * bandwidth)
     return np.asarray(np.exp(logs - logs.max()), dtype=np.float64)
+
+
+def _shared_kernel_few(
+    rows: SharedRows, found: Sequence[tuple[int, float, float]], bandwidth: float, r2: float
+) -> npt.NDArray[np.float64]:
+    """:func:`_shared_kernel` in plain floats, for few rows and fewer than 8 placed types: the same operations
+    in the same order (IEEE arithmetic gives the same bits), with only the final exp left to numpy."""
+    totals: list[float] = []
+    i = 0
+    while i < len(found):
+        u, px, py = found[i]
+        pairs = rows.mate_pairs[u]
+        i += 1
+        if i < len(found) and found[i][0] == u:  # several placed objects of this type: the nearest counts
+            nearest = [r2 if m is None else (dx := m[0] - px) * dx + (dy := m[1] - py) * dy for m in pairs]
+            while i < len(found) and found[i][0] == u:
+                _, px, py = found[i]
+                nearest = [
+                    d if m is None else min(d, (dx := m[0] - px) * dx + (dy := m[1] - py) * dy)
+                    for d, m in zip(nearest, pairs, strict=True)
+                ]
+                i += 1
+            totals = nearest if not totals else [t + d for t, d in zip(totals, nearest, strict=True)]
+        elif not totals:
+            totals = [r2 if m is None else (dx := m[0] - px) * dx + (dy := m[1] - py) * dy for m in pairs]
+        else:
+            totals = [
+                t + (r2 if m is None else (dx := m[0] - px) * dx + (dy := m[1] - py) * dy)
+                for t, m in zip(totals, pairs, strict=True)
+            ]
+    scale = 2.0 * bandwidth * bandwidth
+    logs = [-t / scale for t in totals]
+    top = max(logs)
+    return np.asarray(np.exp(np.array([v - top for v in logs], dtype=np.float64)), dtype=np.float64)
 
 
 def shared_answer(
@@ -406,6 +547,7 @@ def shared_answer(
     local_reach: float = LOCAL_REACH,
     kernel: tuple[tuple[str, ...], npt.NDArray[np.float64]] | None = None,
     bandwidth: float | None = None,
+    rows: SharedRows | None = None,
 ) -> SettingsAnswer:
     """The answer for a shared type (cereal, milk, juice) of a group with seats, given placed objects.
 
@@ -442,12 +584,25 @@ def shared_answer(
     equal_weights : bool
     reach : float
         See :data:`SHARED_REACH`.
+    points, labels : ndarray, optional
+        The type's training positions (n, 2) and the component of each (n,).
+    local_reach : float
+        See :data:`LOCAL_REACH`.
+    kernel : (types, mates), optional
+        The rows' mates (:func:`shared_mates`).
+    bandwidth : float, optional
+        The group's setting-kernel bandwidth, metres; None when its inner CV chose the shift.
+    rows : SharedRows, optional
+        ``points``, ``labels`` and ``kernel`` prepared once (:meth:`SharedRows.of`), as the queries pass them;
+        then those three are not read.
 
     Raises
     ------
     NoFreePlacementError
         If every component is occupied.
     """
+    if rows is None and points is not None and labels is not None:
+        rows = SharedRows.of(points, labels, kernel)
     free = [j for j in range(len(components)) if j not in occupied]
     if not free:
         raise NoFreePlacementError(
@@ -456,18 +611,19 @@ def shared_answer(
         )
     weights = None
     shifts: dict[int, tuple[float, float]] = {j: (0.0, 0.0) for j in free}
-    if placed and kernel is not None and bandwidth is not None and labels is not None and points is not None:
-        weights = _shared_kernel(kernel, placed, bandwidth)
-    if weights is not None and points is not None and labels is not None:
-        size = max(len(components), int(labels.max()) + 1 if len(labels) else 0)
-        evidence = np.bincount(labels, weights, minlength=size).tolist()
-        sum_x = np.bincount(labels, weights * points[:, 0], minlength=size).tolist()
-        sum_y = np.bincount(labels, weights * points[:, 1], minlength=size).tolist()
+    if placed and rows is not None and rows.has_mates and bandwidth is not None:
+        weights = _shared_kernel(rows, placed, bandwidth)
+    if weights is not None and rows is not None:
+        size = max(len(components), rows.size)
+        evidence = np.bincount(rows.labels, weights, minlength=size).tolist()
+        sum_x = np.bincount(rows.labels, weights * rows.xs, minlength=size).tolist()
+        sum_y = np.bincount(rows.labels, weights * rows.ys, minlength=size).tolist()
         scores = []
         for j in free:
-            mx, my = components[j].mean
-            scores.append(evidence[j] + 1e-12 * components[j].weight)
+            c = components[j]
+            mx, my = c.mean
             e = evidence[j]
+            scores.append(e + 1e-12 * c.weight)
             shifts[j] = (sum_x[j] / e - mx, sum_y[j] / e - my) if e > 0.0 else (0.0, 0.0)
         step = Step.RELATIONAL
     elif not placed:
@@ -482,12 +638,13 @@ def shared_answer(
             scores.append(components[j].weight * (near + 1e-12))
         step = Step.RELATIONAL
     total = sum(scores)
-    if weights is None and placed and points is not None and labels is not None and len(points):
+    if weights is None and placed and rows is not None and len(rows.points):
+        points = rows.points
         xy = np.array([(p.x, p.y) for p in placed])
         d2 = ((points[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
         near_rows = np.exp(-0.5 * d2 / (local_reach * local_reach)).sum(axis=1)
         for j in free:
-            w = near_rows * (labels == j)
+            w = near_rows * (rows.masks[j] if j < rows.size else rows.labels == j)
             evidence = float(w.sum())
             if evidence > 1e-9:
                 local = (w[:, None] * points).sum(axis=0) / evidence
@@ -502,7 +659,7 @@ def shared_answer(
     )
     relations: tuple[Relation, ...] = ()
     if placed:
-        best = free[max(range(len(free)), key=lambda i: scores[i])]
+        best = free[scores.index(max(scores))]  # the first of the highest
         relations = tuple(
             sorted(
                 {Relation(p.object_type, c, object_type, best) for p, c in zip(placed, placed_components, strict=True)}
