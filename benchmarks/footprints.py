@@ -12,7 +12,9 @@ Run: ``.venv/bin/python benchmarks/footprints.py [--latency]`` (the real data is
   real data: p50 and p99 over 2,000 calls of ``costmap("CUP")`` with BOWL, SPOON, CUP and MILK placed and of
   ``costmap("MILK")`` with BOWL, SPOON and CUP placed, each call with new placed positions (moved by
   1e-9 m per call, so no memo helps), after 20 untimed calls; also the p50 in CPU time (``process_time``),
-  which other processes on the machine disturb less. Then a raster (1 cm) and 100 samples of the CUP
+  which other processes on the machine disturb less. On the real data also MILK with a second cup on the
+  mean of milk's only weighted component (:data:`ON_THE_MEAN`), so that mean is blocked and its 3-sigma core
+  is tested. Then a raster (1 cm) and 100 samples of the CUP
   answer, which test every cell and every draw against the placed objects' footprints.
 """
 
@@ -46,6 +48,9 @@ PLACED = {
     "bundled": [("BOWL", -0.94, 0.71), ("SPOON", -0.70, 0.68), ("CUP", -0.63, 0.72), ("MILK", -0.86, 1.79)],
 }
 """Placed objects of the latency figures: CUP is asked with all four placed, MILK with the first three."""
+
+ON_THE_MEAN = {"real": ("CUP", -0.8616, 1.1187)}
+"""A cup on the mean of MILK's answer given the first three of :data:`PLACED` (its one weighted component)."""
 
 
 def count(placements: Placements, setting: TableSetting) -> tuple[int, int]:
@@ -123,10 +128,13 @@ def latency(label: str, path: Path | None) -> None:
     placed = PLACED[label]
     for footprints in (True, False):
         placements = Placements(model, footprints=footprints)
-        for otype, objects in (("CUP", placed), ("MILK", placed[:3])):
+        cases = [("CUP", placed, ""), ("MILK", placed[:3], "")]
+        if label in ON_THE_MEAN:
+            cases.append(("MILK", [*placed[:3], ON_THE_MEAN[label]], ", a cup on its mean"))
+        for otype, objects, note in cases:
             call = new_positions_call(placements, otype, objects, group)
             state = "on" if footprints else "off"
-            name = f"{label}: {otype} ({len(objects)} placed, new positions), footprints {state}"
+            name = f"{label}: {otype} ({len(objects)} placed{note}, new positions), footprints {state}"
             report(name, time_calls(call, N))
             print(f"{'':52s} CPU p50 {_cpu_p50(call, N):9.1f} us")
     answer = Placements(model).costmap("CUP", placed=placed, **group)
