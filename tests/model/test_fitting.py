@@ -303,3 +303,86 @@ def test_fast_csv_reads_the_file_in_pieces_as_it_reads_it_whole(
     # a lone carriage return, or a byte that is not UTF-8, in a later piece still sends the file to the slow path
     assert fast_csv.parse_fast(raw + b"\nab\rc", "d.csv", LoaderConfig()) is None
     assert fast_csv.parse_fast(raw + b"\n\xff", "d.csv", LoaderConfig()) is None
+
+
+def test_place_settings_fits_no_mixture_that_the_seats_replace(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Setting types get their costmap from the seats alone; only the other types are fitted type by type."""
+    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
+    from costmap_learning.model import fitting
+    from costmap_learning.model.seats import is_setting_class
+    from costmap_learning.objects import ObjectCatalogue
+
+    demos, _ = load_demonstrations(DEFAULT_DATA)
+    fitted: list[str] = []
+    original = fitting.fit_destination
+
+    def counting(*args: object, **kwargs: object):  # type: ignore[no-untyped-def]
+        fitted.append(str(kwargs["object_type"]))
+        return original(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(fitting, "fit_destination", counting)
+    model = fit_model(demos, FitConfig(method="place_settings", n_jobs=1))
+    catalogue = ObjectCatalogue()
+    assert fitted, "the shared types are still fitted type by type"
+    assert not [t for t in fitted if is_setting_class(catalogue.get(t).object_class)]
+    for group in model.groups.values():
+        assert group.seats is not None
+        for otype, item in group.items.items():
+            if otype in group.seats.offsets:
+                assert item.destination.n_components == group.seats.n_seats
+                assert item.destination.background_weight in (0.02, 0.05, 0.1, 0.2, 0.3)
+                assert item.destination.background_area > 0.0
+
+
+def test_seat_backgrounds_grow_with_stray_placements() -> None:
+    """The seats' inner CV gives a type whose items often stray from every seat a larger background share."""
+    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
+    from costmap_learning.model.fitting import group_rows, take_rows
+    from costmap_learning.model.seats import SeatEstimator, seat_table
+
+    demos, _ = load_demonstrations(DEFAULT_DATA)
+    _, rows = group_rows(demos)
+    group = take_rows(demos, rows[0])
+    xy = np.array(group.to_xy)
+    cups = np.flatnonzero(group.object_type == "Cup")
+    rng = np.random.default_rng(0)
+    table = seat_table(xy)
+    stray = cups[::3]  # every third cup anywhere on the table
+    xy[stray, 0] = rng.uniform(table.x_min, table.x_max, stray.size)
+    xy[stray, 1] = rng.uniform(table.y_min, table.y_max, stray.size)
+    area = (table.x_max - table.x_min) * (table.y_max - table.y_min)
+    clean = SeatEstimator().fit(
+        group.to_xy, group.to_yaw, group.object_type, table=table, episodes=group.episode, background_area=area
+    )
+    noisy = SeatEstimator().fit(
+        xy, group.to_yaw, group.object_type, table=table, episodes=group.episode, background_area=area
+    )
+    assert set(clean.backgrounds_) == set(clean.offsets_)
+    assert noisy.backgrounds_["Cup"] > clean.backgrounds_["Cup"]
+    assert SeatEstimator().fit(group.to_xy, group.to_yaw, group.object_type, table=table).backgrounds_ == {}
+
+
+def test_seat_count_search_stops_at_the_first_crowded_count(monkeypatch: pytest.MonkeyPatch) -> None:
+    """No seat count beyond the first whose seats crowd an edge is fitted."""
+    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
+    from costmap_learning.model import seats
+    from costmap_learning.model.fitting import group_rows, take_rows
+
+    demos, _ = load_demonstrations(DEFAULT_DATA)
+    _, rows = group_rows(demos)
+    group = take_rows(demos, rows[0])
+    tried: list[tuple[int, bool]] = []
+    original = seats.SeatEstimator._fit_k
+
+    def counting(self, pts, t_idx, class_of, anchor, k, groups, table):  # type: ignore[no-untyped-def]
+        state = original(self, pts, t_idx, class_of, anchor, k, groups, table)
+        tried.append((k, state is not None and seats._crowded(state, self.min_seat_spacing)))
+        return state
+
+    monkeypatch.setattr(seats.SeatEstimator, "_fit_k", counting)
+    est = seats.SeatEstimator().fit(group.to_xy, group.to_yaw, group.object_type, episodes=group.episode)
+    search = tried[: len(tried) - len(est._inner_folds(int(np.isin(group.object_type, list(est.offsets_)).sum())))]
+    crowded = [i for i, (_, c) in enumerate(search) if c]
+    assert crowded, "the bundled group has counts that crowd its table"
+    assert crowded == [len(search) - 1]  # the search ended at its first crowded count
+    assert max(est.scores_) < search[-1][0]

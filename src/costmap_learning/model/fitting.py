@@ -11,6 +11,7 @@ at once (a Ctrl-C while the pool starts is held back until it is whole, see :fun
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 import multiprocessing
@@ -32,10 +33,16 @@ from threadpoolctl import threadpool_limits
 from costmap_learning.config import FitConfig, TableRect
 from costmap_learning.demonstrations.records import Demonstrations, GroupKey
 from costmap_learning.errors import DataFileError, SchedulerError
-from costmap_learning.model.methods import TABLE_PADDING, fit_destination, fit_storage
+from costmap_learning.model.methods import TABLE_PADDING, fit_destination, fit_storage, placement_area
 from costmap_learning.model.records import Group, Item, PlacementModel
 from costmap_learning.model.relations import nearest_components
-from costmap_learning.model.seats import PLACE_SETTINGS, fit_place_settings, is_setting_class, seat_table
+from costmap_learning.model.seats import (
+    PLACE_SETTINGS,
+    fit_place_settings,
+    is_setting_class,
+    seat_base,
+    seat_table,
+)
 from costmap_learning.objects import ObjectCatalogue
 
 __all__ = ["fit_model", "group_rows", "most_frequent", "storage_locations", "take_rows"]
@@ -108,9 +115,14 @@ def _fit_group(
                 left_out[otype] = n
                 continue
             borrowing[otype] = n
-        destination = fit_destination(
-            demos.to_xy[rows], demos.to_yaw[rows], config, object_type=otype, catalogue=catalogue, table=table
-        )
+        if config.method == PLACE_SETTINGS and is_setting_class(catalogue.get(otype).object_class):
+            # The seats replace its components and choose its background: only its rows are kept.
+            area = placement_area(demos.to_xy, table)
+            destination = seat_base(demos.to_xy[rows], demos.to_yaw[rows], area, catalogue.get(otype).symmetric)
+        else:
+            destination = fit_destination(
+                demos.to_xy[rows], demos.to_yaw[rows], config, object_type=otype, catalogue=catalogue, table=table
+            )
         if config.method == "thesis":  # the seed procedure's scikit-learn estimator, kept as it was
             from costmap_learning.model.costmap import CostmapEstimator
 
@@ -141,12 +153,26 @@ def _fit_group(
         return None
     seats = None
     if config.method == PLACE_SETTINGS:  # seats learned jointly from all setting items of the group
-        table = seat_table(demos.to_xy, default=seat_top)
-        items, seats = fit_place_settings(demos, items, config, catalogue=catalogue, table=table)
+        area = placement_area(demos.to_xy, table)  # the background's rectangle, as for the other types
+        items, seats = fit_place_settings(
+            demos,
+            items,
+            config,
+            catalogue=catalogue,
+            table=seat_table(demos.to_xy, default=seat_top),
+            background_area=area,
+        )
         for otype, n in borrowing.items():  # kept only where the seat model carries them
             if seats is None or otype not in seats.offsets:
                 del items[otype]
                 left_out[otype] = n
+        for otype, item in items.items():  # a setting type the seats did not carry (none do): its own fit
+            if item.destination.n_components == 0:
+                rows = demos.object_type == otype
+                destination = fit_destination(
+                    demos.to_xy[rows], demos.to_yaw[rows], config, object_type=otype, catalogue=catalogue, table=table
+                )
+                items[otype] = dataclasses.replace(item, destination=destination)
     relations = {
         (a, b): nearest_components(items[a].destination.means, items[b].destination.means)
         for a in items

@@ -62,7 +62,8 @@ from costmap_learning.circular import MIN_RESULTANT, MIN_VARIANCE, circular_mean
 from costmap_learning.config import FitConfig, TableRect
 from costmap_learning.demonstrations.records import Demonstrations
 from costmap_learning.errors import ConfigError, ModelFileError, NotFittedError, QueryError
-from costmap_learning.model.density import wrapped_normal_log_pdf
+from costmap_learning.model.density import checked_rows, wrapped_normal_log_pdf
+from costmap_learning.model.methods import BACKGROUND_WEIGHTS
 from costmap_learning.model.records import CostmapParams, Item
 from costmap_learning.objects import ObjectCatalogue
 
@@ -77,6 +78,7 @@ __all__ = [
     "fit_place_settings",
     "is_setting_class",
     "nearest_side",
+    "seat_base",
     "seat_costmap",
     "seat_model_from_dict",
     "seat_model_to_dict",
@@ -449,7 +451,11 @@ class SeatEstimator:
     neighbour_slopes : sequence of float
         Candidate slopes of the setting kernel, in [0, 1], chosen with its bandwidth; empty: 0.
     min_seat_spacing : float
-        Seat counts whose solution puts two seats of one edge closer than this, metres, are not taken.
+        Seat counts whose solution puts two seats of one edge closer than this, metres, are not taken, and the
+        search over seat counts stops at the first such count.
+    background_weights : sequence of float
+        Candidate shares of the uniform position background of each setting type's costmap, chosen per type by
+        the same inner cross-validation when :meth:`fit` is given a ``background_area`` (``backgrounds_``).
     n_iter : int
         Most hard-EM rounds per seat count.
     random_state : int
@@ -473,6 +479,7 @@ class SeatEstimator:
         neighbour_bandwidths: Sequence[float] = NEIGHBOUR_BANDWIDTHS,
         neighbour_slopes: Sequence[float] = NEIGHBOUR_SLOPES,
         min_seat_spacing: float = MIN_SEAT_SPACING,
+        background_weights: Sequence[float] = BACKGROUND_WEIGHTS,
         n_iter: int = 25,
         random_state: int = 0,
     ) -> None:
@@ -490,6 +497,7 @@ class SeatEstimator:
         self.neighbour_bandwidths = neighbour_bandwidths
         self.neighbour_slopes = neighbour_slopes
         self.min_seat_spacing = min_seat_spacing
+        self.background_weights = background_weights
         self.n_iter = n_iter
         self.random_state = random_state
 
@@ -504,6 +512,7 @@ class SeatEstimator:
         table: TableRect | None = None,
         catalogue: ObjectCatalogue | None = None,
         episodes: Sequence[str] | npt.ArrayLike | None = None,
+        background_area: float | None = None,
     ) -> SeatEstimator:
         """Fit the seats to the destinations of one group's rows.
 
@@ -521,13 +530,18 @@ class SeatEstimator:
             Classes and footprints; the default catalogue when omitted.
         episodes : sequence of str, length n, optional
             The episode of each row, when the data has them.
+        background_area : float, optional
+            The area (m^2) the uniform position background of the setting types' costmaps is spread over.
+            When given, each setting type's background share is chosen from ``background_weights`` by the
+            inner cross-validation (``backgrounds_``, :meth:`_choose_backgrounds`); else ``backgrounds_`` is
+            empty.
 
         Returns
         -------
         SeatEstimator
             ``self``, with ``seats_``, ``offsets_``, ``anchor_``, ``labels_`` (the seat of every row, -1 for
-            rows that are not setting items), ``scores_`` and ``table_``. With no setting item, ``seats_`` is
-            empty.
+            rows that are not setting items), ``scores_``, ``backgrounds_`` and ``table_``. With no setting
+            item, ``seats_`` is empty.
 
         Raises
         ------
@@ -570,6 +584,7 @@ class SeatEstimator:
         self.shift_prior_, self.shift_reach_ = DEFAULT_SHIFT_PRIOR, DEFAULT_SHIFT_REACH
         self.neighbour_bandwidth_: float | None = None
         self.neighbour_slope_ = 0.0
+        self.backgrounds_: dict[str, float] = {}
         if not setting.any():
             self.seats_: tuple[SeatFrame, ...] = ()
             self.offsets_: dict[str, SeatOffset] = {}
@@ -594,8 +609,12 @@ class SeatEstimator:
         best_score = math.inf
         for k in candidates:
             state = self._fit_k(pts, t_idx, class_of, anchor, k, groups, table)
-            if state is None or (self.n_seats is None and k > candidates[0] and _crowded(state, self.min_seat_spacing)):
+            if state is None:
                 continue
+            if self.n_seats is None and k > candidates[0] and _crowded(state, self.min_seat_spacing):
+                # More seats than the items separate: a larger count only splits them further (on the real,
+                # bundled and generated data no count after the first crowded one was uncrowded), so stop.
+                break
             k_used = state.origins.shape[0]
             n_params = 3 * k_used - 1 + 5 * len(names)
             score = -2.0 * state.log_likelihood + n_params * math.log(max(len(pts), 2))
@@ -617,6 +636,8 @@ class SeatEstimator:
             best.means, best.per_seat, best.covariances, best.counts = self._offsets(
                 local, t_idx, best.labels, k_best, class_of, self.min_spread_
             )
+        if background_area is not None:
+            self.backgrounds_ = self._choose_backgrounds(folds, pts, t_idx, names, class_of, background_area)
         mates = _mate_index(pts, t_idx, best.labels, len(names), setting_episodes)
         symmetric = [catalogue.get(t).symmetric for t in names]
         self._finish(best, pts, yaws[setting], t_idx, names, class_of, episode_of, setting, table, mates, symmetric)
@@ -711,6 +732,64 @@ class SeatEstimator:
         if state is None or (groups and state.origins.shape[0] < max(len(g) for g in groups)):
             return None
         return state
+
+    def _choose_backgrounds(
+        self,
+        folds: list[_Fold],
+        pts: npt.NDArray[np.float64],
+        t_idx: npt.NDArray[np.int64],
+        names: list[str],
+        class_of: list[str],
+        area: float,
+    ) -> dict[str, float]:
+        """Per setting type, the share of ``background_weights`` whose held-out log-likelihood is highest.
+
+        The costmap of a setting type is ``(1 - b) * sum_s w_s N(x; mu_ts, Sigma_ts) + b / area``. Each fold's
+        offsets and spreads are fitted on its training items with the chosen floor and scale
+        (``min_spread_``, ``spread_scale_``), and every held-out item is scored under that density, for each
+        ``b``; a type takes the ``b`` of its items' highest total (ties: the smaller). A type with fewer than
+        ``2 * INNER_FOLDS`` items, or none scored, takes the middle of the grid, as the ``regularised`` fit does
+        for too few rows.
+        """
+        grid = np.array(sorted(float(b) for b in self.background_weights), dtype=np.float64)
+        n_types = len(class_of)
+        if grid.size == 0:
+            return {}
+        middle = float(grid[grid.size // 2])
+        totals = np.zeros((n_types, grid.size))
+        scored = np.zeros(n_types, dtype=np.int64)
+        log_keep = np.log1p(-grid)
+        log_background = np.log(grid / area)
+        scale = self.spread_scale_
+        for fold in folds if grid.size > 1 else []:
+            state, held, train = fold.state, fold.held, fold.train
+            k = state.origins.shape[0]
+            seen = np.bincount(t_idx[train], minlength=n_types) > 0
+            test = held[seen[t_idx[held]]]
+            if test.size == 0:
+                continue
+            rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
+            own = np.einsum("nji,nj->ni", rotations[state.labels], pts[train] - state.origins[state.labels])
+            local_test = np.einsum("kji,mkj->mki", rotations, pts[test][:, None, :] - state.origins[None, :, :])
+            weights = np.maximum(_seat_settings(state.labels, t_idx[train], k, n_types), 0.5)
+            means, per_seat, covariances, counts = self._offsets(
+                own, t_idx[train], state.labels, k, class_of, self.min_spread_
+            )
+            fold_state = _State(state.sides, state.origins, state.labels, means, per_seat, covariances, counts)
+            seat_cov = np.stack([self._seat_covariances(fold_state, t) for t in range(n_types)]) * scale
+            residual = local_test - per_seat[t_idx[test]]  # (m, k, 2)
+            cov = seat_cov[t_idx[test]]  # (m, k, 2, 2)
+            maha = np.einsum("mki,mkij,mkj->mk", residual, np.linalg.inv(cov), residual)
+            logs = np.log(weights / weights.sum())[None, :] - 0.5 * maha - 0.5 * np.log(np.linalg.det(cov))
+            top = logs.max(axis=1, keepdims=True)
+            mix = top[:, 0] + np.log(np.exp(logs - top).sum(axis=1)) - math.log(2.0 * math.pi)  # (m,)
+            np.add.at(totals, t_idx[test], np.logaddexp(log_keep[None, :] + mix[:, None], log_background[None, :]))
+            np.add.at(scored, t_idx[test], 1)
+        n_t = np.bincount(t_idx, minlength=n_types)
+        return {
+            name: float(grid[int(np.argmax(totals[t]))]) if scored[t] and n_t[t] >= 2 * INNER_FOLDS else middle
+            for t, name in enumerate(names)
+        }
 
     def _search_spread(self) -> float:
         """The spread floor while the seats are found: the fixed one, else :data:`MIN_SPREAD`."""
@@ -1450,7 +1529,11 @@ MIN_YAW_SPREAD = 0.05
 
 
 def seat_costmap(
-    seats: SeatModel, object_type: str, base: CostmapParams, labels: npt.NDArray[np.int64]
+    seats: SeatModel,
+    object_type: str,
+    base: CostmapParams,
+    labels: npt.NDArray[np.int64],
+    background_weight: float | None = None,
 ) -> CostmapParams:
     """The destination costmap of a setting type: one component at every seat, weighted by the seat's use.
 
@@ -1460,10 +1543,12 @@ def seat_costmap(
     object_type : str
         A type of ``seats.offsets``.
     base : CostmapParams
-        The type's own fit (by the ``regularised`` procedure); its training rows, background and yaw symmetry
-        are kept.
+        The type's training rows, background area and yaw symmetry, which are kept (:func:`seat_base`, or the
+        type's own ``regularised`` fit); so is its background weight unless ``background_weight`` is given.
     labels : ndarray of int, shape (n,)
         The seat of each of ``base``'s training rows.
+    background_weight : float, optional
+        The share of the uniform position background (:attr:`SeatEstimator.backgrounds_`).
 
     Returns
     -------
@@ -1487,6 +1572,34 @@ def seat_costmap(
         labels=np.asarray(labels, dtype=np.int64),
         silhouette={},
         converged=True,
+        background_weight=base.background_weight if background_weight is None else float(background_weight),
+    )
+
+
+def seat_base(xy: npt.ArrayLike, yaw: npt.ArrayLike, background_area: float, symmetric: bool) -> CostmapParams:
+    """What a setting type's costmap keeps of its own rows before :func:`seat_costmap` fills in the seats.
+
+    Its training rows, background area and yaw symmetry; no component yet (the seats are its components).
+    ``place_settings`` fits no per-type mixture of a setting type: :func:`seat_costmap` would replace it.
+
+    Raises
+    ------
+    QueryError
+        If the arrays are malformed.
+    """
+    points, yaws = checked_rows(xy, yaw)
+    return CostmapParams(
+        means=np.empty((0, 2)),
+        covariances=np.empty((0, 2, 2)),
+        weights=np.empty(0),
+        orientation_means=np.empty(0),
+        orientation_variances=np.empty(0),
+        points=points,
+        yaws=yaws,
+        labels=np.empty(0, dtype=np.int64),
+        silhouette={},
+        background_area=float(background_area),
+        yaw_symmetric=bool(symmetric),
     )
 
 
@@ -1497,6 +1610,7 @@ def fit_place_settings(
     *,
     catalogue: ObjectCatalogue | None = None,
     table: TableRect | None = None,
+    background_area: float | None = None,
 ) -> tuple[dict[str, Item], SeatModel | None]:
     """Learn one group's seats and give its setting types their seat costmaps (the ``place_settings`` method).
 
@@ -1505,13 +1619,18 @@ def fit_place_settings(
     demos : Demonstrations
         Every row of the group, also of types left out for too few rows (they help to find the seats).
     items : Mapping of str to Item
-        The group's items as fitted type by type; shared types keep theirs (placed relative to the table).
+        The group's items as fitted type by type; shared types keep theirs (placed relative to the table). A
+        setting type's destination may be its :func:`seat_base` only.
     config : FitConfig
         ``k_max`` and ``random_state`` are used.
     catalogue : ObjectCatalogue, optional
         Classes and footprints; the default catalogue when omitted.
     table : TableRect, optional
         The table whose edges hold the seats; default the rectangle of the group's placements.
+    background_area : float, optional
+        The area of the setting types' uniform position background; when given, each setting type's
+        background share is chosen by the seats' inner cross-validation (:attr:`SeatEstimator.backgrounds_`),
+        else the one of its destination in ``items`` is kept.
 
     Returns
     -------
@@ -1527,6 +1646,7 @@ def fit_place_settings(
         table=table,
         catalogue=catalogue,
         episodes=demos.episode,
+        background_area=background_area,
     )
     seats = estimator.model()
     out = dict(items)
@@ -1536,7 +1656,8 @@ def fit_place_settings(
         if otype not in seats.offsets:
             continue
         labels = estimator.labels_[demos.object_type == otype]
-        out[otype] = dataclasses.replace(item, destination=seat_costmap(seats, otype, item.destination, labels))
+        costmap = seat_costmap(seats, otype, item.destination, labels, estimator.backgrounds_.get(otype))
+        out[otype] = dataclasses.replace(item, destination=costmap)
     return out, seats
 
 
