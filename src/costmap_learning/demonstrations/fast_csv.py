@@ -132,7 +132,9 @@ def _parse(
     # counts are integer work and the string arrays are built from the distinct names only.
     key_names: dict[str, dict[str, int]] = {c: {} for c in key_cols}
     key_codes: dict[str, list[npt.NDArray[np.intp]]] = {c: [] for c in key_cols}
-    other_strings: dict[str, list[npt.NDArray[np.str_]]] = {c: [] for c in str_cols if c not in key_cols}
+    # The other name columns (locations, episodes) are coded the same way: each distinct name is kept once.
+    other_names: dict[str, dict[str, int]] = {c: {} for c in str_cols if c not in key_cols}
+    other_codes: dict[str, list[npt.NDArray[np.intp]]] = {c: [] for c in other_names}
     kept_numbers: dict[str, list[npt.NDArray[np.float64]]] = {c: [] for c in names.numeric}
     kept_lines: list[int] = []
     dropped_lines: list[int] = []
@@ -190,10 +192,9 @@ def _parse(
             except ValueError:
                 return None
         for c in key_cols:
-            seen = key_names[c]
-            key_codes[c].append(np.array([seen.setdefault(v, len(seen)) for v in cells[c]], dtype=np.intp))
-        for c in other_strings:
-            other_strings[c].append(np.array(cells[c], dtype=str))
+            key_codes[c].append(_codes(cells[c], key_names[c]))
+        for c in other_names:
+            other_codes[c].append(_codes(cells[c], other_names[c]))
     if not kept_lines:
         return None
 
@@ -223,12 +224,15 @@ def _parse(
         sorted_names[c] = distinct[order]
         ranks[c] = rank_of_code[np.concatenate(key_codes.pop(c))]
 
-    def strings(c: str) -> npt.NDArray[np.str_]:
+    def strings(c: str) -> npt.NDArray[np.object_]:
+        # Each distinct name one shared str (as Demonstrations holds names, records.interned).
         if c in ranks:
-            # The dtype np.array(all kept values, dtype=str) has: as wide as the widest name.
-            return sorted_names[c][ranks[c]]
-        # np.concatenate widens to the widest chunk: again the dtype of np.array(all kept values).
-        return _concatenate(other_strings.pop(c))
+            shared = np.empty(len(sorted_names[c]), dtype=object)
+            shared[:] = sorted_names[c].tolist()
+            return np.asarray(shared[ranks[c]])
+        distinct = np.empty(len(other_names[c]), dtype=object)
+        distinct[:] = list(other_names.pop(c))
+        return np.asarray(distinct[_concatenate(other_codes.pop(c))])
 
     def pairs(x: str, y: str) -> npt.NDArray[np.float64]:
         return np.stack([values[x], values[y]], axis=1)
@@ -265,7 +269,15 @@ def _parse(
     return demos, report
 
 
-def _concatenate(parts: list[npt.NDArray[np.str_]]) -> npt.NDArray[np.str_]:
+def _codes(column: list[str], seen: dict[str, int]) -> npt.NDArray[np.intp]:
+    """Each value's code in ``seen`` (its first-seen order), new values added: C-speed dict work only."""
+    for v in dict.fromkeys(column):
+        if v not in seen:
+            seen[v] = len(seen)
+    return np.fromiter(map(seen.__getitem__, column), dtype=np.intp, count=len(column))
+
+
+def _concatenate(parts: list[npt.NDArray[np.intp]]) -> npt.NDArray[np.intp]:
     return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 

@@ -4,14 +4,49 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Demonstrations", "LoadReport"]
+__all__ = ["Demonstrations", "LoadReport", "interned"]
+
+NameArray = npt.NDArray[Any]
+"""A column of names: given as ``str`` or object arrays, held as an object array (:func:`interned`)."""
 
 GroupKey = tuple[str, str, str, str]
 """(kitchen, human, table, context): one group of the model hierarchy."""
+
+
+STRING_COLUMNS: tuple[str, ...] = (
+    "kitchen",
+    "human",
+    "table",
+    "context",
+    "object_type",
+    "from_location",
+    "to_location",
+    "episode",
+)
+"""The columns of :class:`Demonstrations` that hold names."""
+
+
+def interned(values: npt.ArrayLike) -> npt.NDArray[np.object_]:
+    """Names as an array of Python strings (dtype object), each distinct name one shared ``str``.
+
+    A fixed-width numpy string array stores every name as wide as the widest, 4 bytes a character: 120 bytes
+    a row for an episode name of 30 characters. Here a row costs one 8-byte reference, and the few distinct
+    names are stored once. Comparisons, ``np.unique`` and sorting work on it as on the fixed-width array.
+    """
+    a = np.asarray(values)
+    if a.dtype == object:
+        return a
+    if a.size == 0:
+        return a.astype(object)
+    names, inverse = np.unique(a, return_inverse=True)
+    shared = np.empty(names.shape[0], dtype=object)
+    shared[:] = [str(n) for n in names.tolist()]
+    return np.asarray(shared[inverse.reshape(a.shape)])
 
 
 @dataclass(frozen=True)
@@ -23,6 +58,8 @@ class Demonstrations:
     Attributes
     ----------
     kitchen, human, table, context, object_type, from_location, to_location : ndarray of str, shape (n,)
+        Held as dtype object, each distinct name one shared Python ``str`` (:func:`interned`): fixed-width
+        string arrays given here are converted.
     from_xy, to_xy : ndarray of float, shape (n, 2)
         Storage and destination positions.
     from_yaw, to_yaw : ndarray of float, shape (n,)
@@ -31,21 +68,25 @@ class Demonstrations:
     episode : ndarray of str, shape (n,), or None when the file has no episode column.
     """
 
-    kitchen: npt.NDArray[np.str_]
-    human: npt.NDArray[np.str_]
-    table: npt.NDArray[np.str_]
-    context: npt.NDArray[np.str_]
-    object_type: npt.NDArray[np.str_]
-    from_location: npt.NDArray[np.str_]
+    kitchen: NameArray
+    human: NameArray
+    table: NameArray
+    context: NameArray
+    object_type: NameArray
+    from_location: NameArray
     from_xy: npt.NDArray[np.float64]
     from_yaw: npt.NDArray[np.float64]
-    to_location: npt.NDArray[np.str_]
+    to_location: NameArray
     to_xy: npt.NDArray[np.float64]
     to_yaw: npt.NDArray[np.float64]
     line: npt.NDArray[np.int64]
-    episode: npt.NDArray[np.str_] | None = None
+    episode: NameArray | None = None
 
     def __post_init__(self) -> None:
+        for name in STRING_COLUMNS:
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray) and value.dtype != object:
+                object.__setattr__(self, name, interned(value))
         for value in vars(self).values():
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
