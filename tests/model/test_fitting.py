@@ -386,3 +386,32 @@ def test_seat_count_search_stops_at_the_first_crowded_count(monkeypatch: pytest.
     assert crowded, "the bundled group has counts that crowd its table"
     assert crowded == [len(search) - 1]  # the search ended at its first crowded count
     assert max(est.scores_) < search[-1][0]
+
+
+def test_batched_seat_covariances_equal_the_per_type_ones() -> None:
+    """``_seat_covariances_all`` (one batched eigh) gives each type's ``_seat_covariances``."""
+    from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
+    from costmap_learning.model import seats
+    from costmap_learning.model.fitting import group_rows, take_rows
+
+    demos, _ = load_demonstrations(DEFAULT_DATA)
+    _, rows = group_rows(demos)
+    group = take_rows(demos, rows[0])
+    states: list[object] = []
+    original = seats.SeatEstimator._fit_k
+
+    def keeping(self, *args):  # type: ignore[no-untyped-def]
+        state = original(self, *args)
+        states.append(state)
+        return state
+
+    est = seats.SeatEstimator()
+    est._fit_k = keeping.__get__(est)  # type: ignore[method-assign]
+    est.fit(group.to_xy, group.to_yaw, group.object_type, episodes=group.episode)
+    assert states
+    for state in states:
+        assert isinstance(state, seats._State)
+        state.counts[0, 1:] = 0  # one type seen at a single seat: no between-seat spread
+        batched = est._seat_covariances_all(state)
+        for t in range(state.counts.shape[0]):
+            np.testing.assert_allclose(batched[t], est._seat_covariances(state, t), rtol=1e-13, atol=1e-18)

@@ -755,6 +755,7 @@ class RegularisedCostmapEstimator:
             return floor, shrinkage, backgrounds[bi], 0.0, 0.0, 0.0
         c = np.asarray(yaw_backgrounds, dtype=np.float64)
         yaw = np.zeros((len(yaw_backgrounds), len(yaw_grid)))
+        yaw_floor_squares = np.array([f * f for f in self.yaw_floors], dtype=np.float64)
         for train, test, weights, means, covariances in fits:
             regular = regularise_covariances(covariances, weights * len(train), floor, shrinkage)
             train_logs = _component_logs(weights, means, regular, xy[train])
@@ -764,13 +765,17 @@ class RegularisedCostmapEstimator:
             p_means, p_vars, _ = _orientations_batch(yaws[train], np.zeros((len(train), 1)), c)
             grid_means = np.empty((len(c), len(yaw_grid), held_out.shape[0]))
             grid_vars = np.empty_like(grid_means)
-            for g, (yf, yt) in enumerate(yaw_grid):
+            # yaw_grid runs over the floors within each shrinkage: one block of floors per shrinkage, whose
+            # variances are the shrunk ones raised to each floor (regularise_variances with that floor).
+            for b, yt in enumerate(self.yaw_shrinkages):
+                block = slice(b * len(self.yaw_floors), (b + 1) * len(self.yaw_floors))
                 if math.isinf(yt):  # one yaw model for every component: the pooled one (see _yaw_models)
-                    grid_means[:, g, :] = p_means
-                    grid_vars[:, g, :] = regularise_variances(p_vars, [float(len(train))], yf, 0.0)
+                    grid_means[:, block, :] = p_means[:, None, :]
+                    shrunk = regularise_variances(p_vars, [float(len(train))], 0.0, 0.0)
                 else:
-                    grid_means[:, g, :] = o_means[:, held_out]
-                    grid_vars[:, g, :] = regularise_variances(o_vars, counts, yf, yt)[:, held_out]
+                    grid_means[:, block, :] = o_means[:, None, held_out]
+                    shrunk = regularise_variances(o_vars, counts, 0.0, yt)[:, held_out]
+                grid_vars[:, block, :] = np.maximum(shrunk[:, None, :], yaw_floor_squares[None, :, None])
             wrapped = wrapped_normal_log_pdf(yaws[test][None, None, :], grid_means, grid_vars)
             yaw += np.logaddexp(np.log1p(-c)[:, None, None] + wrapped, (np.log(c) - LOG_2PI)[:, None, None]).sum(axis=2)
         best_c, best_g = (int(i) for i in np.unravel_index(np.argmax(yaw), yaw.shape))

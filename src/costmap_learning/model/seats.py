@@ -776,7 +776,7 @@ class SeatEstimator:
                 own, t_idx[train], state.labels, k, class_of, self.min_spread_
             )
             fold_state = _State(state.sides, state.origins, state.labels, means, per_seat, covariances, counts)
-            seat_cov = np.stack([self._seat_covariances(fold_state, t) for t in range(n_types)]) * scale
+            seat_cov = self._seat_covariances_all(fold_state) * scale
             residual = local_test - per_seat[t_idx[test]]  # (m, k, 2)
             cov = seat_cov[t_idx[test]]  # (m, k, 2, 2)
             maha = np.einsum("mki,mkij,mkj->mk", residual, np.linalg.inv(cov), residual)
@@ -838,7 +838,7 @@ class SeatEstimator:
                     own, t_idx[train], state.labels, k, class_of, floor
                 )
                 fold_state = _State(state.sides, state.origins, state.labels, means, per_seat, covariances, counts)
-                seat_cov = np.stack([self._seat_covariances(fold_state, t) for t in range(n_types)])  # (T, k, 2, 2)
+                seat_cov = self._seat_covariances_all(fold_state)  # (T, k, 2, 2)
                 residual = local_test - per_seat[t_idx[test]]  # (m, k, 2)
                 cov = seat_cov[t_idx[test]]  # (m, k, 2, 2)
                 maha = np.einsum("mki,mkij,mkj->mk", residual, np.linalg.inv(cov), residual)  # at scale 1
@@ -1145,6 +1145,31 @@ class SeatEstimator:
         share = kappa / (counts + kappa)
         return np.asarray(
             within[None, :, :] * (1.0 + 1.0 / (counts + kappa))[:, None, None] + between[None] * share[:, None, None]
+        )
+
+    def _seat_covariances_all(self, state: _State) -> npt.NDArray[np.float64]:
+        """:meth:`_seat_covariances` of every type at once, shape (T, k, 2, 2) (one batched eigh, equal to 1e-15)."""
+        kappa = self.pseudo_count
+        counts = state.counts.astype(np.float64)  # (T, k)
+        within = state.covariances  # (T, 2, 2)
+        seen = counts > 0
+        n_seen = seen.sum(axis=1)
+        between = np.zeros_like(within)
+        several = n_seen >= 2
+        if several.any():
+            means = state.means[:, None, :]
+            raw = (state.per_seat * (counts + kappa)[:, :, None] - kappa * means) / np.maximum(counts, 1)[:, :, None]
+            d = np.where(seen[:, :, None], raw - means, 0.0)
+            total = np.maximum(counts.sum(axis=1), 1.0)  # the unseen seats count 0
+            scatter = np.einsum("ts,tsi,tsj->tij", counts, d, d) / total[:, None, None]
+            excess = scatter - within * (n_seen / total)[:, None, None]  # less what the seats' noise scatters
+            values, vectors = np.linalg.eigh(0.5 * (excess + np.swapaxes(excess, 1, 2)))
+            spread = (vectors * np.maximum(values, 0.0)[:, None, :]) @ np.swapaxes(vectors, 1, 2)
+            between[several] = spread[several]
+        share = kappa / (counts + kappa)
+        return np.asarray(
+            within[:, None, :, :] * (1.0 + 1.0 / (counts + kappa))[:, :, None, None]
+            + between[:, None, :, :] * share[:, :, None, None]
         )
 
     # -- fitted state -----------------------------------------------------------------------------------
