@@ -1338,26 +1338,34 @@ def _kmeans(
     """
     rng = np.random.default_rng(seed)
     n = pts.shape[0]
+    x, y = pts[:, 0].copy(), pts[:, 1].copy()
     best_centres = pts[:k].copy()
     best_inertia = math.inf
     for _ in range(max(1, n_init)):
         centres = np.empty((k, 2))
         centres[0] = pts[rng.integers(n)]
-        d2 = ((pts - centres[0]) ** 2).sum(axis=1)
+        d2 = (x - centres[0, 0]) ** 2 + (y - centres[0, 1]) ** 2
         for c in range(1, k):
             total = float(d2.sum())
-            pick = int(rng.choice(n, p=d2 / total)) if total > 0.0 else int(rng.integers(n))
+            if total > 0.0:  # rng.choice(n, p=d2 / total), draw for draw, without its checks
+                cdf = (d2 / total).cumsum()
+                cdf /= cdf[-1]
+                pick = int(cdf.searchsorted(rng.random(), side="right"))
+            else:
+                pick = int(rng.integers(n))
             centres[c] = pts[pick]
-            d2 = np.minimum(d2, ((pts - centres[c]) ** 2).sum(axis=1))
+            d2 = np.minimum(d2, (x - centres[c, 0]) ** 2 + (y - centres[c, 1]) ** 2)
         labels = np.full(n, -1, dtype=np.int64)
         for _ in range(n_iter):
-            dist = ((pts[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
-            new = np.argmin(dist, axis=1)
-            if np.array_equal(new, labels):
+            dist = (x[:, None] - centres[None, :, 0]) ** 2 + (y[:, None] - centres[None, :, 1]) ** 2
+            new = dist.argmin(axis=1)
+            if (new == labels).all():
                 break
             labels = new
             sizes = np.bincount(labels, minlength=k)
-            moved = np.stack([np.bincount(labels, weights=pts[:, j], minlength=k) for j in (0, 1)], axis=1)
+            moved = np.stack(
+                [np.bincount(labels, weights=x, minlength=k), np.bincount(labels, weights=y, minlength=k)], 1
+            )
             centres = np.where(sizes[:, None] > 0, moved / np.maximum(sizes, 1)[:, None], centres)
         inertia = float(((pts - centres[labels]) ** 2).sum())
         if inertia < best_inertia:
