@@ -45,14 +45,18 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from costmap_learning.errors import ConfigError, clip
 from costmap_learning.objects import ObjectCatalogue
+
+_log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from costmap_learning.geometry import TableFrame, TablePose
@@ -336,6 +340,49 @@ class Config:
         repeated = sorted({n for n in names if names.count(n) > 1})
         if repeated:
             raise ConfigError(f"each table is configured once; {repeated} is given several times")
+
+    def with_recorded_tables(self, recorded: Sequence[TableConfig], source: str = "the model file") -> Config:
+        """This config with the tables a model file recorded (``fit -o``) added, for those it does not name.
+
+        A model is learned in the frames of the tables it was fitted with; a model file records them, so that
+        querying it without those ``[tables.NAME]`` still answers in the map where the table stood. Where
+        both give a table, the config wins, and a warning says so if their pose or size differ.
+
+        Parameters
+        ----------
+        recorded : sequence of TableConfig
+            The tables the model file recorded (:attr:`ModelFileInfo.tables
+            <costmap_learning.model.persistence.ModelFileInfo.tables>`).
+        source : str
+            What recorded them, for the warning.
+        """
+        if not recorded:
+            return self
+        mine = {t.name: t for t in self.tables}
+        added = []
+        for table in recorded:
+            own = mine.get(table.name)
+            if own is None:
+                added.append(table)
+            elif own != table:
+                _log.warning(
+                    "table %s: the config's [tables.%s] (x=%g y=%g yaw=%g, %g x %g m) differs from the one %s "
+                    "was fitted with (x=%g y=%g yaw=%g, %g x %g m); using the config's",
+                    table.name,
+                    table.name,
+                    own.x,
+                    own.y,
+                    own.yaw,
+                    own.length,
+                    own.width,
+                    source,
+                    table.x,
+                    table.y,
+                    table.yaw,
+                    table.length,
+                    table.width,
+                )
+        return self if not added else dataclasses.replace(self, tables=(*self.tables, *added))
 
     def table_poses(self) -> dict[str, TablePose]:
         """Each configured table's pose in the map, by the ``table_name`` of its rows (empty: the map frame)."""

@@ -180,3 +180,72 @@ def test_fit_and_inspect_say_which_tables_are_learned_in_their_frames(
     assert line in _run("fit", str(data), "--config", str(config)).splitlines()
     assert line in _run("inspect", str(data), "--config", str(config)).splitlines()
     assert "learned in its frame" not in _run("inspect", str(data))
+
+
+# -- a model file records its tables: queried without the config, it answers where the table stood ------------
+
+
+def _query_args(otype: str, placed: list[tuple[str, float, float]]) -> list[str]:
+    args = ["query", "costmap", otype, *GROUP, "--compact"]
+    for t, x, y in placed:
+        args += ["--placed", f"{t}:{x!r},{y!r}"]
+    return args
+
+
+@pytest.fixture(scope="module")
+def moved_model(scenes: dict[str, tuple[Path, Path, TablePose]], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The moved scene fitted with its config (the turned table) and saved by ``fit -o``."""
+    data, config, _ = scenes["moved"]
+    path = tmp_path_factory.mktemp("model-file") / "moved.json"
+    out = io.StringIO()
+    assert main(["fit", str(data), "--config", str(config), "-o", str(path), "-q"], out=out) == 0, out.getvalue()
+    return path
+
+
+@pytest.mark.parametrize(
+    ("otype", "placed"),
+    [("BOWL", []), ("SPOON", [("BOWL", -0.75, 1.06)]), ("CUP", [("PLATE", -0.7, 1.2), ("SPOON", -0.68, 1.21)])],
+)
+def test_a_model_file_answers_in_the_map_without_the_config_that_named_its_table(
+    scenes: dict[str, tuple[Path, Path, TablePose]],
+    moved_model: Path,
+    tmp_path: Path,
+    otype: str,
+    placed: list[tuple[str, float, float]],
+) -> None:
+    data, config, _ = scenes["moved"]
+    placed = [(t, *_moved_xy(x, y)) for t, x, y in placed]
+    expected = json.loads(_run(*_query_args(otype, placed), "--data", str(data), "--config", str(config)))
+    # No config at all, and a config without [tables]: the file's recorded table gives the same answers.
+    bare = tmp_path / "bare.toml"
+    bare.write_text("[fit]\nn_jobs = 1\n", encoding="utf-8")
+    for extra in ([], ["--config", str(bare)]):
+        got = json.loads(_run(*_query_args(otype, placed), "--model", str(moved_model), *extra))
+        assert got == expected
+
+
+def test_the_demo_and_inspect_of_a_model_file_use_its_recorded_table(
+    scenes: dict[str, tuple[Path, Path, TablePose]], moved_model: Path
+) -> None:
+    data, config, there = scenes["moved"]
+    demo = ["demo", *GROUP, "--seed", "3"]
+    assert _run(*demo, "--model", str(moved_model)) == _run(*demo, "--data", str(data), "--config", str(config))
+    line = f"stands at x={there.x:+.4f} y={there.y:+.4f} yaw={there.yaw:+.4f} in the map"
+    assert any(line in text for text in _run("inspect", str(moved_model)).splitlines())
+
+
+def test_a_config_that_names_the_table_otherwise_wins_with_a_warning(
+    scenes: dict[str, tuple[Path, Path, TablePose]], moved_model: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    home_data, home_config, _ = scenes["home"]
+    with caplog.at_level("WARNING", logger="costmap_learning.config"):
+        got = json.loads(_run(*_query_args("BOWL", []), "--model", str(moved_model), "--config", str(home_config)))
+    # The answers of the moved model, put where the home config says the table stands: the home answers.
+    expected = json.loads(_run(*_query_args("BOWL", []), "--data", str(home_data), "--config", str(home_config)))
+    for a, b in zip(got["components"], expected["components"], strict=True):
+        np.testing.assert_allclose(a["mean"], b["mean"], atol=1e-9)
+    warnings = [r.getMessage() for r in caplog.records if r.name == "costmap_learning.config"]
+    assert len(warnings) == 1
+    assert warnings[0].startswith(f"table {TABLE}: the config's [tables.{TABLE}] (x=-0.9175 y=1.7925 yaw=0,")
+    assert f"differs from the one model file {moved_model} was fitted with" in warnings[0]
+    assert warnings[0].endswith("using the config's")

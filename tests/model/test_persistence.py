@@ -14,14 +14,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from costmap_learning.config import Config, TableConfig
 from costmap_learning.errors import CostmapLearningError, ModelFileError
 from costmap_learning.model.persistence import (
     FORMAT,
     decode_array,
     encode_array,
+    fitted_tables,
     load_model,
     model_from_dict,
     model_to_dict,
+    read_model,
     save_model,
 )
 from costmap_learning.model.records import SCHEMA_VERSION, PlacementModel
@@ -654,3 +657,117 @@ def test_saving_to_a_fifo_writes_through_it_and_leaves_it_a_fifo(tmp_path: Path)
     reader.join(30)
     assert stat.S_ISFIFO(fifo.stat().st_mode)
     assert received and received[0].startswith(b"{")
+
+
+# -- the tables a model was learned in the frames of (schema 3) ------------------------------------------------
+
+TURNED = TableConfig("rectangular_table", 2.5, -1.0, 0.805, 2.455, yaw=2.1)
+
+
+def _rewrite_index(path: Path, change: Any) -> None:
+    """Change an indexed file's index line with ``change`` (index dict -> None) and recompute its checksum."""
+    head, index_line, rest = path.read_bytes().split(b"\n", 2)
+    header, index = json.loads(head), json.loads(index_line)
+    change(index)
+    index_line = json.dumps(index, separators=(",", ":")).encode()
+    header["sha256"] = hashlib.sha256(index_line).hexdigest()
+    path.write_bytes(json.dumps(header).encode() + b"\n" + index_line + b"\n" + rest)
+
+
+def test_a_model_file_records_the_tables_it_was_learned_in_the_frames_of(
+    bundled_model: PlacementModel, tmp_path: Path
+) -> None:
+    other = TableConfig("round_table", -1.0, 0.5, 1.2, 1.2)
+    path = save_model(bundled_model, tmp_path / "model.json", tables=(TURNED, other))
+    model, info = read_model(path)
+    assert info.tables == (TURNED, other)  # by name
+    assert model.same_as(bundled_model)
+    head, index_line, _ = path.read_bytes().split(b"\n", 2)
+    assert json.loads(head)["schema_version"] == SCHEMA_VERSION == 3
+    # Plain JSON in the index, which the header's checksum (and a signature) covers.
+    assert json.loads(index_line)["tables"][0] == {
+        "name": "rectangular_table",
+        "x": 2.5,
+        "y": -1.0,
+        "yaw": 2.1,
+        "length": 0.805,
+        "width": 2.455,
+    }
+    # Without tables nothing is recorded.
+    plain = save_model(bundled_model, tmp_path / "plain.json")
+    assert "tables" not in json.loads(plain.read_bytes().split(b"\n")[1])
+    assert read_model(plain)[1].tables == ()
+
+
+def test_only_the_tables_a_group_is_at_are_recorded(bundled_model: PlacementModel) -> None:
+    elsewhere = TableConfig("round_table", -1.0, 0.5, 1.2, 1.2)
+    assert fitted_tables(bundled_model, (elsewhere, TURNED)) == (TURNED,)
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_files_of_schemas_1_and_2_load_without_tables(
+    version: int, bundled_model: PlacementModel, tmp_path: Path
+) -> None:
+    path = save_model(bundled_model, tmp_path / "model.json")
+    if version == 1:  # the single-payload layout
+        header, payload = read_document(path)
+        write_document(path, {**header, "schema_version": 1}, payload)
+    else:
+        head, rest = path.read_bytes().split(b"\n", 1)
+        path.write_bytes(json.dumps({**json.loads(head), "schema_version": 2}).encode() + b"\n" + rest)
+    model, info = read_model(path)
+    assert info.tables == () and model.same_as(bundled_model)
+
+
+@pytest.mark.parametrize(
+    ("tables", "pattern"),
+    [
+        ({"name": "t"}, r"tables: expected a list of tables, got dict"),
+        ([{"name": "t", "x": 0.0}], r"tables\[0\]: expected an object with the keys \['name', 'x', 'y', 'yaw'"),
+        (
+            [{"name": "t", "x": 0.0, "y": 0.0, "yaw": 0.0, "length": -1.0, "width": 1.0}],
+            r"tables\[0\]: table 't': length must be a number of metres in \(0, 100\], got -1",
+        ),
+        (
+            [{"name": "t", "x": "far", "y": 0.0, "yaw": 0.0, "length": 1.0, "width": 1.0}],
+            r"tables\[0\]: table 't': x must be a finite number, got 'far'",
+        ),
+        (
+            [{"name": "t", "x": 0.0, "y": 0.0, "yaw": 0.0, "length": 1.0, "width": 1.0}] * 2,
+            r"tables: \['t'\] recorded more than once",
+        ),
+    ],
+)
+def test_malformed_recorded_tables_are_refused_naming_the_entry(
+    tables: Any, pattern: str, bundled_model: PlacementModel, tmp_path: Path
+) -> None:
+    path = save_model(bundled_model, tmp_path / "model.json", tables=(TURNED,))
+    _rewrite_index(path, lambda index: index.__setitem__("tables", tables))
+    with pytest.raises(ModelFileError, match=rf"model file .*model.json: {pattern}"):
+        read_model(path)
+
+
+def test_the_recorded_tables_are_covered_by_the_checksum(bundled_model: PlacementModel, tmp_path: Path) -> None:
+    path = save_model(bundled_model, tmp_path / "model.json", tables=(TURNED,))
+    path.write_bytes(path.read_bytes().replace(b'"yaw":2.1', b'"yaw":2.2'))
+    with pytest.raises(ModelFileError, match="checksum mismatch"):
+        read_model(path)
+
+
+def test_the_config_wins_over_a_recorded_table_and_says_so(caplog: pytest.LogCaptureFixture) -> None:
+    other = TableConfig("round_table", -1.0, 0.5, 1.2, 1.2)
+    at_home = TableConfig("rectangular_table", -0.9175, 1.7925, 0.805, 2.455)
+    config = Config(tables=(at_home,))
+    with caplog.at_level("WARNING", logger="costmap_learning.config"):
+        merged = config.with_recorded_tables((TURNED, other), "model file m.json")
+    assert merged.tables == (at_home, other)  # the config's own, then the recorded one it did not name
+    assert [r.getMessage() for r in caplog.records] == [
+        "table rectangular_table: the config's [tables.rectangular_table] (x=-0.9175 y=1.7925 yaw=0, 0.805 x 2.455 "
+        "m) differs from the one model file m.json was fitted with (x=2.5 y=-1 yaw=2.1, 0.805 x 2.455 m); using "
+        "the config's"
+    ]
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="costmap_learning.config"):
+        assert Config(tables=(TURNED,)).with_recorded_tables((TURNED,)).tables == (TURNED,)
+        assert Config().with_recorded_tables(()) == Config()
+    assert caplog.records == []

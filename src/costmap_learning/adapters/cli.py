@@ -82,7 +82,7 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
     from costmap_learning.adapters.text import fit_report_lines
     from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA
     from costmap_learning.model.cache import fit_and_cache, fit_and_cache_store, fit_from_file
-    from costmap_learning.model.persistence import save_model
+    from costmap_learning.model.persistence import fitted_tables, save_model
 
     config = config_from_args(args)
     if args.csv is not None and args.store is not None:
@@ -111,7 +111,8 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
         print(line, file=out)
     if args.output is not None:
         try:
-            save_model(model, args.output)
+            # The file records the tables whose frames the rows were learned in: it answers without this config.
+            save_model(model, args.output, tables=fitted_tables(model, config.tables))
         except OSError as exc:
             raise ModelFileError(f"cannot write model file {args.output}: {exc.strerror or exc}") from exc
         print(f"saved model to {args.output}", file=out)
@@ -121,13 +122,14 @@ def cmd_fit(args: argparse.Namespace, out: TextIO) -> int:
 def cmd_inspect(args: argparse.Namespace, out: TextIO) -> int:
     """Print one table per group of a model file or a CSV."""
     from costmap_learning.adapters.text import inspect_lines
-    from costmap_learning.model.persistence import load_model
+    from costmap_learning.model.persistence import read_model
 
     config = config_from_args(args)
     if args.source is not None and args.store is not None:
         raise QueryError("give either a model file or CSV, or --store, not both")
     if args.source is not None and is_model_file(args.source):
-        model = load_model(args.source)
+        model, info = read_model(args.source)
+        config = config.with_recorded_tables(info.tables, f"model file {args.source}")
     elif args.source is None and store_url_from_args(args, config):
         model = load_store_model(args, store_url_from_args(args, config), config)
     else:

@@ -54,6 +54,7 @@ __all__ = [
     "group_args",
     "is_model_file",
     "map_placements_from_args",
+    "model_and_config_from_args",
     "model_from_args",
     "number_list",
     "open_store_from_args",
@@ -444,21 +445,31 @@ def load_csv_model(args: argparse.Namespace, path: Path | None, config: Config) 
 def model_from_args(args: argparse.Namespace) -> PlacementModel:
     """The model named by ``--model``, ``--data`` or ``--store`` (else the config's store, else the bundled
     data), through the cache."""
-    from costmap_learning.model.persistence import load_model
+    return model_and_config_from_args(args)[0]
+
+
+def model_and_config_from_args(args: argparse.Namespace) -> tuple[PlacementModel, Config]:
+    """:func:`model_from_args`, and the config to query it with.
+
+    That is :func:`config_from_args`, and for a ``--model`` file also the tables the file recorded
+    (``[tables.NAME]`` of its fit) that the config does not name: the model was learned in their frames.
+    """
+    from costmap_learning.model.persistence import read_model
 
     given = [f"--{name}" for name in ("data", "model", "store") if getattr(args, name, None) is not None]
     if len(given) == 2:
         raise QueryError(f"give either {given[0]} or {given[1]}, not both")
     if len(given) > 2:
         raise QueryError("give one of --data, --model and --store, not all three")
-    if getattr(args, "model", None) is not None:
-        return load_model(args.model)
     config = config_from_args(args)
+    if getattr(args, "model", None) is not None:
+        model, info = read_model(args.model)
+        return model, config.with_recorded_tables(info.tables, f"model file {args.model}")
     if getattr(args, "data", None) is None:
         url = store_url_from_args(args, config)
         if url:
-            return load_store_model(args, url, config)
-    return load_csv_model(args, getattr(args, "data", None), config)
+            return load_store_model(args, url, config), config
+    return load_csv_model(args, getattr(args, "data", None), config), config
 
 
 def store_url_from_args(args: argparse.Namespace, config: Config | None = None) -> str:
@@ -529,27 +540,32 @@ def demonstrations_from_args(
 def placements_from_args(args: argparse.Namespace) -> Placements:
     """The query API over :func:`model_from_args`, with the config's vocabulary file (names and footprints).
 
-    It answers in the model's frame: the frame of each configured table (``[tables.NAME]``), else the map;
-    :func:`map_placements_from_args` answers in the map.
+    It answers in the model's frame: the frame of each configured table (``[tables.NAME]``, or recorded in
+    the ``--model`` file), else the map; :func:`map_placements_from_args` answers in the map.
     """
+    return _placements_and_config(args)[0]
+
+
+def _placements_and_config(args: argparse.Namespace) -> tuple[Placements, Config]:
     from costmap_learning.query import Vocabulary
 
-    config = config_from_args(args)
+    model, config = model_and_config_from_args(args)
     vocabulary = Vocabulary.from_file(config.vocabulary) if config.vocabulary else None
-    return Placements(
-        model_from_args(args),
+    placements = Placements(
+        model,
         vocabulary,
         max_abs_coordinate=config.loader.max_abs_coordinate,
         tables=config.table_frames(),
         catalogue=config.catalogue(),
     )
+    return placements, config
 
 
 def map_placements_from_args(args: argparse.Namespace) -> TableFramePlacements:
-    """:func:`placements_from_args` answering in the map frame, each configured table at its configured pose."""
+    """:func:`placements_from_args` answering in the map frame, each table at its configured (or recorded) pose."""
     from costmap_learning.query.table_frame import map_placements
 
-    return map_placements(placements_from_args(args), config_from_args(args))
+    return map_placements(*_placements_and_config(args))
 
 
 def parse_placed_arg(text: str, *, max_abs_coordinate: float = MAX_ABS_COORDINATE) -> tuple[str, float, float]:

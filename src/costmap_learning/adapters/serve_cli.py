@@ -76,9 +76,12 @@ def source_from_args(args: argparse.Namespace) -> Any:
     config = config_from_args(args)  # with --method applied
     common: dict[str, Any] = {"lenient_names": args.lenient_names}
     if args.model is not None:
-        from costmap_learning.model.persistence import load_model
+        from costmap_learning.model.persistence import read_model
 
-        return ModelSource.from_model(load_model(args.model), config, **common)
+        model, info = read_model(args.model)  # served in the map where the tables it records stood
+        return ModelSource.from_model(
+            model, config.with_recorded_tables(info.tables, f"model file {args.model}"), **common
+        )
     if store_url_from_args(args, config):
         store = open_store_from_args(args, config)
         return ModelSource.from_store(store, config, use_cache=not args.no_cache, **common)

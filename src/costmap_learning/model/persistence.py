@@ -4,6 +4,7 @@ Since schema 2 a file is *indexed*: a header line, an index line, then one line 
 
     {"format": "costmap_learning.model", "schema_version": 2, "layout": "indexed", "sha256": "<of the index>", ...}
     {"fit_config": {...}, "data_sha256": "...", "source": "...", "version": 0,
+     "tables": [{"name": "rectangular_table", "x": 2.0, "y": -1.0, "yaw": 0.7, "length": 1.6, "width": 0.8}],
      "groups": [{"key": [...], "items": [[type, rows], ...], "offset": 0, "length": 38123, "sha256": "..."}, ...]}
     {"key": [...], "items": [...], "relations": [...], "left_out": {...}}
     ...
@@ -29,6 +30,12 @@ holds every group line's sha256, so it covers the whole file).
 When a key is configured, a file without a valid signature is refused. A signed file loaded without a key is
 accepted, as an unsigned one would be, and a warning says its authenticity was not checked.
 
+Since schema 3 the index may hold ``tables``: the tables whose rows the model learned in their own frames
+(a config's ``[tables.NAME]``: pose in the map, size), so that a model file queried without that config
+still answers in the map where each table stood (:meth:`Config.with_recorded_tables
+<costmap_learning.config.Config.with_recorded_tables>`; :attr:`ModelFileInfo.tables`). Files of schemas 1
+and 2 load with no tables.
+
 The header may also hold ``load_summary``, the loader's one-line summary of the CSV the model was fitted on
 (the cache stores it so that a cache hit can report it).
 """
@@ -47,7 +54,7 @@ import os
 import tempfile
 import threading
 import weakref
-from collections.abc import Callable, Collection, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -55,7 +62,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from costmap_learning._version import __version__
-from costmap_learning.config import FitConfig
+from costmap_learning.config import FitConfig, TableConfig
 from costmap_learning.demonstrations.records import GroupKey
 from costmap_learning.errors import ConfigError, ModelFileError
 from costmap_learning.model.records import SCHEMA_VERSION, CostmapParams, Group, Item, PlacementModel
@@ -67,6 +74,7 @@ __all__ = [
     "ModelFileInfo",
     "decode_array",
     "encode_array",
+    "fitted_tables",
     "load_model",
     "model_from_dict",
     "model_to_dict",
@@ -95,12 +103,27 @@ class ModelFileInfo:
         Whether the signature was checked against a configured key (and matched).
     load_summary : str or None
         The loader's one-line summary of the CSV it was fitted on, without the file name, when recorded.
+    tables : tuple of TableConfig
+        The tables the model was learned in the frames of (their poses in the map and sizes), as the config
+        it was fitted with gave them; empty for a model learned in the map frame and for files of schema
+        1 and 2.
     """
 
     package_version: str
     signed: bool
     verified: bool
     load_summary: str | None = None
+    tables: tuple[TableConfig, ...] = ()
+
+
+def fitted_tables(model: PlacementModel, tables: Sequence[TableConfig]) -> tuple[TableConfig, ...]:
+    """The ones of ``tables`` that a group of ``model`` is at: those whose frames its rows were learned in.
+
+    What :func:`save_model` should record of a fit's configured ``[tables.NAME]``; a configured table that no
+    group is at (a typo, or too few rows) played no part in the model.
+    """
+    at = {key[2] for key in model.groups}
+    return tuple(t for t in tables if t.name in at)
 
 
 def _signed_bytes(header: dict[str, Any]) -> bytes:
@@ -426,7 +449,31 @@ SINGLE_PAYLOAD = "payload"
 INDEXED = "indexed"
 """Layout written since schema 2: the header line, an index line, then one line per group."""
 
-_READABLE_SCHEMAS = (1, 2)
+_READABLE_SCHEMAS = (1, 2, 3)
+
+_TABLE_KEYS = ("name", "x", "y", "yaw", "length", "width")
+
+
+def _tables_to_list(tables: Sequence[TableConfig]) -> list[dict[str, Any]]:
+    return [{k: getattr(t, k) for k in _TABLE_KEYS} for t in sorted(tables, key=lambda t: t.name)]
+
+
+def _tables_from_list(value: Any) -> tuple[TableConfig, ...]:
+    """The index's ``tables``: a list of {name, x, y, yaw, length, width}, each table once."""
+    if not isinstance(value, list):
+        raise ModelFileError(f"tables: expected a list of tables, got {type(value).__name__}")
+    tables = []
+    for i, entry in enumerate(value):
+        if not isinstance(entry, dict) or sorted(entry) != sorted(_TABLE_KEYS):
+            raise ModelFileError(f"tables[{i}]: expected an object with the keys {list(_TABLE_KEYS)}, got {entry!r}")
+        try:
+            tables.append(TableConfig(**entry))
+        except ConfigError as exc:
+            raise ModelFileError(f"tables[{i}]: {exc}") from exc
+    names = [t.name for t in tables]
+    if len(set(names)) != len(names):
+        raise ModelFileError(f"tables: {sorted({n for n in names if names.count(n) > 1})} recorded more than once")
+    return tuple(tables)
 
 
 class LazyGroups(Mapping[GroupKey, Group]):
@@ -554,8 +601,8 @@ def _dumps(value: Any) -> bytes:
     return json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
 
 
-def _indexed_document(model: PlacementModel) -> tuple[bytes, list[bytes]]:
-    """The index line and the group lines of an indexed file.
+def _indexed_document(model: PlacementModel, tables: Sequence[TableConfig] = ()) -> tuple[bytes, list[bytes]]:
+    """The index line and the group lines of an indexed file, the index recording ``tables`` if any.
 
     A group of a lazily loaded model is written as the line it was read from, without decoding it.
     """
@@ -576,7 +623,8 @@ def _indexed_document(model: PlacementModel) -> tuple[bytes, list[bytes]]:
         )
         lines.append(line)
         offset += len(line) + 1
-    return _dumps({**_model_fields_to_dict(model), "groups": entries}), lines
+    recorded = {"tables": _tables_to_list(tables)} if tables else {}
+    return _dumps({**_model_fields_to_dict(model), **recorded, "groups": entries}), lines
 
 
 @contextlib.contextmanager
@@ -622,8 +670,11 @@ def _read_single_payload(path: Path, body: bytes, header: dict[str, Any]) -> Pla
         raise ModelFileError(f"model file {path}: {exc}") from exc
 
 
-def _read_indexed(path: Path, file: BinaryIO, header: dict[str, Any], verify_all: bool) -> PlacementModel:
-    """The model of an indexed file positioned after its header; groups are read and decoded lazily.
+def _read_indexed(
+    path: Path, file: BinaryIO, header: dict[str, Any], verify_all: bool
+) -> tuple[PlacementModel, tuple[TableConfig, ...]]:
+    """The model of an indexed file positioned after its header, and the tables its index records; groups are
+    read and decoded lazily.
 
     The index is checked against the header's sha256 and the file's length against the index, here: a
     truncated or extended file is refused at once. Each group line is checked against the index's sha256
@@ -672,7 +723,8 @@ def _read_indexed(path: Path, file: BinaryIO, header: dict[str, Any], verify_all
         if len(set(keys)) != len(keys):
             repeated = next(k for k in keys if keys.count(k) > 1)
             raise ModelFileError(f"group {'/'.join(repeated)} appears more than once")
-        fields = {k: v for k, v in index.items() if k != "groups"}
+        fields = {k: v for k, v in index.items() if k not in ("groups", "tables")}
+        tables = _tables_from_list(index["tables"]) if "tables" in index else ()
     except ModelFileError as exc:
         raise ModelFileError(f"model file {path}: {exc}") from exc
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
@@ -716,13 +768,18 @@ def _read_indexed(path: Path, file: BinaryIO, header: dict[str, Any], verify_all
     groups = LazyGroups(keys, counts, line, decode)
     weakref.finalize(line, file.close)  # once no LazyGroups reads from it (see LazyGroups.replaced)
     try:
-        return _model_from_fields(fields, groups)
+        return _model_from_fields(fields, groups), tables
     except (ModelFileError, KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:
         raise ModelFileError(f"model file {path}: malformed index ({type(exc).__name__}: {exc})") from exc
 
 
 def save_model(
-    model: PlacementModel, path: str | Path, *, key: ModelKey = FROM_ENVIRONMENT, load_summary: str | None = None
+    model: PlacementModel,
+    path: str | Path,
+    *,
+    key: ModelKey = FROM_ENVIRONMENT,
+    load_summary: str | None = None,
+    tables: Sequence[TableConfig] = (),
 ) -> Path:
     """Write the model to ``path`` as JSON, atomically (a temporary file renamed into place).
 
@@ -735,6 +792,9 @@ def save_model(
         key the file is not signed.
     load_summary : str, optional
         The loader's one-line summary, kept in the header.
+    tables : sequence of TableConfig
+        The tables the model's rows were learned in the frames of (the fit's ``[tables.NAME]``), recorded in
+        the index so that the file can be queried without that config; see :attr:`ModelFileInfo.tables`.
 
     Raises
     ------
@@ -745,7 +805,10 @@ def save_model(
     """
     path = Path(path)
     secret = resolve_key(key)
-    index_line, group_lines = _indexed_document(model)
+    names = [t.name for t in tables]
+    if len(set(names)) != len(names):
+        raise ValueError(f"each table is recorded once; {sorted({n for n in names if names.count(n) > 1})} repeats")
+    index_line, group_lines = _indexed_document(model, tables)
     header: dict[str, Any] = {
         "format": FORMAT,
         "schema_version": SCHEMA_VERSION,
@@ -879,8 +942,9 @@ def _read_open_file(
             ENV_KEY,
             ENV_KEY_FILE,
         )
+    tables: tuple[TableConfig, ...] = ()
     if layout == INDEXED:
-        model = _read_indexed(path, file, header, verify_all)
+        model, tables = _read_indexed(path, file, header, verify_all)
     else:
         try:
             body = file.read()
@@ -893,5 +957,6 @@ def _read_open_file(
         signed=signed,
         verified=secret is not None,
         load_summary=summary if isinstance(summary, str) else None,
+        tables=tables,
     )
     return model, info

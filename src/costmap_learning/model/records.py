@@ -18,11 +18,12 @@ if TYPE_CHECKING:
 
 __all__ = ["SCHEMA_VERSION", "CostmapParams", "Group", "Item", "PlacementModel"]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """Version of the saved-model schema; bump it when a record gains, loses or changes a field.
 
 2: indexed files, one line per group, decoded lazily (:mod:`costmap_learning.model.persistence`); files of
-schema 1 still load."""
+schema 1 still load. 3: the index may record the tables the model was learned in the frames of (poses and
+sizes, ``[tables.NAME]``); files of schemas 1 and 2 still load, without tables."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -167,3 +167,25 @@ def test_store_answers_move_with_the_configured_table(tmp_path: Path, scenes: di
         with _client(ModelSource.from_store(store, _config(MOVE.then(HOME), method), use_cache=False)) as c:
             moved = _answers(c, MOVE)
     _check_moved(home, moved)
+
+
+def test_a_model_file_is_served_where_its_recorded_table_stood(
+    tmp_path: Path, scenes: dict[str, Path], method: str
+) -> None:
+    import argparse
+
+    from costmap_learning.adapters.serve_cli import source_from_args
+    from costmap_learning.model.cache import fit_from_file
+    from costmap_learning.model.persistence import fitted_tables, save_model
+
+    config = _config(MOVE.then(HOME), method)
+    model, _ = fit_from_file(scenes["moved"], config)
+    path = save_model(model, tmp_path / "moved.json", tables=fitted_tables(model, config.tables))
+    with _client(ModelSource.from_csv(scenes["moved"], config)) as c:
+        expected = _answers(c, MOVE)
+    # `serve --model FILE`, without a config: the file's table puts the answers in the map.
+    args = argparse.Namespace(model=path, data=None, store=None, config=None, lenient_names=False, no_cache=True)
+    source = source_from_args(args)
+    assert isinstance(source.placements(), TableFramePlacements)
+    with _client(source) as c:
+        assert _answers(c, MOVE) == expected

@@ -55,7 +55,7 @@ from costmap_learning.config import Config  # noqa: E402
 from costmap_learning.errors import ConfigError, CostmapLearningError  # noqa: E402
 from costmap_learning.model.cache import default_cache_dir, load_or_fit, seat_tables  # noqa: E402
 from costmap_learning.model.live import LiveModel, Snapshot, state_key  # noqa: E402
-from costmap_learning.model.persistence import load_model  # noqa: E402
+from costmap_learning.model.persistence import read_model  # noqa: E402
 from costmap_learning.query import CostmapAnswer, Placements, Vocabulary  # noqa: E402
 from costmap_learning.query.table_frame import TableFramePlacements, TableFrameSource, open_in_table_frame  # noqa: E402
 
@@ -67,13 +67,16 @@ NODE_NAME = "costmap_learning_node"
 logger = logging.getLogger("costmap_learning.adapters.ros.node")
 
 
-def load_placements(params: NodeParams, config: Config) -> tuple[Placements, str]:
-    """The query API over the model the parameters name, and a line saying how it was obtained (and its groups)."""
+def load_placements(params: NodeParams, config: Config) -> tuple[Placements, str, Config]:
+    """The query API over the model the parameters name, a line saying how it was obtained (and its groups),
+    and the config it answers with: ``config``, and for a ``~model`` file the tables the file records that
+    the config does not name (the model was learned in their frames)."""
     start = time.perf_counter()
     if params.model is not None:
         if params.data is not None:
             rospy.logwarn("both ~model and ~data are set; serving the model %s", params.model)
-        model = load_model(params.model)
+        model, file_info = read_model(params.model)
+        config = config.with_recorded_tables(file_info.tables, f"model file {params.model}")
         how = f"loaded model {params.model} in {time.perf_counter() - start:.2f} s"
     else:
         # A bar when the node runs in a terminal, else lines every few seconds in the log (rosout).
@@ -96,7 +99,7 @@ def load_placements(params: NodeParams, config: Config) -> tuple[Placements, str
         tables=config.table_frames(),
         catalogue=config.catalogue(),
     )
-    return placements, how
+    return placements, how, config
 
 
 def store_url(params: NodeParams, config: Config) -> str | None:
@@ -216,7 +219,7 @@ def serve(params: NodeParams) -> tuple[PlacementServices, str]:
         live, store, how = start_live(params, config, url)
         placements = live.current().served
     else:
-        placements, how = load_placements(params, config)
+        placements, how, config = load_placements(params, config)
     tables = follower(params, config, placements)
     served: Any = tables.wrap(placements) if tables.active else placements
     publisher = (
