@@ -474,12 +474,12 @@ def _overlaps_few(footprint: Footprint | None, poses: Sequence[Sequence[float]],
     out = []
     for pose in poses:
         z = complex(pose[0], pose[1])
-        out.append(
-            any(
-                abs(z - row[0]) < reach + row[3] and _one_pair(footprint, pose, row, j < d)
-                for j, row in enumerate(rows)
-            )
-        )
+        hit = False
+        for j, row in enumerate(rows):  # a loop, not any() over a generator: a query's few pairs are cheaper so
+            if abs(z - row[0]) < reach + row[3] and _one_pair(footprint, pose, row, j < d):
+                hit = True
+                break
+        out.append(hit)
     return out
 
 

@@ -773,8 +773,8 @@ def test_no_free_placement_is_exit_code_3(run: Run, bundled_model: PlacementMode
     # place_settings: one spoon per seat, and every seat has one
     n_seats = len(bundled_model.groups[ALICE_BREAKFAST].items["SpoonSoup"].destination.means)
     assert last == (
-        f"costmap-learning: no free placement left for SpoonSoup: all {n_seats} seats already have a setting "
-        "with SpoonSoup or no place learned for it"
+        f"costmap-learning: no free placement left for SpoonSoup in {'/'.join(ALICE_BREAKFAST)}: all {n_seats} "
+        "seats already have a setting with SpoonSoup or no place learned for it"
     )
     assert "error" not in result.err
     # one placement fewer still answers

@@ -800,7 +800,9 @@ class Placements:
 
         if seats is not None:
             if seats.is_setting(o):
-                chosen = settings_answer(seats, o, target.destination, in_seats, seat=seat, equal_weights=equal_weights)
+                chosen = settings_answer(
+                    seats, o, target.destination, in_seats, seat=seat, equal_weights=equal_weights, group="/".join(key)
+                )
             else:
                 others = [(p, c) for p, c in zip(in_seats, in_components, strict=True) if p.object_type != o]
                 chosen = shared_answer(
@@ -812,6 +814,7 @@ class Placements:
                     equal_weights=equal_weights,
                     bandwidth=seats.seats.neighbour_bandwidth,
                     rows=group.shared_rows[o],
+                    group="/".join(key),
                 )
             return CostmapAnswer(
                 object_type=o,

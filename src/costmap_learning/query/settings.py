@@ -159,6 +159,10 @@ class PreparedSeats:
         return object_type in self.means
 
 
+def _in(group: str) -> str:
+    return f" in {group}" if group else ""
+
+
 class SettingsAnswer(NamedTuple):
     """What :func:`settings_answer` chose: the step, the components (reweighted, shifted) and relations."""
 
@@ -189,6 +193,7 @@ def settings_answer(
     equal_weights: bool = False,
     shift_prior: float | None = None,
     shift_reach: float | None = None,
+    group: str = "",
 ) -> SettingsAnswer:
     """The answer for setting type ``object_type`` given the placed objects (see the module docstring).
 
@@ -210,6 +215,8 @@ def settings_answer(
         See :data:`SHIFT_PRIOR`; default the seat model's ``shift_prior``.
     shift_reach : float, optional
         See :data:`SHIFT_REACH`; ``math.inf`` weighs every placed item alike; default the seat model's.
+    group : str
+        The group's name (``kitchen/human/table/context``), for the "no free placement" message.
 
     Raises
     ------
@@ -267,7 +274,8 @@ def settings_answer(
     if not free:
         where = f"seat {seat}" if seat is not None else f"all {n_seats} seats"
         raise NoFreePlacementError(
-            f"no free placement left for {object_type}: {where} already {'has' if seat is not None else 'have'} "
+            f"no free placement left for {object_type}{_in(group)}: {where} already "
+            f"{'has' if seat is not None else 'have'} "
             f"a setting with {object_type}" + ("" if seat is not None else " or no place learned for it")
         )
     total = sum(components[s].weight for s in free)
@@ -549,6 +557,7 @@ def shared_answer(
     kernel: tuple[tuple[str, ...], npt.NDArray[np.float64]] | None = None,
     bandwidth: float | None = None,
     rows: SharedRows | None = None,
+    group: str = "",
 ) -> SettingsAnswer:
     """The answer for a shared type (cereal, milk, juice) of a group with seats, given placed objects.
 
@@ -596,6 +605,8 @@ def shared_answer(
     rows : SharedRows, optional
         ``points``, ``labels`` and ``kernel`` prepared once (:meth:`SharedRows.of`), as the queries pass them;
         then those three are not read.
+    group : str
+        The group's name (``kitchen/human/table/context``), for the "no free placement" message.
 
     Raises
     ------
@@ -607,8 +618,8 @@ def shared_answer(
     free = [j for j in range(len(components)) if j not in occupied]
     if not free:
         raise NoFreePlacementError(
-            f"no free placement left for {object_type}: all {len(components)} of its places are taken by placed "
-            "objects of that type"
+            f"no free placement left for {object_type}{_in(group)}: all {len(components)} of its places are taken "
+            "by placed objects of that type"
         )
     weights = None
     shifts: dict[int, tuple[float, float]] = {j: (0.0, 0.0) for j in free}
