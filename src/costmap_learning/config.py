@@ -400,6 +400,16 @@ class Config:
         tables = sorted((t.name, t.x, t.y, t.yaw, t.length, t.width) for t in self.tables)
         return hashlib.sha256(json.dumps(tables).encode()).hexdigest()
 
+    def tables_fingerprint(self) -> str:
+        """A hash of what a fit learns from the tables: the configured tables' poses and sizes
+        (:meth:`frames_fingerprint`) and a non-default ``[table]`` (the top whose edges hold the seats of the
+        tables learned in the map); "" when neither. It is :meth:`frames_fingerprint` itself when ``[table]``
+        is the default, so the keys made from that stay what they were."""
+        frames = self.frames_fingerprint()
+        if self.table == TableRect():
+            return frames
+        return hashlib.sha256(json.dumps([frames, dataclasses.asdict(self.table)]).encode()).hexdigest()
+
     def catalogue(self) -> ObjectCatalogue:
         """The object catalogue: the defaults, with the ``[objects.*]`` tables of the vocabulary file over them.
 

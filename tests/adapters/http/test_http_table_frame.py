@@ -189,3 +189,31 @@ def test_a_model_file_is_served_where_its_recorded_table_stood(
     assert isinstance(source.placements(), TableFramePlacements)
     with _client(source) as c:
         assert _answers(c, MOVE) == expected
+
+
+def test_a_non_default_table_rectangle_is_part_of_the_live_state_key(
+    tmp_path: Path, scenes: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from costmap_learning.config import TableRect
+    from costmap_learning.store import open_store
+
+    # The [table] rectangle holds the seats of a table learned in the map: another one is another model.
+    wide = TableRect("IslandArea", -1.4, -0.4, 0.5, 3.1)
+    plain = Config(fit=FitConfig(n_jobs=1))
+    widened = Config(fit=FitConfig(n_jobs=1), table=wide)
+    assert plain.tables_fingerprint() == "" and widened.tables_fingerprint() != ""
+    turned = _config(MOVE.then(HOME), "place_settings")
+    assert turned.tables_fingerprint() == turned.frames_fingerprint()  # the keys of [tables] stay as they were
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("COSTMAP_LEARNING_CACHE", str(cache))
+    states = []
+    with open_store(f"sqlite:///{tmp_path / 'home.db'}") as store:
+        store.import_csv(scenes["home"])
+        for config in (plain, widened):
+            with contextlib.closing(ModelSource.from_store(store, config)) as source:
+                source.placements()
+            states.append({p.name for p in (cache / "live").iterdir()})
+    first, both = states
+    assert len(first) == 1 and len(both) == 2  # the widened table did not resume the plain one's state
+    (added,) = both - first
+    assert "-" not in next(iter(first)) and added.endswith(widened.tables_fingerprint()[:8])

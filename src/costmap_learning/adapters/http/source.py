@@ -202,9 +202,11 @@ class ModelSource:
             key = state_key(store_id, cfg.fit, catalogue)
             rows: Any = store
             poses = cfg.table_poses()
-            if poses:  # every fit reads the rows in their tables' frames; the saved state is that of these poses
+            if poses:  # every fit reads the rows in their tables' frames
                 rows = TableFrameSource(store, poses)
-                key = f"{key[:32]}-{cfg.frames_fingerprint()[:8]}"
+            tables = cfg.tables_fingerprint()
+            if tables:  # the saved state is that of these poses and tops
+                key = f"{key[:32]}-{tables[:8]}"
             state = default_cache_dir() / "live" / key if use_cache else None
             model = LiveModel(
                 rows,

@@ -151,7 +151,9 @@ def start_live(params: NodeParams, config: Config, url: str) -> tuple[LiveModel[
     if poses:  # every fit reads the rows in their tables' frames; the saved state is that of these poses
         source = TableFrameSource(store, poses)
         opener = functools.partial(open_in_table_frame, opener, poses)
-        state = f"{state[:32]}-{config.frames_fingerprint()[:8]}"
+    tables_key = config.tables_fingerprint()
+    if tables_key:  # the saved state is that of these poses and tops (a non-default [table] holds seats too)
+        state = f"{state[:32]}-{tables_key[:8]}"
     live = LiveModel(
         source,
         build,
