@@ -22,7 +22,7 @@ apart. A fit that has not finished within its time budget (``--budget``; with ``
 groups) is interrupted, and the line says how many groups it had fitted by then.
 
 Run: ``.venv/bin/python benchmarks/fit.py [--sizes 100 300 1000 3000] [--method regularised] [--dask]
-[--budget SECONDS]``.
+[--budget SECONDS] [--keep-csv DIR]``.
 Timings on a shared machine are pessimistic: the script prints the load average next to them.
 """
 
@@ -54,6 +54,9 @@ from costmap_learning.demonstrations.generator import generate_demonstrations, l
 from costmap_learning.model.cache import fit_from_file
 
 CLI = Path(sys.executable).with_name("costmap-learning")
+
+ROW_BY_ROW_MAX_BYTES = 60e6
+"""Files larger than this (about 1,300 generated groups) are parsed column-wise only in :func:`parse_line`."""
 
 DASK_BUDGET_S = 1200.0
 """Seconds a ``--dask`` fit above 1,000 groups may take before it is stopped and the groups it reached printed."""
@@ -198,11 +201,14 @@ def parse_line(csv: Path) -> str:
     start = time.process_time()
     assert parse_fast(raw, csv.name, config) is not None
     fast = time.process_time() - start
+    line = f"parse {csv.stat().st_size / 1e6:.0f} MB CSV: {fast:.2f} s CPU (column-wise)"
+    if len(raw) > ROW_BY_ROW_MAX_BYTES:  # minutes and gigabytes of row dicts, and not what a fit runs
+        return line + f", row by row not timed above {ROW_BY_ROW_MAX_BYTES / 1e6:.0f} MB"
     start = time.process_time()
     header, cells = csv_loader.read_csv_cells(raw, csv.name, config)
     csv_loader.demonstrations_from_cells(cells, csv.name, config, episode=config.columns.episode in header)
     slow = time.process_time() - start
-    return f"parse {csv.stat().st_size / 1e6:.0f} MB CSV: {fast:.2f} s CPU (column-wise), {slow:.2f} s (row by row)"
+    return line + f", {slow:.2f} s (row by row)"
 
 
 def slope(xs: list[float], ys: list[float]) -> float:
@@ -237,6 +243,23 @@ def fit_real_data() -> None:
         )
 
 
+def generated_csv(n: int, directory: Path) -> tuple[Path, int, int]:
+    """(CSV, groups, rows) of ``generate --groups n`` (seed 0) in ``directory``; an earlier run's file is reused.
+
+    The counts are kept beside the CSV (``groupsN.counts``), written after it, so a file cut short by a stopped
+    run has no counts and is generated again.
+    """
+    csv, counts = directory / f"groups{n}.csv", directory / f"groups{n}.counts"
+    if csv.is_file() and counts.is_file():
+        groups, rows = (int(v) for v in counts.read_text().split())
+        return csv, groups, rows
+    generated = generate_demonstrations(large_generator_config(n, seed=0))
+    generated.write_csv(csv)
+    groups, rows = len(generated.seats), len(generated.rows)
+    counts.write_text(f"{groups} {rows}\n")
+    return csv, groups, rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -253,6 +276,11 @@ def main() -> None:
         "printed (default: none; with --dask, 1200 s for sizes above 1,000)",
     )
     parser.add_argument("--skip-real", action="store_true", help="do not time the real data")
+    parser.add_argument(
+        "--keep-csv",
+        metavar="DIR",
+        help="write the generated CSVs to DIR and keep them; a later run reuses them instead of generating again",
+    )
     args = parser.parse_args()
     sizes = args.sizes or ([1000, 10000] if args.dask else [100, 300, 1000, 3000])
     print(load_average())
@@ -267,15 +295,12 @@ def main() -> None:
         print(f"local Dask cluster at {cluster.scheduler_address}: 2 worker processes x 1 thread")
     walls: list[float] = []
     peaks: list[float] = []
+    rss_peaks: list[float] = []
     cpus: list[float] = []
     counts: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
-            csv = Path(tmp) / f"groups{n}.csv"
-            generated = generate_demonstrations(large_generator_config(n, seed=0))
-            generated.write_csv(csv)
-            groups, rows = len(generated.seats), len(generated.rows)
-            del generated
+            csv, groups, rows = generated_csv(n, Path(args.keep_csv) if args.keep_csv else Path(tmp))
             print(parse_line(csv))
             address = cluster.scheduler_address if cluster is not None else None
             worker_pids = [w.process.pid for w in cluster.workers.values()] if cluster is not None else []
@@ -293,10 +318,12 @@ def main() -> None:
                     f"PSS {r.pss / 2**20:.0f} MiB"
                     + (f"; Dask workers RSS {workers.peak / 2**20:.0f} MiB" if cluster is not None else "")
                 )
-                csv.unlink()
+                if not args.keep_csv:
+                    csv.unlink()
                 continue
             walls.append(wall)
             peaks.append(float(r.pss))
+            rss_peaks.append(float(r.rss))
             cpus.append(cpu)
             counts.append(float(groups))
             extra = (
@@ -312,11 +339,13 @@ def main() -> None:
                 f"({r.line[:50]!r}); peak memory of the command and its workers: "
                 f"RSS {r.rss / 2**20:.0f} MiB, PSS {r.pss / 2**20:.0f} MiB{extra}"
             )
-            csv.unlink()
+            if not args.keep_csv:
+                csv.unlink()
     if len(counts) >= 2:
         print(
             f"growth from {counts[0]:.0f} to {counts[-1]:.0f} groups (log-log slope, 1.0 = linear): "
-            f"wall {slope(counts, walls):.2f}, CPU {slope(counts, cpus):.2f}, peak PSS {slope(counts, peaks):.2f}"
+            f"wall {slope(counts, walls):.2f}, CPU {slope(counts, cpus):.2f}, peak PSS {slope(counts, peaks):.2f}, "
+            f"peak RSS {slope(counts, rss_peaks):.2f}"
         )
     print(load_average())
     if cluster is not None:

@@ -762,7 +762,10 @@ class RegularisedCostmapEstimator:
             held_out = np.argmax(_component_logs(weights, means, regular, xy[test]), axis=1)
             o_means, o_vars, labels = _orientations_batch(yaws[train], train_logs, c)  # (c, k) each
             counts = np.bincount(labels, minlength=len(weights)).astype(np.float64)
-            p_means, p_vars, _ = _orientations_batch(yaws[train], np.zeros((len(train), 1)), c)
+            if len(weights) == 1:  # one component holds every row: it is the pooled yaw model already
+                p_means, p_vars = o_means, o_vars
+            else:
+                p_means, p_vars, _ = _orientations_batch(yaws[train], np.zeros((len(train), 1)), c)
             grid_means = np.empty((len(c), len(yaw_grid), held_out.shape[0]))
             grid_vars = np.empty_like(grid_means)
             # yaw_grid runs over the floors within each shrinkage: one block of floors per shrinkage, whose
