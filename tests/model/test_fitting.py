@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from collections import Counter
@@ -415,3 +416,42 @@ def test_batched_seat_covariances_equal_the_per_type_ones() -> None:
         batched = est._seat_covariances_all(state)
         for t in range(state.counts.shape[0]):
             np.testing.assert_allclose(batched[t], est._seat_covariances(state, t), rtol=1e-13, atol=1e-18)
+
+
+@pytest.mark.parametrize(("k", "sizes"), [(3, (2, 3, 3)), (5, (1, 4, 5, 2)), (9, (8, 2))])
+def test_seat_assignment_minimises_as_the_scipy_solver_does(k: int, sizes: tuple[int, ...]) -> None:
+    """Enumerated assignments (and scipy's for the large ones) give each group its cheapest distinct seats."""
+    from scipy.optimize import linear_sum_assignment
+
+    from costmap_learning.model.seats import _assign
+
+    rng = np.random.default_rng(k)
+    for _ in range(20):
+        cost = rng.exponential(size=(sum(sizes) + 3, k))
+        bounds = np.cumsum((0, *sizes))
+        groups = [np.arange(a, b, dtype=np.int64) for a, b in itertools.pairwise(bounds)]
+        labels = _assign(cost, groups)
+        for g in groups:
+            assert len(set(labels[g].tolist())) == len(g)
+            _, cols = linear_sum_assignment(cost[g])
+            assert labels[g].tolist() == cols.tolist()
+        rest = np.arange(bounds[-1], cost.shape[0])
+        assert labels[rest].tolist() == np.argmin(cost[rest], axis=1).tolist()
+
+
+def test_a_place_settings_fit_imports_no_scipy() -> None:
+    """The fit's workers do without scipy's import (37 MB each): a fresh interpreter fits and checks."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from costmap_learning.config import FitConfig\n"
+        "from costmap_learning.demonstrations.csv_loader import DEFAULT_DATA, load_demonstrations\n"
+        "from costmap_learning.model.fitting import fit_model\n"
+        "demos, _ = load_demonstrations(DEFAULT_DATA)\n"
+        "fit_model(demos, FitConfig(method='place_settings', n_jobs=1))\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'sklearn')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
+    assert out.stdout.strip() == "[]", out.stdout

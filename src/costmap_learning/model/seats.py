@@ -49,6 +49,7 @@ metres; yaws radians in (-pi, pi].
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -1538,17 +1539,46 @@ def _positive(value: Any, what: str) -> float:
     return number
 
 
-def _assign(cost: npt.NDArray[np.float64], groups: list[npt.NDArray[np.int64]]) -> npt.NDArray[np.int64]:
-    """Each item's cheapest seat; the items of one type in one episode go to distinct seats where they can."""
-    from scipy.optimize import linear_sum_assignment
+MAX_ENUMERATED_ASSIGNMENTS = 5040
+"""Assignments of a few items to distinct seats are found by trying them all when there are at most this many
+(``k! / (k - m)!`` for ``m`` items and ``k`` seats: 7 items at 7 seats); larger ones by scipy's solver."""
 
+_PERMUTATIONS: dict[tuple[int, int], npt.NDArray[np.int64]] = {}
+
+
+def _permutations(k: int, m: int) -> npt.NDArray[np.int64]:
+    """Every way to give ``m`` items distinct seats of ``k``, shape (k! / (k - m)!, m), in lexicographic order."""
+    if (k, m) not in _PERMUTATIONS:
+        _PERMUTATIONS[(k, m)] = np.array(list(itertools.permutations(range(k), m)), dtype=np.int64).reshape(-1, m)
+    return _PERMUTATIONS[(k, m)]
+
+
+def _assign(cost: npt.NDArray[np.float64], groups: list[npt.NDArray[np.int64]]) -> npt.NDArray[np.int64]:
+    """Each item's cheapest seat; the items of one type in one episode go to distinct seats where they can.
+
+    The distinct seats of a group minimise its total cost. The groups of one size are solved together by
+    trying every assignment (:data:`MAX_ENUMERATED_ASSIGNMENTS`; ties: the first in lexicographic order), so
+    the fit needs no scipy (its import costs every worker process 37 MB); larger ones by
+    :func:`scipy.optimize.linear_sum_assignment`.
+    """
     labels: npt.NDArray[np.int64] = np.argmin(cost, axis=1).astype(np.int64)
     k = cost.shape[1]
+    by_size: dict[int, list[npt.NDArray[np.int64]]] = {}
     for g in groups:
-        if len(g) > k:
+        if len(g) <= k:
+            by_size.setdefault(len(g), []).append(g)
+    for m, same in by_size.items():
+        if math.perm(k, m) > MAX_ENUMERATED_ASSIGNMENTS:
+            from scipy.optimize import linear_sum_assignment
+
+            for g in same:
+                rows, cols = linear_sum_assignment(cost[g])
+                labels[g[rows]] = np.asarray(cols, dtype=np.int64)
             continue
-        rows, cols = linear_sum_assignment(cost[g])
-        labels[g[rows]] = np.asarray(cols, dtype=np.int64)
+        items = np.stack(same)  # (G, m)
+        seats = _permutations(k, m)  # (P, m)
+        totals = cost[items[:, None, :], seats[None, :, :]].sum(axis=2)  # (G, P)
+        labels[items] = seats[np.argmin(totals, axis=1)]
     return labels
 
 
