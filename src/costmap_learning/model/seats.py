@@ -1007,6 +1007,22 @@ class SeatEstimator:
         min_spread: float | None = None,
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]:
         """Pooled offsets (T, 2), per-seat offsets (T, k, 2), spreads (T, 2, 2) and counts (T, k)."""
+        spread = self._search_spread() if min_spread is None else min_spread
+        return self._offsets_by_floor(local, t_idx, labels, k, class_of, [spread])[0]
+
+    def _offsets_by_floor(
+        self,
+        local: npt.NDArray[np.float64],
+        t_idx: npt.NDArray[np.int64],
+        labels: npt.NDArray[np.int64],
+        k: int,
+        class_of: list[str],
+        floors: Sequence[float],
+    ) -> list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]]:
+        """:meth:`_offsets` with each spread floor of ``floors``: the offsets and moments are computed once.
+
+        The same arrays as one :meth:`_offsets` call per floor, bit for bit; only the spreads differ per floor.
+        """
         n_types = len(class_of)
         cell = t_idx * k + labels
         counts = np.bincount(cell, minlength=n_types * k).reshape(n_types, k).astype(np.int64)
@@ -1017,7 +1033,7 @@ class SeatEstimator:
         n_t = counts.sum(axis=1)
         raw = sums.sum(axis=1) / np.maximum(n_t, 1)[:, None]
         # Class means, and each type shrunk towards its class (same[t, u]: t and u are of one class).
-        same = np.array([[a == b for b in class_of] for a in class_of], dtype=np.float64)
+        same = _same_class(tuple(class_of))
         class_n = same @ n_t
         m = self.class_pseudo_count
         means = raw.copy()
@@ -1028,17 +1044,25 @@ class SeatEstimator:
         kappa = self.pseudo_count
         per_seat = (sums + kappa * means[:, None, :]) / (counts[:, :, None] + kappa)
         residual = local - per_seat[t_idx, labels]
-        scatter = (residual[:, :, None] * residual[:, None, :]).reshape(-1, 4)
-        cov_sum = np.stack(
-            [np.bincount(t_idx, weights=scatter[:, j], minlength=n_types) for j in range(4)], axis=1
-        ).reshape(n_types, 2, 2)
+        rx, ry = residual[:, 0], residual[:, 1]
+        xx = np.bincount(t_idx, weights=rx * rx, minlength=n_types)
+        xy = np.bincount(t_idx, weights=rx * ry, minlength=n_types)  # y x is the same product
+        yy = np.bincount(t_idx, weights=ry * ry, minlength=n_types)
+        cov_sum = np.stack([xx, xy, xy, yy], axis=1).reshape(n_types, 2, 2)
         own = cov_sum / np.maximum(n_t, 1)[:, None, None]
         if m > 0:
             pooled = (same @ cov_sum.reshape(n_types, 4)).reshape(n_types, 2, 2) / np.maximum(class_n, 1)[:, None, None]
             own = (n_t[:, None, None] * own + m * pooled) / (n_t + m)[:, None, None]
-        spread = self._search_spread() if min_spread is None else min_spread
-        covariances = _floored_batch(own, spread**2)
-        return means, per_seat, covariances, counts
+        values, vectors = np.linalg.eigh(0.5 * (own + np.swapaxes(own, -1, -2)))
+        return [
+            (
+                means,
+                per_seat,
+                np.asarray(np.einsum("...ij,...j,...kj->...ik", vectors, np.maximum(values, floor**2), vectors)),
+                counts,
+            )
+            for floor in floors
+        ]
 
     def _finish(
         self,
@@ -1399,6 +1423,18 @@ def _seat_settings(
     counts = np.zeros((n_types, k))
     np.add.at(counts, (t_idx, labels), 1.0)
     return np.asarray(counts.max(axis=0))
+
+
+_SAME_CLASS: dict[tuple[str, ...], npt.NDArray[np.float64]] = {}
+
+
+def _same_class(class_of: tuple[str, ...]) -> npt.NDArray[np.float64]:
+    """``same[t, u]`` = 1.0 where setting types ``t`` and ``u`` are of one class (memoised per class list)."""
+    if class_of not in _SAME_CLASS:
+        same = np.array([[a == b for b in class_of] for a in class_of], dtype=np.float64).reshape(len(class_of), -1)
+        same.setflags(write=False)
+        _SAME_CLASS[class_of] = same
+    return _SAME_CLASS[class_of]
 
 
 def _floored_batch(covariances: npt.NDArray[np.float64], floor: float) -> npt.NDArray[np.float64]:
