@@ -1335,14 +1335,18 @@ def _mate_index(
     out = np.full((n, n_types), -1, dtype=np.int64)
     if n == 0:
         return out
-    d = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
     ok = (labels[:, None] == labels[None, :]) & (t_idx[:, None] != t_idx[None, :])
     if episodes is not None:
         code = np.unique(episodes, return_inverse=True)[1].ravel()
         ok &= code[:, None] == code[None, :]
-    else:
-        ok &= d <= NEIGHBOUR_RADIUS
-    d = np.where(ok, d, np.inf)
+    # Distances of the candidate pairs only (np.hypot is the slow part of an all-pairs matrix).
+    i, j = np.nonzero(ok)
+    near_ij = np.hypot(pts[i, 0] - pts[j, 0], pts[i, 1] - pts[j, 1])
+    if episodes is None:
+        close = near_ij <= NEIGHBOUR_RADIUS
+        i, j, near_ij = i[close], j[close], near_ij[close]
+    d = np.full((n, n), np.inf)
+    d[i, j] = near_ij
     for u in range(n_types):
         cols = np.flatnonzero(t_idx == u)
         if cols.size == 0:
