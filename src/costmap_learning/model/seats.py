@@ -49,6 +49,7 @@ metres; yaws radians in (-pi, pi].
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -1006,6 +1007,22 @@ class SeatEstimator:
         min_spread: float | None = None,
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]:
         """Pooled offsets (T, 2), per-seat offsets (T, k, 2), spreads (T, 2, 2) and counts (T, k)."""
+        spread = self._search_spread() if min_spread is None else min_spread
+        return self._offsets_by_floor(local, t_idx, labels, k, class_of, [spread])[0]
+
+    def _offsets_by_floor(
+        self,
+        local: npt.NDArray[np.float64],
+        t_idx: npt.NDArray[np.int64],
+        labels: npt.NDArray[np.int64],
+        k: int,
+        class_of: list[str],
+        floors: Sequence[float],
+    ) -> list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]]:
+        """:meth:`_offsets` with each spread floor of ``floors``: the offsets and moments are computed once.
+
+        The same arrays as one :meth:`_offsets` call per floor, bit for bit; only the spreads differ per floor.
+        """
         n_types = len(class_of)
         cell = t_idx * k + labels
         counts = np.bincount(cell, minlength=n_types * k).reshape(n_types, k).astype(np.int64)
@@ -1016,7 +1033,7 @@ class SeatEstimator:
         n_t = counts.sum(axis=1)
         raw = sums.sum(axis=1) / np.maximum(n_t, 1)[:, None]
         # Class means, and each type shrunk towards its class (same[t, u]: t and u are of one class).
-        same = np.array([[a == b for b in class_of] for a in class_of], dtype=np.float64)
+        same = _same_class(tuple(class_of))
         class_n = same @ n_t
         m = self.class_pseudo_count
         means = raw.copy()
@@ -1027,17 +1044,25 @@ class SeatEstimator:
         kappa = self.pseudo_count
         per_seat = (sums + kappa * means[:, None, :]) / (counts[:, :, None] + kappa)
         residual = local - per_seat[t_idx, labels]
-        scatter = (residual[:, :, None] * residual[:, None, :]).reshape(-1, 4)
-        cov_sum = np.stack(
-            [np.bincount(t_idx, weights=scatter[:, j], minlength=n_types) for j in range(4)], axis=1
-        ).reshape(n_types, 2, 2)
+        rx, ry = residual[:, 0], residual[:, 1]
+        xx = np.bincount(t_idx, weights=rx * rx, minlength=n_types)
+        xy = np.bincount(t_idx, weights=rx * ry, minlength=n_types)  # y x is the same product
+        yy = np.bincount(t_idx, weights=ry * ry, minlength=n_types)
+        cov_sum = np.stack([xx, xy, xy, yy], axis=1).reshape(n_types, 2, 2)
         own = cov_sum / np.maximum(n_t, 1)[:, None, None]
         if m > 0:
             pooled = (same @ cov_sum.reshape(n_types, 4)).reshape(n_types, 2, 2) / np.maximum(class_n, 1)[:, None, None]
             own = (n_t[:, None, None] * own + m * pooled) / (n_t + m)[:, None, None]
-        spread = self._search_spread() if min_spread is None else min_spread
-        covariances = _floored_batch(own, spread**2)
-        return means, per_seat, covariances, counts
+        values, vectors = np.linalg.eigh(0.5 * (own + np.swapaxes(own, -1, -2)))
+        return [
+            (
+                means,
+                per_seat,
+                np.asarray(np.einsum("...ij,...j,...kj->...ik", vectors, np.maximum(values, floor**2), vectors)),
+                counts,
+            )
+            for floor in floors
+        ]
 
     def _finish(
         self,
@@ -1310,14 +1335,18 @@ def _mate_index(
     out = np.full((n, n_types), -1, dtype=np.int64)
     if n == 0:
         return out
-    d = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
     ok = (labels[:, None] == labels[None, :]) & (t_idx[:, None] != t_idx[None, :])
     if episodes is not None:
         code = np.unique(episodes, return_inverse=True)[1].ravel()
         ok &= code[:, None] == code[None, :]
-    else:
-        ok &= d <= NEIGHBOUR_RADIUS
-    d = np.where(ok, d, np.inf)
+    # Distances of the candidate pairs only (np.hypot is the slow part of an all-pairs matrix).
+    i, j = np.nonzero(ok)
+    near_ij = np.hypot(pts[i, 0] - pts[j, 0], pts[i, 1] - pts[j, 1])
+    if episodes is None:
+        close = near_ij <= NEIGHBOUR_RADIUS
+        i, j, near_ij = i[close], j[close], near_ij[close]
+    d = np.full((n, n), np.inf)
+    d[i, j] = near_ij
     for u in range(n_types):
         cols = np.flatnonzero(t_idx == u)
         if cols.size == 0:
@@ -1398,6 +1427,18 @@ def _seat_settings(
     counts = np.zeros((n_types, k))
     np.add.at(counts, (t_idx, labels), 1.0)
     return np.asarray(counts.max(axis=0))
+
+
+_SAME_CLASS: dict[tuple[str, ...], npt.NDArray[np.float64]] = {}
+
+
+def _same_class(class_of: tuple[str, ...]) -> npt.NDArray[np.float64]:
+    """``same[t, u]`` = 1.0 where setting types ``t`` and ``u`` are of one class (memoised per class list)."""
+    if class_of not in _SAME_CLASS:
+        same = np.array([[a == b for b in class_of] for a in class_of], dtype=np.float64).reshape(len(class_of), -1)
+        same.setflags(write=False)
+        _SAME_CLASS[class_of] = same
+    return _SAME_CLASS[class_of]
 
 
 def _floored_batch(covariances: npt.NDArray[np.float64], floor: float) -> npt.NDArray[np.float64]:
@@ -1538,17 +1579,46 @@ def _positive(value: Any, what: str) -> float:
     return number
 
 
-def _assign(cost: npt.NDArray[np.float64], groups: list[npt.NDArray[np.int64]]) -> npt.NDArray[np.int64]:
-    """Each item's cheapest seat; the items of one type in one episode go to distinct seats where they can."""
-    from scipy.optimize import linear_sum_assignment
+MAX_ENUMERATED_ASSIGNMENTS = 5040
+"""Assignments of a few items to distinct seats are found by trying them all when there are at most this many
+(``k! / (k - m)!`` for ``m`` items and ``k`` seats: 7 items at 7 seats); larger ones by scipy's solver."""
 
+_PERMUTATIONS: dict[tuple[int, int], npt.NDArray[np.int64]] = {}
+
+
+def _permutations(k: int, m: int) -> npt.NDArray[np.int64]:
+    """Every way to give ``m`` items distinct seats of ``k``, shape (k! / (k - m)!, m), in lexicographic order."""
+    if (k, m) not in _PERMUTATIONS:
+        _PERMUTATIONS[(k, m)] = np.array(list(itertools.permutations(range(k), m)), dtype=np.int64).reshape(-1, m)
+    return _PERMUTATIONS[(k, m)]
+
+
+def _assign(cost: npt.NDArray[np.float64], groups: list[npt.NDArray[np.int64]]) -> npt.NDArray[np.int64]:
+    """Each item's cheapest seat; the items of one type in one episode go to distinct seats where they can.
+
+    The distinct seats of a group minimise its total cost. The groups of one size are solved together by
+    trying every assignment (:data:`MAX_ENUMERATED_ASSIGNMENTS`; ties: the first in lexicographic order), so
+    the fit needs no scipy (its import costs every worker process 37 MB); larger ones by
+    :func:`scipy.optimize.linear_sum_assignment`.
+    """
     labels: npt.NDArray[np.int64] = np.argmin(cost, axis=1).astype(np.int64)
     k = cost.shape[1]
+    by_size: dict[int, list[npt.NDArray[np.int64]]] = {}
     for g in groups:
-        if len(g) > k:
+        if len(g) <= k:
+            by_size.setdefault(len(g), []).append(g)
+    for m, same in by_size.items():
+        if math.perm(k, m) > MAX_ENUMERATED_ASSIGNMENTS:
+            from scipy.optimize import linear_sum_assignment
+
+            for g in same:
+                rows, cols = linear_sum_assignment(cost[g])
+                labels[g[rows]] = np.asarray(cols, dtype=np.int64)
             continue
-        rows, cols = linear_sum_assignment(cost[g])
-        labels[g[rows]] = np.asarray(cols, dtype=np.int64)
+        items = np.stack(same)  # (G, m)
+        seats = _permutations(k, m)  # (P, m)
+        totals = cost[items[:, None, :], seats[None, :, :]].sum(axis=2)  # (G, P)
+        labels[items] = seats[np.argmin(totals, axis=1)]
     return labels
 
 
