@@ -25,6 +25,8 @@ from costmap_learning.model.seats import (
     YAW_SPREAD_FLOORS,
     SeatEstimator,
     SeatFrame,
+    _axis_scaled,
+    _seat_factors,
     _yaw_cv_totals,
     _yaw_log_pdf,
     _yaw_pools,
@@ -172,8 +174,9 @@ def test_a_type_with_few_rows_borrows_its_spread_from_its_class() -> None:
     # Two dessert spoons exactly at their offset: alone, their spread would be the 1 cm floor.
     spoons = np.array([near.to_map(0.12, -0.19), near.to_map(0.12, -0.19)])
     args = (np.vstack([xy, spoons]), np.zeros(len(xy) + 2), [*types, "SpoonDessert", "SpoonDessert"])
-    alone = SeatEstimator(class_pseudo_count=0.0).fit(*args, table=TABLE).model()
-    borrowed = SeatEstimator(class_pseudo_count=3.0).fit(*args, table=TABLE).model()
+    unwidened = {"spread_scales": (1.0,), "seat_spread_pseudo_counts": (math.inf,)}  # the floor alone
+    alone = SeatEstimator(class_pseudo_count=0.0, **unwidened).fit(*args, table=TABLE).model()  # type: ignore[arg-type]
+    borrowed = SeatEstimator(class_pseudo_count=3.0, **unwidened).fit(*args, table=TABLE).model()  # type: ignore[arg-type]
     assert alone is not None and borrowed is not None
     assert np.diag(alone.offsets["SpoonDessert"].covariance) == pytest.approx([1e-4, 1e-4])
     # Knives (cutlery too) spread 0.5e-4 (above the floor only after pooling with the spoons' zero): the
@@ -436,12 +439,60 @@ def test_heavy_tailed_placements_widen_the_seat_spreads_by_the_inner_cross_valid
     gaussian = SeatEstimator(**kw).fit(xy, yaw, types, table=TABLE, episodes=episodes)  # type: ignore[arg-type]
     tailed = SeatEstimator(**kw).fit(heavy, yaw, types, table=TABLE, episodes=episodes)  # type: ignore[arg-type]
     # (Gaussian placements may be widened a little too: spreads fitted on the items scatter less than new ones.)
-    assert tailed.spread_scale_ > gaussian.spread_scale_
-    assert tailed.spread_scale_ >= 1.5
-    # The scale is in the fitted spreads: every seat spread is the unscaled one times it.
+    assert sum(tailed.spread_scales_) > sum(gaussian.spread_scales_)
+    assert min(tailed.spread_scales_) >= 1.5
+    # The scales are in the fitted spreads: the forward variance times the first, the left one times the second.
     unscaled = SeatEstimator(spread_scales=(1.0,), **kw).fit(heavy, yaw, types, table=TABLE, episodes=episodes)  # type: ignore[arg-type]
+    root = np.sqrt(np.array(tailed.spread_scales_))
     for t, offset in tailed.offsets_.items():
-        assert np.allclose(offset.covariance, unscaled.offsets_[t].covariance * tailed.spread_scale_)
+        assert np.allclose(offset.covariance, unscaled.offsets_[t].covariance * np.outer(root, root))
+
+
+def test_the_seat_spread_factor_and_the_axis_scales_by_hand() -> None:
+    # Two seats, one type; seat 0's two items lie 1 and 3 sigma off (d^2/2 = 0.5 and 4.5), seat 1's one at 0.
+    own = np.array([[0.1, 0.0], [0.0, 0.3], [0.5, 0.5]])
+    per_seat = np.array([[[0.0, 0.0], [0.5, 0.5]]])
+    seat_cov = np.broadcast_to(np.eye(2) * 0.01, (1, 2, 2, 2))
+    factors = _seat_factors(
+        own, np.zeros(3, dtype=np.int64), np.array([0, 0, 1]), per_seat, seat_cov, 2, [math.inf, 2.0]
+    )
+    assert factors[0].tolist() == [1.0, 1.0]
+    assert factors[1] == pytest.approx([(0.5 + 4.5 + 2.0) / (2 + 2.0), (0.0 + 2.0) / (1 + 2.0)])
+    # The axis scales multiply the forward and the left variance, and the covariance by the root of both.
+    cov = np.array([[4.0, 1.0], [1.0, 9.0]])
+    np.testing.assert_allclose(_axis_scaled(cov, (2.0, 0.5)), [[8.0, 1.0], [1.0, 4.5]], rtol=1e-12)
+
+
+def test_placements_spread_along_the_edge_widen_the_left_axis_and_a_scattered_seat_keeps_its_own_factor() -> None:
+    xy, yaw, types, episodes = _settings_with_shifts(0.0)
+    rng = np.random.default_rng(8)
+    frames = [
+        SeatFrame(-0.515, 1.0, SIDES["x_max"], "x_max", 0, 0.0),
+        SeatFrame(-1.32, 2.0, SIDES["x_min"], "x_min", 0, 0.0),
+    ]
+    moved = xy.copy()
+    for i, (x, y) in enumerate(xy):
+        seat = min(frames, key=lambda s: math.hypot(x - s.x, y - s.y))
+        forward, left = seat.to_seat(x, y)
+        # One item in four is put down up to 12 cm along the edge; seat x_min's twice as far.
+        far = 2.0 if seat.side == "x_min" else 1.0
+        if rng.random() < 0.25:
+            left += far * rng.uniform(-0.12, 0.12)
+        moved[i] = seat.to_map(forward, left)
+    est = SeatEstimator(class_pseudo_count=0.0).fit(moved, yaw, types, table=TABLE, episodes=episodes)
+    forward_scale, left_scale = est.spread_scales_
+    assert left_scale > forward_scale
+    assert math.isfinite(est.seat_spread_pseudo_count_)
+    model = est.model()
+    assert model is not None
+    wide = next(s for s, seat in enumerate(model.seats) if seat.side == "x_min")
+    narrow = next(s for s, seat in enumerate(model.seats) if seat.side == "x_max")
+    plate = model.offsets["PlateClassic28"]
+    assert plate.seat_covariances is not None
+    assert plate.seat_covariances[wide][1, 1] > plate.seat_covariances[narrow][1, 1]
+    # A fixed floor keeps the old isotropic spreads: no scales, no seat factors.
+    fixed = SeatEstimator(min_spread=0.02).fit(moved, yaw, types, table=TABLE, episodes=episodes)
+    assert fixed.spread_scales_ == (1.0, 1.0) and fixed.seat_spread_pseudo_count_ == math.inf
 
 
 def test_the_setting_kernel_by_hand() -> None:

@@ -102,7 +102,15 @@ chosen per group by cross-validation inside the rows given to the fit (:data:`IN
 
 SPREAD_SCALES: tuple[float, ...] = (1.0, 1.25, 1.5, 2.0)
 """Candidate factors by which every seat spread is widened after the floor (real placements have heavier tails
-than one Gaussian per seat); chosen with the floor by the same inner cross-validation."""
+than one Gaussian per seat), one for the seat frame's forward variance and one for its left variance (along the
+table edge, where the person's seat itself moves); chosen with the floor by the same inner cross-validation."""
+
+SEAT_SPREAD_PSEUDO_COUNTS: tuple[float, ...] = (math.inf, 30.0, 10.0, 3.0)
+"""Candidate pseudo-items with which a seat's own spread factor is shrunk towards 1: a seat whose items scatter
+more (or less) about their offsets than its types' spreads say keeps a factor
+``(sum_i d_i^2 / 2 + nu) / (n_s + nu)`` on all its spreads (``d_i`` the Mahalanobis distance of its item ``i``,
+``n_s`` its items); ``inf``: no seat's own factor. Chosen with the floor and scales by the same inner
+cross-validation."""
 
 YAW_SPREAD_FLOORS: tuple[float, ...] = (0.03, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3)
 """Candidate floors, radians (a standard deviation), of a setting type's relative-yaw spread, in steps of about
@@ -435,8 +443,12 @@ class SeatEstimator:
     spread_floors : sequence of float
         Candidates for the cross-validated floor.
     spread_scales : sequence of float
-        Candidate factors that widen every spread (floored) and seat spread, chosen jointly with the floor
-        (``spread_scale_`` after the fit; 1 when ``min_spread`` is fixed).
+        Candidate factors that widen every spread (floored) and seat spread, one for the forward and one for the
+        left variance of the seat frame, chosen jointly with the floor (``spread_scales_`` after the fit, (1, 1)
+        when ``min_spread`` is fixed).
+    seat_spread_pseudo_counts : sequence of float
+        Candidate pseudo-counts of each seat's own spread factor (:data:`SEAT_SPREAD_PSEUDO_COUNTS`), chosen with
+        the floor and scales (``seat_spread_pseudo_count_``; inf when ``min_spread`` is fixed).
     yaw_floors, yaw_backgrounds : sequence of float
         Candidate relative-yaw spread floors (radians) and yaw background shares, chosen by the same inner
         cross-validation (one value fixes it), one pair per class for its non-symmetric setting types together
@@ -472,6 +484,7 @@ class SeatEstimator:
         min_spread: float | None = None,
         spread_floors: Sequence[float] = SPREAD_FLOORS,
         spread_scales: Sequence[float] = SPREAD_SCALES,
+        seat_spread_pseudo_counts: Sequence[float] = SEAT_SPREAD_PSEUDO_COUNTS,
         yaw_floors: Sequence[float] = YAW_SPREAD_FLOORS,
         yaw_backgrounds: Sequence[float] = YAW_BACKGROUNDS,
         shift_priors: Sequence[float] = SHIFT_PRIORS,
@@ -490,6 +503,7 @@ class SeatEstimator:
         self.min_spread = min_spread
         self.spread_floors = spread_floors
         self.spread_scales = spread_scales
+        self.seat_spread_pseudo_counts = seat_spread_pseudo_counts
         self.yaw_floors = yaw_floors
         self.yaw_backgrounds = yaw_backgrounds
         self.shift_priors = shift_priors
@@ -625,11 +639,14 @@ class SeatEstimator:
         if best is None:  # pragma: no cover - one seat always fits
             raise QueryError("could not fit any seat to the setting items")
         self.min_spread_ = self._search_spread()
-        self.spread_scale_ = 1.0
+        self.spread_scales_ = (1.0, 1.0)
+        self.seat_spread_pseudo_count_ = math.inf
         setting_episodes = None if episode_of is None else episode_of[setting]
         folds = self._fold_states(best, pts, t_idx, class_of, anchor, setting_episodes, table)
         if self.min_spread is None:
-            self.min_spread_, self.spread_scale_ = self._choose_spread(folds, pts, t_idx, class_of)
+            self.min_spread_, self.spread_scales_, self.seat_spread_pseudo_count_ = self._choose_spread(
+                folds, pts, t_idx, class_of
+            )
             rotations = np.stack([_rotation(SIDES[side]) for side in best.sides])
             local = np.einsum("nji,nj->ni", rotations[best.labels], pts - best.origins[best.labels])
             k_best = best.origins.shape[0]
@@ -746,7 +763,8 @@ class SeatEstimator:
 
         The costmap of a setting type is ``(1 - b) * sum_s w_s N(x; mu_ts, Sigma_ts) + b / area``. Each fold's
         offsets and spreads are fitted on its training items with the chosen floor and scale
-        (``min_spread_``, ``spread_scale_``), and every held-out item is scored under that density, for each
+        (``min_spread_``, ``spread_scales_``, ``seat_spread_pseudo_count_``: :meth:`_widened`), and every held-out
+        item is scored under that density, for each
         ``b``; a type takes the ``b`` of its items' highest total (ties: the smaller). A type with fewer than
         ``2 * INNER_FOLDS`` items, or none scored, takes the middle of the grid, as the ``regularised`` fit does
         for too few rows.
@@ -760,7 +778,6 @@ class SeatEstimator:
         scored = np.zeros(n_types, dtype=np.int64)
         log_keep = np.log1p(-grid)
         log_background = np.log(grid / area)
-        scale = self.spread_scale_
         for fold in folds if grid.size > 1 else []:
             state, held, train = fold.state, fold.held, fold.train
             k = state.origins.shape[0]
@@ -776,7 +793,7 @@ class SeatEstimator:
                 own, t_idx[train], state.labels, k, class_of, self.min_spread_
             )
             fold_state = _State(state.sides, state.origins, state.labels, means, per_seat, covariances, counts)
-            seat_cov = self._seat_covariances_all(fold_state) * scale
+            seat_cov = self._widened(fold_state, own, t_idx[train])
             residual = local_test - per_seat[t_idx[test]]  # (m, k, 2)
             cov = seat_cov[t_idx[test]]  # (m, k, 2, 2)
             maha = np.einsum("mki,mkij,mkj->mk", residual, np.linalg.inv(cov), residual)
@@ -805,22 +822,28 @@ class SeatEstimator:
 
     def _choose_spread(
         self, folds: list[_Fold], pts: npt.NDArray[np.float64], t_idx: npt.NDArray[np.int64], class_of: list[str]
-    ) -> tuple[float, float]:
-        """(floor, scale) of ``spread_floors`` x ``spread_scales`` whose held-out log-likelihood is highest.
+    ) -> tuple[float, tuple[float, float], float]:
+        """(floor, (forward scale, left scale), seat pseudo-count) whose held-out log-likelihood is highest.
 
-        Each fold's seats are its own (:meth:`_fold_states`); its offsets, spreads and seat shares are fitted
-        on its training items with every floor, and every held-out item is scored under its type's mixture
-        over the fold's seats, as the costmap scores it, with every scale (closed form). Ties go to the
-        smaller floor, then the smaller scale.
+        The floor is one of ``spread_floors``, each scale one of ``spread_scales`` and the pseudo-count one of
+        ``seat_spread_pseudo_counts`` (:data:`SEAT_SPREAD_PSEUDO_COUNTS`). Each fold's seats are its own
+        (:meth:`_fold_states`); its offsets, spreads and seat shares are fitted on its training items with every
+        floor, each seat's own factor is taken from the fold's training items (:func:`_seat_factors`), and every
+        held-out item is scored under its type's mixture over the fold's seats, as the costmap scores it, with
+        every scale pair and pseudo-count (closed form, all at once). Ties go to the smaller floor, then the
+        smaller forward and left scales, then the larger pseudo-count.
         """
         floors = sorted(float(v) for v in self.spread_floors)
         scales = np.array(sorted(float(v) for v in self.spread_scales), dtype=np.float64)
+        nus = sorted((float(v) for v in self.seat_spread_pseudo_counts), reverse=True) or [math.inf]
         n_types = len(class_of)
         if not floors or scales.size == 0:
-            return MIN_SPREAD, 1.0
-        if len(floors) * scales.size == 1 or not folds:
-            return floors[0], float(scales[0])
-        totals = np.zeros((len(floors), scales.size))
+            return MIN_SPREAD, (1.0, 1.0), math.inf
+        if len(floors) * scales.size * len(nus) == 1 or not folds:
+            return floors[0], (float(scales[0]), float(scales[0])), nus[0]
+        # Pairs with the left (along-edge) factor at least the forward one: the seat itself moves along the edge.
+        forward, left = (np.array(v) for v in zip(*[(a, b) for a in scales for b in scales if b >= a], strict=True))
+        totals = np.zeros((len(floors), forward.size, len(nus)))
         for fold in folds:
             state, held, train = fold.state, fold.held, fold.train
             k = state.origins.shape[0]
@@ -839,17 +862,48 @@ class SeatEstimator:
                 )
                 fold_state = _State(state.sides, state.origins, state.labels, means, per_seat, covariances, counts)
                 seat_cov = self._seat_covariances_all(fold_state)  # (T, k, 2, 2)
+                factors = _seat_factors(own, t_idx[train], state.labels, per_seat, seat_cov, k, nus)  # (V, k)
                 residual = local_test - per_seat[t_idx[test]]  # (m, k, 2)
-                cov = seat_cov[t_idx[test]]  # (m, k, 2, 2)
-                maha = np.einsum("mki,mkij,mkj->mk", residual, np.linalg.inv(cov), residual)  # at scale 1
-                log_det = np.log(np.linalg.det(cov))
-                for c, scale in enumerate(scales):
-                    logs = log_w[None, :] - 0.5 * maha / scale - 0.5 * (log_det + 2.0 * math.log(scale))
-                    top = logs.max(axis=1, keepdims=True)
-                    score = top[:, 0] + np.log(np.exp(logs - top).sum(axis=1)) - math.log(2.0 * math.pi)
-                    totals[f, c] += float(score.sum())
-        f_best, best_scale = divmod(int(np.argmax(totals)), scales.size)
-        return floors[f_best], float(scales[best_scale])
+                precision = np.linalg.inv(seat_cov)[t_idx[test]]  # (m, k, 2, 2)
+                # The squared Mahalanobis distance under D cov D, D = diag(sqrt(forward), sqrt(left)).
+                aa = residual[..., 0] ** 2 * precision[..., 0, 0]
+                ab = 2.0 * residual[..., 0] * residual[..., 1] * precision[..., 0, 1]
+                bb = residual[..., 1] ** 2 * precision[..., 1, 1]
+                maha = (
+                    aa[None] / forward[:, None, None]
+                    + ab[None] / np.sqrt(forward * left)[:, None, None]
+                    + bb[None] / left[:, None, None]
+                )  # (P, m, k)
+                # log w_s - log det / 2 per (pseudo-count, item, seat); the scales' log det is the same at every seat.
+                base = (log_w - 0.5 * np.log(np.linalg.det(seat_cov))[t_idx[test]])[None] - np.log(factors)[
+                    :, None, :
+                ]  # (V, m, k)
+                logs = maha[:, None] * (-0.5 / factors)[None, :, None, :]  # (P, V, m, k)
+                logs += base[None]
+                top = logs.max(axis=3, keepdims=True)
+                logs -= top
+                np.exp(logs, out=logs)
+                score = top[..., 0] + np.log(logs.sum(axis=3))  # (P, V, m)
+                totals[f] += score.sum(axis=2) - score.shape[2] * (
+                    0.5 * np.log(forward * left)[:, None] + math.log(2.0 * math.pi)
+                )
+        f_best, rest = divmod(int(np.argmax(totals)), forward.size * len(nus))
+        p_best, v_best = divmod(rest, len(nus))
+        return floors[f_best], (float(forward[p_best]), float(left[p_best])), nus[v_best]
+
+    def _widened(
+        self, state: _State, own: npt.NDArray[np.float64], t_idx: npt.NDArray[np.int64]
+    ) -> npt.NDArray[np.float64]:
+        """Every type's seat spreads (T, k, 2, 2) of ``state``, times each seat's own factor and the axis scales.
+
+        ``own`` are ``state``'s items in their seats' frames and ``t_idx`` their types: the seat factors
+        (:func:`_seat_factors`, pseudo-count ``seat_spread_pseudo_count_``) come from them.
+        """
+        seat_cov = self._seat_covariances_all(state)
+        k = state.origins.shape[0]
+        nu = [self.seat_spread_pseudo_count_]
+        (factors,) = _seat_factors(own, t_idx, state.labels, state.per_seat, seat_cov, k, nu)
+        return _axis_scaled(seat_cov * factors[None, :, None, None], self.spread_scales_)
 
     def _choose_shift(
         self,
@@ -1098,6 +1152,7 @@ class SeatEstimator:
         for members in _yaw_pools(names, class_of, symmetric).values():
             chosen = self._choose_yaw([relative[t_idx == t] for t in members])
             yaw_models.update(zip(members, chosen, strict=True))
+        widened = self._widened(state, local, t_idx)  # (T, k, 2, 2)
         offsets: dict[str, SeatOffset] = {}
         for t, name in enumerate(names):
             mine = t_idx == t
@@ -1110,12 +1165,12 @@ class SeatEstimator:
                 object_class=class_of[t],
                 forward=float(state.means[t, 0]),
                 left=float(state.means[t, 1]),
-                covariance=np.array(state.covariances[t]) * self.spread_scale_,
+                covariance=_axis_scaled(np.array(state.covariances[t]), self.spread_scales_),
                 yaw=float(yaw_mean),
                 yaw_variance=float(max(yaw_var, MIN_YAW_VARIANCE)),
                 per_seat=np.array(state.per_seat[t][order]),
                 seat_counts=np.array(state.counts[t][order], dtype=np.int64),
-                seat_covariances=self._seat_covariances(state, t)[order] * self.spread_scale_,
+                seat_covariances=np.array(widened[t][order]),
                 yaw_background=float(yaw_background),
                 residuals=None if mates is None else np.array(residuals[mine]),
                 mates=own_mates,
@@ -1450,6 +1505,40 @@ def _yaw_under_background(yaws: npt.NDArray[np.float64], background: float) -> t
         keep = wrapped / (wrapped + background / (2.0 * math.pi))
         mean, variance = circular_mean_variance(yaws, keep)
     return mean, variance
+
+
+def _seat_factors(
+    own: npt.NDArray[np.float64],
+    t_idx: npt.NDArray[np.int64],
+    labels: npt.NDArray[np.int64],
+    per_seat: npt.NDArray[np.float64],
+    seat_cov: npt.NDArray[np.float64],
+    k: int,
+    pseudo_counts: Sequence[float],
+) -> npt.NDArray[np.float64]:
+    """Each seat's own spread factor for each pseudo-count, shape (V, k): ``(sum_i d_i^2 / 2 + nu) / (n_s + nu)``.
+
+    ``own`` (n, 2) are items in their seats' frames, ``t_idx`` and ``labels`` their types and seats, ``per_seat``
+    (T, k, 2) and ``seat_cov`` (T, k, 2, 2) where each type goes at each seat and its spread there; ``d_i`` is
+    item ``i``'s Mahalanobis distance under its type's spread at its seat (``d^2 / 2`` is 1 on average for
+    Gaussian items), ``n_s`` the seat's items. An infinite ``nu`` (or a seat without items) gives 1.
+    """
+    residual = own - per_seat[t_idx, labels]
+    d2 = np.einsum("ni,nij,nj->n", residual, np.linalg.inv(seat_cov)[t_idx, labels], residual) / 2.0
+    total = np.bincount(labels, weights=d2, minlength=k)
+    n = np.bincount(labels, minlength=k).astype(np.float64)
+    out = np.ones((len(pseudo_counts), k))
+    for v, nu in enumerate(pseudo_counts):
+        if math.isfinite(nu):
+            out[v] = (total + nu) / (n + nu)
+    return out
+
+
+def _axis_scaled(covariance: npt.NDArray[np.float64], scales: tuple[float, float]) -> npt.NDArray[np.float64]:
+    """``covariance`` (..., 2, 2) of a seat frame with its forward variance times ``scales[0]`` and its left
+    variance times ``scales[1]``: ``D cov D``, ``D`` the diagonal of their square roots."""
+    root = np.sqrt(np.asarray(scales, dtype=np.float64))
+    return np.asarray(covariance * np.outer(root, root), dtype=np.float64)
 
 
 def _circular_moments(
