@@ -756,3 +756,28 @@ def test_leaving_a_pool_whose_idle_workers_were_killed_does_not_hang() -> None:
     thread.start()
     thread.join(timeout=120)
     assert done, "leaving the pool hung on the lock a killed worker held"
+
+
+def test_name_columns_are_shared_strings_whichever_loader_made_them(tmp_path: Path) -> None:
+    """Both loaders (and any record built from str arrays) hold names as object arrays of one str per name."""
+    from costmap_learning.demonstrations.records import STRING_COLUMNS, interned
+
+    generated = generate_demonstrations(large_generator_config(12, seed=3))
+    csv = tmp_path / "g.csv"
+    generated.write_csv(csv)
+    raw, config = csv.read_bytes(), LoaderConfig()
+    fast, _ = parse_fast(raw, csv.name, config) or (None, None)
+    assert fast is not None
+    header, cells = csv_loader.read_csv_cells(raw, csv.name, config)
+    slow, _ = csv_loader.demonstrations_from_cells(cells, csv.name, config, episode=config.columns.episode in header)
+    for name in STRING_COLUMNS:
+        a, b = getattr(fast, name), getattr(slow, name)
+        assert a.dtype == object and b.dtype == object, name
+        assert a.tolist() == b.tolist(), name
+        assert all(type(v) is str for v in a.tolist())
+        assert len({id(v) for v in a.tolist()}) == len(set(a.tolist())), f"{name}: one str object per name"
+    per_row = sum(getattr(fast, n).nbytes for n in STRING_COLUMNS) / fast.n_rows
+    assert per_row == 8 * len(STRING_COLUMNS)  # one reference a column, however long the names
+    same = interned(np.array(["b", "a", "b"]))
+    assert same.tolist() == ["b", "a", "b"] and same[0] is same[2]
+    assert fast.select(fast.object_type == "Cup").object_type.dtype == object
