@@ -757,9 +757,13 @@ class RegularisedCostmapEstimator:
         yaw = np.zeros((len(yaw_backgrounds), len(yaw_grid)))
         yaw_floor_squares = np.array([f * f for f in self.yaw_floors], dtype=np.float64)
         for train, test, weights, means, covariances in fits:
-            regular = regularise_covariances(covariances, weights * len(train), floor, shrinkage)
-            train_logs = _component_logs(weights, means, regular, xy[train])
-            held_out = np.argmax(_component_logs(weights, means, regular, xy[test]), axis=1)
+            if len(weights) == 1:  # every row is the one component's: its yaws need no position density
+                train_logs = np.zeros((len(train), 1))
+                held_out = np.zeros(len(test), dtype=np.intp)
+            else:
+                regular = regularise_covariances(covariances, weights * len(train), floor, shrinkage)
+                train_logs = _component_logs(weights, means, regular, xy[train])
+                held_out = np.argmax(_component_logs(weights, means, regular, xy[test]), axis=1)
             o_means, o_vars, labels = _orientations_batch(yaws[train], train_logs, c)  # (c, k) each
             counts = np.bincount(labels, minlength=len(weights)).astype(np.float64)
             if len(weights) == 1:  # one component holds every row: it is the pooled yaw model already
