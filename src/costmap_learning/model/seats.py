@@ -857,10 +857,8 @@ class SeatEstimator:
             local_test = np.einsum("kji,mkj->mki", rotations, pts[test][:, None, :] - state.origins[None, :, :])
             weights = np.maximum(_seat_settings(state.labels, t_idx[train], k, n_types), 0.5)
             log_w = np.log(weights / weights.sum())
-            for f, floor in enumerate(floors):
-                means, per_seat, covariances, counts = self._offsets(
-                    own, t_idx[train], state.labels, k, class_of, floor
-                )
+            by_floor = self._offsets_by_floor(own, t_idx[train], state.labels, k, class_of, floors)
+            for f, (means, per_seat, covariances, counts) in enumerate(by_floor):
                 fold_state = _State(state.sides, state.origins, state.labels, means, per_seat, covariances, counts)
                 seat_cov = self._seat_covariances_all(fold_state)  # (T, k, 2, 2)
                 factors = _seat_factors(own, t_idx[train], state.labels, per_seat, seat_cov, k, nus)  # (V, k)
