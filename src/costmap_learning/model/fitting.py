@@ -358,12 +358,12 @@ def group_rows(demos: Demonstrations) -> tuple[list[GroupKey], list[npt.NDArray[
     if demos.n_rows == 0:
         return [], []
     levels = (demos.kitchen, demos.human, demos.table, demos.context)
-    names: list[npt.NDArray[np.str_]] = []
+    names: list[list[str]] = []
     code = np.zeros(demos.n_rows, dtype=np.int64)
     for column in levels:
-        members, inverse = np.unique(column, return_inverse=True)
+        members, inverse = _factorized(column)
         names.append(members)
-        code = code * len(members) + inverse.reshape(-1)
+        code = code * len(members) + inverse
     order = np.argsort(code, kind="stable")
     codes, starts = np.unique(code[order], return_index=True)
     bounds = [*starts.tolist(), demos.n_rows]
@@ -375,6 +375,18 @@ def group_rows(demos: Demonstrations) -> tuple[list[GroupKey], list[npt.NDArray[
             parts.append(str(members[i]))
         keys.append((parts[3], parts[2], parts[1], parts[0]))
     return keys, [order[a:b] for a, b in itertools.pairwise(bounds)]
+
+
+def _factorized(column: npt.NDArray[np.object_]) -> tuple[list[str], npt.NDArray[np.int64]]:
+    """(sorted distinct names, each row's index among them): ``np.unique(column, return_inverse=True)``.
+
+    By dicts at C speed instead of a sort of every row's name (the rows hold few distinct names); Python
+    orders strings by code point, as numpy does.
+    """
+    values = [str(v) for v in column.tolist()] if column.dtype != object else column.tolist()
+    distinct = sorted(dict.fromkeys(values))
+    index = {name: i for i, name in enumerate(distinct)}
+    return distinct, np.fromiter(map(index.__getitem__, values), dtype=np.int64, count=len(values))
 
 
 def take_rows(demos: Demonstrations, rows: npt.NDArray[np.intp]) -> Demonstrations:
