@@ -8,9 +8,9 @@ Prints, one line per figure:
   ``costmap-learning fit CSV --no-cache``
   run as a user runs it: its wall time, the delay of its first stderr line (the progress, target <= 1 s),
   its CPU seconds (command and workers; the wall time on 2 idle cores is about half), and the peak memory
-  of the command and its worker processes together, sampled every 50 ms, as RSS (shared pages counted in
-  every process) and PSS (shared pages split: the memory really held); targets at 1,000 groups: <= 60 s
-  and <= 500 MB;
+  of the command and its worker processes together, as RSS (shared pages counted in every process; sampled
+  every 100 ms) and PSS (shared pages split: the memory really held; sampled every second, as reading it
+  costs CPU); targets at 1,000 groups: <= 60 s and <= 500 MB;
 - the log-log slopes of wall time and peak memory against N between the smallest and largest size
   (1.0 is linear).
 
@@ -62,11 +62,12 @@ DASK_BUDGET_S = 1200.0
 """Seconds a ``--dask`` fit above 1,000 groups may take before it is stopped and the groups it reached printed."""
 
 
-def tree_memory(pid: int, cpu: dict[int, float]) -> tuple[int, int]:
+def tree_memory(pid: int, cpu: dict[int, float], *, pss: bool = True) -> tuple[int, int]:
     """(RSS, PSS) bytes of a process and all its descendants; records each one's CPU seconds in ``cpu``.
 
     RSS counts pages shared by the forked workers once per process; PSS splits them among the processes
-    that share them, so its sum is the memory the fit really holds.
+    that share them, so its sum is the memory the fit really holds. PSS needs each process's smaps, about
+    3 ms of CPU a process; with ``pss=False`` it is not read (0 is returned for it).
     """
     import psutil
 
@@ -75,28 +76,32 @@ def tree_memory(pid: int, cpu: dict[int, float]) -> tuple[int, int]:
         procs = [root, *root.children(recursive=True)]
     except psutil.NoSuchProcess:
         return 0, 0
-    rss = pss = 0
+    rss = shared = 0
     for p in procs:
         try:
-            info = p.memory_full_info()
+            info = p.memory_full_info() if pss else p.memory_info()
             times = p.cpu_times()
         except (psutil.NoSuchProcess, psutil.AccessDenied):
             continue
         rss += info.rss
-        pss += getattr(info, "pss", info.rss)
+        shared += getattr(info, "pss", info.rss) if pss else 0
         cpu[p.pid] = times.user + times.system
-    return rss, pss
+    return rss, shared
 
 
 class PeakSampler:
     """Samples the memory of some process trees every ``interval`` seconds in a thread; keeps the peaks.
 
-    Also keeps the last CPU seconds seen of every process of the trees (workers that are gone keep theirs).
+    RSS is read at every sample (cheap); PSS only every ``pss_every`` samples, since reading it costs the
+    2-core machine CPU that the fit being measured would otherwise have (about 15 ms a sample of 5
+    processes). Also keeps the last CPU seconds seen of every process of the trees (workers that are gone
+    keep theirs).
     """
 
-    def __init__(self, pids: list[int], interval: float = 0.05) -> None:
+    def __init__(self, pids: list[int], interval: float = 0.1, pss_every: int = 10) -> None:
         self.pids = pids
         self.interval = interval
+        self.pss_every = pss_every
         self.peak = 0
         self.peak_pss = 0
         self.cpu: dict[int, float] = {}
@@ -104,10 +109,14 @@ class PeakSampler:
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _run(self) -> None:
+        count = 0
         while not self._stop.is_set():
-            sizes = [tree_memory(p, self.cpu) for p in self.pids]
+            pss = count % self.pss_every == 0
+            sizes = [tree_memory(p, self.cpu, pss=pss) for p in self.pids]
             self.peak = max(self.peak, sum(r for r, _ in sizes))
-            self.peak_pss = max(self.peak_pss, sum(q for _, q in sizes))
+            if pss:
+                self.peak_pss = max(self.peak_pss, sum(q for _, q in sizes))
+            count += 1
             self._stop.wait(self.interval)
 
     @property
