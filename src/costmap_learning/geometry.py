@@ -314,10 +314,15 @@ class FootprintSet:
         """The ``footprints`` (m; ``None`` is a point) at ``poses`` (m of (x, y, yaw))."""
         if len(poses) != len(footprints):
             raise ValueError(f"{len(footprints)} footprints but {len(poses)} poses")
+        return cls.of_placed([(f, x, y, yaw) for f, (x, y, yaw) in zip(footprints, poses, strict=True)])
+
+    @classmethod
+    def of_placed(cls, placed: Sequence[tuple[Footprint | None, float, float, float]]) -> FootprintSet:
+        """:meth:`of` for footprints given with their poses, as ``(footprint, x, y, yaw)`` each."""
         discs: list[_Row] = []
         rects: list[_Row] = []
         where: list[int] = []
-        for footprint, (x, y, yaw) in zip(footprints, poses, strict=True):
+        for footprint, x, y, yaw in placed:
             if footprint is None or footprint.shape == "disc":
                 r = 0.0 if footprint is None else footprint.length / 2.0
                 where.append(len(discs))
@@ -327,6 +332,8 @@ class FootprintSet:
                 half = complex(footprint.length / 2.0, footprint.width / 2.0)
                 rects.append((complex(x, y), complex(math.cos(yaw), math.sin(yaw)), half, _reach(footprint)))
         d = len(discs)
+        if not rects:  # discs and points only: each keeps its place
+            return cls(tuple(discs), d, _in_order(d))
         return cls(tuple(discs + rects), d, tuple(i if i >= 0 else d - 1 - i for i in where))
 
     def __len__(self) -> int:
@@ -337,6 +344,12 @@ class FootprintSet:
         """The rows as arrays, shape (m,) each: centres, headings, half lengths, half widths, circumradii."""
         centres, heading, halves, reach = np.array(self.rows, dtype=np.complex128).reshape(-1, 4).T
         return _Arrays(centres, heading, halves.real, halves.imag, reach.real)
+
+
+@functools.lru_cache(maxsize=64)
+def _in_order(n: int) -> tuple[int, ...]:
+    """``tuple(range(n))``, made once per ``n``."""
+    return tuple(range(n))
 
 
 def _disc_against(radius: float, z: ComplexArray, others: FootprintSet) -> BoolArray:
@@ -466,9 +479,15 @@ def _one_pair(footprint: Footprint | None, pose: Sequence[float], row: _Row, dis
     )
 
 
-def _overlaps_few(footprint: Footprint | None, poses: Sequence[Sequence[float]], others: FootprintSet) -> list[bool]:
-    """:func:`overlaps_any` for a few ``poses`` given as floats, pair by pair: the broad phase, then the exact test."""
-    reach = _reach(footprint)
+def _overlaps_few(
+    footprint: Footprint | None, poses: Sequence[Sequence[float]], others: FootprintSet, reach: float | None = None
+) -> list[bool]:
+    """:func:`overlaps_any` for a few ``poses`` given as floats, pair by pair: the broad phase, then the exact test.
+
+    ``reach`` is :func:`_reach` of ``footprint``, when the caller has it.
+    """
+    if reach is None:
+        reach = _reach(footprint)
     rows = others.rows
     d = others.discs
     out = []
@@ -483,9 +502,15 @@ def _overlaps_few(footprint: Footprint | None, poses: Sequence[Sequence[float]],
     return out
 
 
-def _near_the_edge(footprint: Footprint | None, poses: Sequence[Sequence[float]], table: TableFrame) -> list[int]:
-    """Which of a few ``poses`` (floats) are not clearly on the table: their circumradius passes its edge."""
-    reach = _reach(footprint)
+def _near_the_edge(
+    footprint: Footprint | None, poses: Sequence[Sequence[float]], table: TableFrame, reach: float | None = None
+) -> list[int]:
+    """Which of a few ``poses`` (floats) are not clearly on the table: their circumradius passes its edge.
+
+    ``reach`` is :func:`_reach` of ``footprint``, when the caller has it.
+    """
+    if reach is None:
+        reach = _reach(footprint)
     inner_x, inner_y = table.length / 2.0 - reach, table.width / 2.0 - reach
     out = []
     for i, pose in enumerate(poses):
@@ -506,9 +531,10 @@ def blocked_few(
     :func:`overlaps_any` and :func:`hangs_off` (``table`` ``None``: no table test) for poses given as floats
     (a query's component means), without the arrays: the same tests, pair by pair.
     """
-    out = _overlaps_few(footprint, poses, others)
+    reach = _reach(footprint)
+    out = _overlaps_few(footprint, poses, others, reach) if others.rows else [False] * len(poses)
     if table is not None:
-        edge = _near_the_edge(footprint, poses, table)
+        edge = _near_the_edge(footprint, poses, table, reach)
         if edge:
             off = _hangs_off(footprint, _as_poses([poses[i] for i in edge]), table)
             for i, hangs in zip(edge, off.tolist(), strict=True):

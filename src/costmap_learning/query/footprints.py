@@ -54,6 +54,7 @@ __all__ = [
     "PlacedFootprint",
     "core_poses",
     "exclude_blocked",
+    "kept_components",
     "may_stack",
     "table_of_placements",
 ]
@@ -126,9 +127,9 @@ class FootprintExclusion:
     def __post_init__(self) -> None:
         # The placed objects that block (not those the requested one may rest on or under), as one set for
         # the vectorised tests.
-        blocking = tuple(other for other in self.placed if not other.stacks)
+        blocking = tuple([other for other in self.placed if not other.stacks])
         object.__setattr__(self, "_blocking", blocking)
-        shapes = FootprintSet.of([o.footprint for o in blocking], [(o.x, o.y, o.yaw) for o in blocking])
+        shapes = FootprintSet.of_placed([(o.footprint, o.x, o.y, o.yaw) for o in blocking])
         object.__setattr__(self, "_shapes", shapes)
 
     @property
@@ -230,9 +231,42 @@ def exclude_blocked(answer: CostmapAnswer, exclusion: FootprintExclusion, *, dro
     NoFreePlacementError
         If every component of the answer is dropped.
     """
-    components = answer.components
-    kept = list(components)
-    dropped = list(answer.dropped)
+    kept, dropped = kept_components(
+        answer.object_type, answer.group, answer.components, answer.dropped, exclusion, drop=drop
+    )
+    return CostmapAnswer(
+        object_type=answer.object_type,
+        group=answer.group,
+        step=answer.step,
+        components=kept,
+        relations=answer.relations,
+        ignored=answer.ignored,
+        model_version=answer.model_version,
+        dropped=dropped,
+        exclusion=exclusion,
+    )
+
+
+def kept_components(
+    object_type: str,
+    group: tuple[str, ...],
+    components: tuple[Component, ...],
+    dropped: tuple[Dropped, ...],
+    exclusion: FootprintExclusion,
+    *,
+    drop: bool = True,
+) -> tuple[tuple[Component, ...], tuple[Dropped, ...]]:
+    """What :func:`exclude_blocked` keeps of an answer's ``components`` (weights renormalised), and the dropped.
+
+    ``object_type``, ``group`` and ``dropped`` are the answer's; the returned dropped ones are those and the
+    components left out here. The parts of an answer, so that a query makes its answer only once.
+
+    Raises
+    ------
+    NoFreePlacementError
+        If every component of the answer is dropped.
+    """
+    gone: list[int] = []
     if drop and components:
         # The means first, all at once: a component whose mean is free is not fully blocked (the common case).
         means = [(c.mean[0], c.mean[1], c.orientation.mean) for c in components]
@@ -245,36 +279,28 @@ def exclude_blocked(answer: CostmapAnswer, exclusion: FootprintExclusion, *, dro
                 for j, blocked in enumerate(at_mean)
                 if blocked and not _core_has_a_free_probe(components[j], exclusion)
             ]
-            gone: list[int] = []
             if suspects:
                 cores = _cores([components[j] for j in suspects])[:, 1:]
                 core_blocked = exclusion.blocked(cores.reshape(-1, 3)).reshape(cores.shape[:2])
                 whole = [bool(b) for b in np.all(core_blocked, axis=1).tolist()]
                 gone = [j for j, all_blocked in zip(suspects, whole, strict=True) if all_blocked]
-            for j in gone:
-                reason = f"its 3-sigma core is blocked: the mean {exclusion.why(means[j])}"
-                dropped.append(Dropped(components[j].index, reason))
-            kept = [c for j, c in enumerate(components) if j not in gone]
+            if gone:
+                more = list(dropped)
+                for j in gone:
+                    reason = f"its 3-sigma core is blocked: the mean {exclusion.why(means[j])}"
+                    more.append(Dropped(components[j].index, reason))
+                dropped = tuple(more)
+    kept = [c for j, c in enumerate(components) if j not in gone] if gone else components
     if not kept:
         reasons = "; ".join(f"component {d.component} {d.reason.split(': ', 1)[-1]}" for d in dropped)
         raise NoFreePlacementError(
-            f"no free placement left for {answer.object_type} in {'/'.join(answer.group)}: every component's "
+            f"no free placement left for {object_type} in {'/'.join(group)}: every component's "
             f"3-sigma core is blocked by placed objects' footprints or the table's edge ({reasons})"
         )
-    if len(kept) < len(answer.components):
+    if len(kept) < len(components):
         total = sum(c.weight for c in kept)
         kept = [Component(c.index, c.mean, c.covariance, c.weight / total, c.box, c.orientation) for c in kept]
-    return CostmapAnswer(
-        object_type=answer.object_type,
-        group=answer.group,
-        step=answer.step,
-        components=tuple(kept),
-        relations=answer.relations,
-        ignored=answer.ignored,
-        model_version=answer.model_version,
-        dropped=tuple(dropped),
-        exclusion=exclusion,
-    )
+    return tuple(kept), dropped
 
 
 def table_of_placements(

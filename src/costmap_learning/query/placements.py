@@ -54,6 +54,7 @@ from costmap_learning.query.footprints import (
     FootprintExclusion,
     PlacedFootprint,
     exclude_blocked,
+    kept_components,
     may_stack,
     table_of_placements,
 )
@@ -83,6 +84,15 @@ URDF_LINKS: Mapping[str, str] = {
     "FridgeGlassShelf": "iai_fridge_main",
 }
 """CRAM's map from OWL furniture names to URDF links of the IAI kitchen (SPEC 2.2)."""
+
+
+class _Parts(NamedTuple):
+    """An answer's parts before it is made: :meth:`Placements._placed_answer` gives them to ``costmap``."""
+
+    step: Step
+    components: tuple[Component, ...]
+    relations: tuple[Relation, ...]
+    ignored: tuple[IgnoredObject, ...]
 
 
 class PlacedObject(NamedTuple):
@@ -699,10 +709,19 @@ class Placements:
         if hit is not None:
             return hit
         falls = [self._falls_into(key, group, p) for p in objects]
-        answer = self._placed_answer(key, group, target, objects, falls, equal_weights, seat)
+        parts = self._placed_answer(key, group, target, objects, falls, equal_weights, seat)
+        step, components, relations, ignored = parts
         if self.footprints:
-            answer = self._with_footprints(key, group, answer, objects, falls)
-        if sum(len(p.object_type) for p in objects) <= _MEMO_NAME_CHARS:
+            # The exclusion's kept components straight into the one answer (exclude_blocked's work, one answer made).
+            exclusion = self._exclusion(key, group, o, objects, falls)
+            kept, dropped = kept_components(o, key, components, (), exclusion)
+            answer = CostmapAnswer(o, key, step, kept, relations, ignored, self.model.version, dropped, exclusion)
+        else:
+            answer = CostmapAnswer(o, key, step, components, relations, ignored, self.model.version)
+        names = 0
+        for p in objects:
+            names += len(p.object_type)
+        if names <= _MEMO_NAME_CHARS:
             if len(self._answer_memo) >= _MEMO_ENTRIES:
                 self._answer_memo.clear()
             self._answer_memo[memo_key] = answer
@@ -745,6 +764,20 @@ class Placements:
                 if len(self._exclusion_memo) < _MEMO_ENTRIES:
                     self._exclusion_memo[(key, o)] = exclusion
             return exclude_blocked(answer, exclusion, drop=False)
+        return exclude_blocked(answer, self._exclusion(key, group, o, objects, falls))
+
+    def _exclusion(
+        self,
+        key: GroupKey,
+        group: _PreparedGroup,
+        o: str,
+        objects: tuple[PlacedObject, ...],
+        falls: Sequence[tuple[str | None, int]] = (),
+    ) -> FootprintExclusion:
+        """The footprint exclusion of an answer for ``o`` given the (non-empty) placed ``objects``.
+
+        ``falls`` holds :meth:`_falls_into` of each of ``objects``, when the caller has it already.
+        """
         placed = []
         info = self.catalogue.get(o)
         memo = self._footprint_memo
@@ -760,8 +793,7 @@ class Placements:
                 if len(memo) < _MEMO_ENTRIES and len(name) <= _MEMO_NAME_CHARS:
                     memo[(o, name)] = known
             placed.append(PlacedFootprint(known[0], known[1], p.x, p.y, yaw, known[2]))
-        exclusion = FootprintExclusion(o, info.footprint, tuple(placed), self.table_of(key))
-        return exclude_blocked(answer, exclusion)
+        return FootprintExclusion(o, info.footprint, tuple(placed), self.table_of(key))
 
     def _placed_answer(
         self,
@@ -772,62 +804,60 @@ class Placements:
         falls: Sequence[tuple[str | None, int]],
         equal_weights: bool,
         seat: int | None = None,
-    ) -> CostmapAnswer:
+    ) -> _Parts:
         """Steps 1 to 5 of SPEC 4.2 for ``target`` given the (validated, non-empty) placed ``objects``.
 
-        ``falls`` holds :meth:`_falls_into` of each of ``objects``.
+        ``falls`` holds :meth:`_falls_into` of each of ``objects``. Returns the answer's parts; the caller
+        makes the answer (with its footprint exclusion).
 
         A setting type of a group with seats is answered from its seats instead (:func:`settings_answer`).
         """
         o = target.item.object_type
         seats = group.seats
-        in_seats: list[PlacedInSeat] = []
-        in_components: list[int] = []
         ignored: list[IgnoredObject] = []
-        own: set[int] = set()
-        base: dict[str, list[int]] = {}
-        for p, (t, j) in zip(objects, falls, strict=True):
-            if t is None:
-                ignored.append(IgnoredObject(p.object_type, p.x, p.y, "object type not known in this group"))
-                continue
-            if seats is not None:
-                in_seats.append(PlacedInSeat(t, j if t in seats.means else -1, p.x, p.y))
-                in_components.append(j)
-            if t == o:
-                own.add(j)
-            else:
-                base.setdefault(t, []).append(j)
-
         if seats is not None:
-            if seats.is_setting(o):
+            setting = seats.means
+            in_seats: list[PlacedInSeat] = []
+            in_components: list[int] = []
+            own: set[int] = set()
+            for p, (t, j) in zip(objects, falls, strict=True):
+                if t is None:
+                    ignored.append(IgnoredObject(p.object_type, p.x, p.y, "object type not known in this group"))
+                    continue
+                in_seats.append(PlacedInSeat(t, j if t in setting else -1, p.x, p.y))
+                in_components.append(j)
+                if t == o:
+                    own.add(j)
+            if o in setting:
                 chosen = settings_answer(
                     seats, o, target.destination, in_seats, seat=seat, equal_weights=equal_weights, group="/".join(key)
                 )
             else:
-                others = [(p, c) for p, c in zip(in_seats, in_components, strict=True) if p.object_type != o]
+                others = [p for p in in_seats if p.object_type != o]
                 chosen = shared_answer(
                     o,
                     target.destination,
                     own,
-                    [p for p, _ in others],
-                    [c for _, c in others],
+                    others,
+                    [c for p, c in zip(in_seats, in_components, strict=True) if p.object_type != o],
                     equal_weights=equal_weights,
                     bandwidth=seats.seats.neighbour_bandwidth,
                     rows=group.shared_rows[o],
                     group="/".join(key),
                 )
-            return CostmapAnswer(
-                object_type=o,
-                group=key,
-                step=chosen.step,
-                components=chosen.components,
-                relations=chosen.relations,
-                ignored=tuple(ignored),
-                model_version=self.model.version,
-            )
+            return _Parts(chosen.step, chosen.components, chosen.relations, tuple(ignored))
+        own = set()
+        base: dict[str, list[int]] = {}
+        for p, (t, j) in zip(objects, falls, strict=True):
+            if t is None:
+                ignored.append(IgnoredObject(p.object_type, p.x, p.y, "object type not known in this group"))
+            elif t == o:
+                own.add(j)
+            else:
+                base.setdefault(t, []).append(j)
         n = len(target.destination)
         if not own and not base:
-            return self._answer(o, key, Step.ALL, target.destination, range(n), equal_weights, (), ignored)
+            return self._parts(Step.ALL, target.destination, range(n), equal_weights, (), ignored)
         tried: list[Relation] = []
         for t in group.base_order[o]:
             if t not in base:
@@ -836,7 +866,7 @@ class Placements:
             followed = tuple(Relation(t, i, o, links[i]) for i in sorted(set(base[t])))
             free = sorted({r.target_component for r in followed} - own)
             if free:
-                return self._answer(o, key, Step.RELATIONAL, target.destination, free, equal_weights, followed, ignored)
+                return self._parts(Step.RELATIONAL, target.destination, free, equal_weights, followed, ignored)
             tried.extend(followed)
         free = [j for j in range(n) if j not in own]
         if not free:
@@ -845,16 +875,20 @@ class Placements:
                 "by placed objects of that type"
             )
         # A fallback answer lists the relations that were followed and led only to occupied components.
-        return self._answer(
-            o,
-            key,
-            Step.FALLBACK if base else Step.CUT,
-            target.destination,
-            free,
-            equal_weights,
-            tuple(tried),
-            ignored,
+        return self._parts(
+            Step.FALLBACK if base else Step.CUT, target.destination, free, equal_weights, tuple(tried), ignored
         )
+
+    def _parts(
+        self,
+        step: Step,
+        components: tuple[Component, ...],
+        chosen: Iterable[int],
+        equal_weights: bool,
+        relations: tuple[Relation, ...],
+        ignored: Iterable[IgnoredObject],
+    ) -> _Parts:
+        return _Parts(step, self._reweighted(components, tuple(chosen), equal_weights), relations, tuple(ignored))
 
     def _answer(
         self,

@@ -400,8 +400,16 @@ class SharedRows:
     mate_x, mate_y, missing : tuple of ndarray, shape (n,) each
         Per mate type: the x and y of each row's mate, and whether the row has none (its x or y is NaN).
     mate_pairs : tuple of tuple of (float, float) or None
-        The same as plain floats, per mate type and row (None: no mate), for groups of few rows
-        (:data:`FEW_ROWS`), where a loop over floats is cheaper than numpy's per-call cost.
+        The same as plain floats, per mate type and row (None: no mate).
+    mate_columns : tuple of (tuple of float, tuple of float, tuple of int)
+        Per mate type, the mates' x and y as plain floats (NaN where a row has none) and the rows without a
+        mate: what :func:`_shared_kernel_few` loops over for groups of few rows (:data:`FEW_ROWS`), where a
+        loop over floats is cheaper than numpy's per-call cost.
+    block_labels : ndarray of int, shape (3 n,)
+        ``labels``, ``labels + size`` and ``labels + 2 size``: one ``bincount`` over them sums a weight
+        vector times 1, x and y (:attr:`ones_xs_ys`) per component, each sum in row order, as three would.
+    ones_xs_ys : ndarray, shape (3, n)
+        Rows 1, ``xs`` and ``ys``.
     """
 
     points: npt.NDArray[np.float64]
@@ -416,6 +424,9 @@ class SharedRows:
     mate_y: tuple[npt.NDArray[np.float64], ...] = ()
     missing: tuple[npt.NDArray[np.bool_], ...] = ()
     mate_pairs: tuple[tuple[tuple[float, float] | None, ...], ...] = ()
+    mate_columns: tuple[tuple[tuple[float, ...], tuple[float, ...], tuple[int, ...]], ...] = ()
+    block_labels: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    ones_xs_ys: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros((3, 0)))
 
     @classmethod
     def of(
@@ -434,8 +445,10 @@ class SharedRows:
         size = int(labels.max()) + 1 if len(labels) else 0
         masks = tuple(labels == j for j in range(size))
         xs, ys = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+        block_labels = np.concatenate([labels, labels + size, labels + 2 * size]).astype(np.int64)
+        ones_xs_ys = np.stack([np.ones_like(xs), xs, ys])
         if kernel is None:
-            return cls(points, labels, xs, ys, size, masks)
+            return cls(points, labels, xs, ys, size, masks, block_labels=block_labels, ones_xs_ys=ones_xs_ys)
         types, mates = kernel
         mate_x = tuple(np.ascontiguousarray(mates[:, u, 0]) for u in range(len(types)))
         mate_y = tuple(np.ascontiguousarray(mates[:, u, 1]) for u in range(len(types)))
@@ -445,7 +458,27 @@ class SharedRows:
             tuple(None if gone else (x, y) for x, y, gone in zip(mx.tolist(), my.tolist(), miss.tolist(), strict=True))
             for mx, my, miss in zip(mate_x, mate_y, missing, strict=True)
         )
-        return cls(points, labels, xs, ys, size, masks, tuple(types), index, mate_x, mate_y, missing, pairs)
+        columns = tuple(
+            (tuple(mx.tolist()), tuple(my.tolist()), tuple(np.flatnonzero(miss).tolist()))
+            for mx, my, miss in zip(mate_x, mate_y, missing, strict=True)
+        )
+        return cls(
+            points,
+            labels,
+            xs,
+            ys,
+            size,
+            masks,
+            tuple(types),
+            index,
+            mate_x,
+            mate_y,
+            missing,
+            pairs,
+            columns,
+            block_labels,
+            ones_xs_ys,
+        )
 
     @property
     def has_mates(self) -> bool:
@@ -512,34 +545,43 @@ def _shared_kernel_few(
     rows: SharedRows, found: Sequence[tuple[int, float, float]], bandwidth: float, r2: float
 ) -> npt.NDArray[np.float64]:
     """:func:`_shared_kernel` in plain floats, for few rows and fewer than 8 placed types: the same operations
-    in the same order (IEEE arithmetic gives the same bits), with only the final exp left to numpy."""
+    in the same order (IEEE arithmetic gives the same bits), with only the final exp left to numpy.
+
+    Each placed type's squared distances are taken over all rows (NaN for a row without a mate of that type,
+    :attr:`SharedRows.mate_columns`), and those rows are then set to ``r2``, as the one-array form does.
+    """
     totals: list[float] = []
+    columns = rows.mate_columns
+    n = len(found)
     i = 0
-    while i < len(found):
+    while i < n:
         u, px, py = found[i]
-        pairs = rows.mate_pairs[u]
+        xs, ys, gone = columns[u]
         i += 1
-        if i < len(found) and found[i][0] == u:  # several placed objects of this type: the nearest counts
-            nearest = [r2 if m is None else (dx := m[0] - px) * dx + (dy := m[1] - py) * dy for m in pairs]
-            while i < len(found) and found[i][0] == u:
+        if i < n and found[i][0] == u:  # several placed objects of this type: the nearest counts
+            nearest = [(dx := x - px) * dx + (dy := y - py) * dy for x, y in zip(xs, ys, strict=True)]
+            while i < n and found[i][0] == u:
                 _, px, py = found[i]
                 nearest = [
-                    d if m is None else min(d, (dx := m[0] - px) * dx + (dy := m[1] - py) * dy)
-                    for d, m in zip(nearest, pairs, strict=True)
+                    min(d, (dx := x - px) * dx + (dy := y - py) * dy) for d, x, y in zip(nearest, xs, ys, strict=True)
                 ]
                 i += 1
+            for g in gone:
+                nearest[g] = r2
             totals = nearest if not totals else [t + d for t, d in zip(totals, nearest, strict=True)]
         elif not totals:
-            totals = [r2 if m is None else (dx := m[0] - px) * dx + (dy := m[1] - py) * dy for m in pairs]
+            totals = [(dx := x - px) * dx + (dy := y - py) * dy for x, y in zip(xs, ys, strict=True)]
+            for g in gone:
+                totals[g] = r2
         else:
-            totals = [
-                t + (r2 if m is None else (dx := m[0] - px) * dx + (dy := m[1] - py) * dy)
-                for t, m in zip(totals, pairs, strict=True)
-            ]
+            summed = [t + ((dx := x - px) * dx + (dy := y - py) * dy) for t, x, y in zip(totals, xs, ys, strict=True)]
+            for g in gone:
+                summed[g] = totals[g] + r2
+            totals = summed
     scale = 2.0 * bandwidth * bandwidth
-    logs = [-t / scale for t in totals]
-    top = max(logs)
-    return np.asarray(np.exp(np.array([v - top for v in logs], dtype=np.float64)), dtype=np.float64)
+    # max(-t / scale) is -min(t) / scale: a division by a positive number, rounded, keeps the order.
+    top = -min(totals) / scale
+    return np.asarray(np.exp(np.array([-t / scale - top for t in totals], dtype=np.float64)), dtype=np.float64)
 
 
 def shared_answer(
@@ -627,9 +669,14 @@ def shared_answer(
         weights = _shared_kernel(rows, placed, bandwidth)
     if weights is not None and rows is not None:
         size = max(len(components), rows.size)
-        evidence = np.bincount(rows.labels, weights, minlength=size).tolist()
-        sum_x = np.bincount(rows.labels, weights * rows.xs, minlength=size).tolist()
-        sum_y = np.bincount(rows.labels, weights * rows.ys, minlength=size).tolist()
+        if size == rows.size and len(rows.block_labels) == 3 * len(rows.labels):
+            # One bincount of the weights times 1, x and y (w * 1 is w): the same sums, in the same row order.
+            sums = np.bincount(rows.block_labels, (weights * rows.ones_xs_ys).ravel(), minlength=3 * size).tolist()
+            evidence, sum_x, sum_y = sums[:size], sums[size : 2 * size], sums[2 * size :]
+        else:
+            evidence = np.bincount(rows.labels, weights, minlength=size).tolist()
+            sum_x = np.bincount(rows.labels, weights * rows.xs, minlength=size).tolist()
+            sum_y = np.bincount(rows.labels, weights * rows.ys, minlength=size).tolist()
         scores = []
         for j in free:
             c = components[j]
