@@ -460,7 +460,7 @@ class Placements:
             When a name is not a string.
         """
         raw = (kitchen, human, table, context)
-        plain = all(type(v) is str for v in raw)
+        plain = type(kitchen) is str and type(human) is str and type(table) is str and type(context) is str
         if plain:  # the usual request: answered from the memo, unvalidated
             hit = self._resolved.get(raw)
             if hit is not None:
@@ -569,6 +569,27 @@ class Placements:
             self._falls_memo.clear()
         self._falls_memo[memo_key] = result
         return result
+
+    def _falls_all(
+        self, key: GroupKey, group: _PreparedGroup, objects: tuple[PlacedObject, ...]
+    ) -> list[tuple[str | None, int]]:
+        """:meth:`_falls_into` of each of ``objects``: a memo hit costs a look-up, a known type one scoring."""
+        memo = self._falls_memo
+        types = self._type_memo
+        items = group.items
+        out = []
+        for p in objects:
+            name = p.object_type
+            hit = memo.get((key, name, p.x, p.y))
+            if hit is None:
+                t = types.get((key, name), _UNRESOLVED)
+                if t is _UNRESOLVED or t is None or len(name) > _MEMO_NAME_CHARS or len(memo) >= 65536:
+                    hit = self._falls_into(key, group, p)  # resolve the name, or clear a full memo, there
+                else:
+                    hit = (t, most_probable_component(items[t].terms, p.x, p.y))
+                    memo[(key, name, p.x, p.y)] = hit
+            out.append(hit)
+        return out
 
     def _reweighted(
         self, components: tuple[Component, ...], chosen: tuple[int, ...], equal_weights: bool
@@ -708,7 +729,7 @@ class Placements:
         hit = self._answer_memo.get(memo_key)
         if hit is not None:
             return hit
-        falls = [self._falls_into(key, group, p) for p in objects]
+        falls = self._falls_all(key, group, objects)
         parts = self._placed_answer(key, group, target, objects, falls, equal_weights, seat)
         step, components, relations, ignored = parts
         if self.footprints:

@@ -548,10 +548,27 @@ def _shared_kernel_few(
     in the same order (IEEE arithmetic gives the same bits), with only the final exp left to numpy.
 
     Each placed type's squared distances are taken over all rows (NaN for a row without a mate of that type,
-    :attr:`SharedRows.mate_columns`), and those rows are then set to ``r2``, as the one-array form does.
+    :attr:`SharedRows.mate_columns`), and those rows are then set as the one-array form has them (``r2``).
+    When every placed type has one placed object (the usual request), up to three types are summed in one
+    pass over the rows, left to right as the one-array form sums them.
     """
-    totals: list[float] = []
     columns = rows.mate_columns
+    if len({f[0] for f in found}) == len(found):
+        totals = _distinct_totals(columns, found, r2)
+    else:
+        totals = _nearest_totals(columns, found, r2)
+    scale = 2.0 * bandwidth * bandwidth
+    # max(-t / scale) is -min(t) / scale: a division by a positive number, rounded, keeps the order.
+    top = -min(totals) / scale
+    return np.asarray(np.exp(np.array([-t / scale - top for t in totals], dtype=np.float64)), dtype=np.float64)
+
+
+_Columns = tuple[tuple[tuple[float, ...], tuple[float, ...], tuple[int, ...]], ...]
+
+
+def _nearest_totals(columns: _Columns, found: Sequence[tuple[int, float, float]], r2: float) -> list[float]:
+    """Per row, the sum over the placed types of the squared distance from its mate to the nearest placed one."""
+    totals: list[float] = []
     n = len(found)
     i = 0
     while i < n:
@@ -578,10 +595,69 @@ def _shared_kernel_few(
             for g in gone:
                 summed[g] = totals[g] + r2
             totals = summed
-    scale = 2.0 * bandwidth * bandwidth
-    # max(-t / scale) is -min(t) / scale: a division by a positive number, rounded, keeps the order.
-    top = -min(totals) / scale
-    return np.asarray(np.exp(np.array([-t / scale - top for t in totals], dtype=np.float64)), dtype=np.float64)
+    return totals
+
+
+def _distinct_totals(columns: _Columns, found: Sequence[tuple[int, float, float]], r2: float) -> list[float]:
+    """:func:`_nearest_totals` when each placed type has one placed object: up to three types a pass."""
+    totals: list[float] | None = None
+    for k in range(0, len(found), 3):
+        chunk = found[k : k + 3]
+        cols = [columns[u] for u, _, _ in chunk]
+        if len(chunk) == 3:
+            (_, ax, ay), (_, bx, by), (_, cx, cy) = chunk
+            (x0, y0, _), (x1, y1, _), (x2, y2, _) = cols
+            summed = (
+                [
+                    (dx := a - ax) * dx
+                    + (dy := b - ay) * dy
+                    + ((dx := c - bx) * dx + (dy := d - by) * dy)
+                    + ((dx := e - cx) * dx + (dy := f - cy) * dy)
+                    for a, b, c, d, e, f in zip(x0, y0, x1, y1, x2, y2, strict=True)
+                ]
+                if totals is None
+                else [
+                    t
+                    + ((dx := a - ax) * dx + (dy := b - ay) * dy)
+                    + ((dx := c - bx) * dx + (dy := d - by) * dy)
+                    + ((dx := e - cx) * dx + (dy := f - cy) * dy)
+                    for t, a, b, c, d, e, f in zip(totals, x0, y0, x1, y1, x2, y2, strict=True)
+                ]
+            )
+        elif len(chunk) == 2:
+            (_, ax, ay), (_, bx, by) = chunk
+            (x0, y0, _), (x1, y1, _) = cols
+            summed = (
+                [
+                    (dx := a - ax) * dx + (dy := b - ay) * dy + ((dx := c - bx) * dx + (dy := d - by) * dy)
+                    for a, b, c, d in zip(x0, y0, x1, y1, strict=True)
+                ]
+                if totals is None
+                else [
+                    t + ((dx := a - ax) * dx + (dy := b - ay) * dy) + ((dx := c - bx) * dx + (dy := d - by) * dy)
+                    for t, a, b, c, d in zip(totals, x0, y0, x1, y1, strict=True)
+                ]
+            )
+        else:
+            (_, ax, ay) = chunk[0]
+            x0, y0, _ = cols[0]
+            summed = (
+                [(dx := a - ax) * dx + (dy := b - ay) * dy for a, b in zip(x0, y0, strict=True)]
+                if totals is None
+                else [t + ((dx := a - ax) * dx + (dy := b - ay) * dy) for t, a, b in zip(totals, x0, y0, strict=True)]
+            )
+        # Rows without a mate of a chunk's type are NaN here: redone one term at a time, with r2 for it.
+        gone = {g for col in cols for g in col[2]}
+        for g in gone:
+            v = None if totals is None else totals[g]
+            for (_, px, py), (xs, ys, missing) in zip(chunk, cols, strict=True):
+                d = r2 if g in missing else (dx := xs[g] - px) * dx + (dy := ys[g] - py) * dy
+                v = d if v is None else v + d
+            assert v is not None
+            summed[g] = v
+        totals = summed
+    assert totals is not None
+    return totals
 
 
 def shared_answer(
@@ -719,9 +795,7 @@ def shared_answer(
     relations: tuple[Relation, ...] = ()
     if placed:
         best = free[scores.index(max(scores))]  # the first of the highest
-        relations = tuple(
-            sorted(
-                {Relation(p.object_type, c, object_type, best) for p, c in zip(placed, placed_components, strict=True)}
-            )
-        )
+        # The distinct (type, component) pairs in order: the order of the relations, which share the rest.
+        pairs = sorted({(p.object_type, c) for p, c in zip(placed, placed_components, strict=True)})
+        relations = tuple([Relation(t, c, object_type, best) for t, c in pairs])
     return SettingsAnswer(step, chosen, relations)
