@@ -334,7 +334,7 @@ class FootprintSet:
         d = len(discs)
         if not rects:  # discs and points only: each keeps its place
             return cls(tuple(discs), d, _in_order(d))
-        return cls(tuple(discs + rects), d, tuple(i if i >= 0 else d - 1 - i for i in where))
+        return cls(tuple(discs + rects), d, tuple([i if i >= 0 else d - 1 - i for i in where]))
 
     def __len__(self) -> int:
         return len(self.rows)

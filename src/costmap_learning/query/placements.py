@@ -586,8 +586,18 @@ class Placements:
                 if t is _UNRESOLVED or t is None or len(name) > _MEMO_NAME_CHARS or len(memo) >= 65536:
                     hit = self._falls_into(key, group, p)  # resolve the name, or clear a full memo, there
                 else:
-                    hit = (t, most_probable_component(items[t].terms, p.x, p.y))
-                    memo[(key, name, p.x, p.y)] = hit
+                    x, y = p.x, p.y
+                    if abs(x) > 1e100 or abs(y) > 1e100:
+                        hit = (t, most_probable_component(items[t].terms, x, y))
+                    else:  # most_probable_component, inline
+                        best, best_score = 0, -math.inf
+                        for k, (mx, my, a, b, c, const) in enumerate(items[t].terms):
+                            dx, dy = x - mx, y - my
+                            score = const - 0.5 * (a * dx * dx + 2.0 * b * dx * dy + c * dy * dy)
+                            if score > best_score:
+                                best, best_score = k, score
+                        hit = (t, best)
+                    memo[(key, name, x, y)] = hit
             out.append(hit)
         return out
 

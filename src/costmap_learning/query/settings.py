@@ -788,10 +788,22 @@ def shared_answer(
                     float(local[0] - components[j].mean[0]) * share,
                     float(local[1] - components[j].mean[1]) * share,
                 )
-    chosen = tuple(
-        _shifted(components[j], *shifts[j], 1.0 / len(free) if equal_weights else score / total)
-        for j, score in zip(free, scores, strict=True)
-    )
+    chosen_list = []
+    for j, score in zip(free, scores, strict=True):  # _shifted, inline: a query's few components
+        c = components[j]
+        dx, dy = shifts[j]
+        box = c.box
+        chosen_list.append(
+            Component(
+                c.index,
+                (c.mean[0] + dx, c.mean[1] + dy),
+                c.covariance,
+                1.0 / len(free) if equal_weights else score / total,
+                Box(box.x + dx, box.y + dy, box.width, box.height),
+                c.orientation,
+            )
+        )
+    chosen = tuple(chosen_list)
     relations: tuple[Relation, ...] = ()
     if placed:
         best = free[scores.index(max(scores))]  # the first of the highest
