@@ -71,6 +71,10 @@ _MEMO_NAME_CHARS = 256
 
 _MEMO_ENTRIES = 4096
 
+_new = tuple.__new__
+"""Makes a NamedTuple from the tuple of its fields, as its own ``__new__`` does, without that Python frame (the
+hot path makes a dozen a query)."""
+
 _UNRESOLVED = "\x00unresolved"
 """Marks a placed type not yet looked up in :attr:`Placements._type_memo` (no type has this name)."""
 
@@ -189,6 +193,8 @@ class _PreparedItem:
     storage: tuple[Component, ...]
     terms: tuple[tuple[float, float, float, float, float, float], ...]
     storage_names: frozenset[str]
+    yaws: tuple[float, ...] = ()
+    """The destination components' orientation means."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -218,6 +224,7 @@ def _prepare(group: Group) -> _PreparedGroup:
             storage=components_of(it.storage),
             terms=log_density_terms(it.destination),
             storage_names=_storage_names(it.storage_location),
+            yaws=tuple(float(v) for v in it.destination.orientation_means),
         )
         for t, it in group.items.items()
     }
@@ -329,7 +336,7 @@ def parse_placed(
             if type(otype) is str and type(x) is float and type(y) is float and low <= x <= high and low <= y <= high:
                 stripped = otype.strip()
                 if stripped:
-                    out.append(PlacedObject(stripped, x, y))
+                    out.append(_new(PlacedObject, (stripped, x, y)))
                     continue
         if not (kind is tuple or kind is list or kind is PlacedObject) and (
             isinstance(entry, (str, bytes)) or not isinstance(entry, Sequence)
@@ -815,7 +822,7 @@ class Placements:
         if len(falls) != len(objects):
             falls = [self._falls_into(key, group, p) for p in objects]
         for p, (t, j) in zip(objects, falls, strict=True):
-            yaw = group.items[t].destination[j].orientation.mean if t is not None else 0.0
+            yaw = group.items[t].yaws[j] if t is not None else 0.0
             name = t or p.object_type
             known = memo.get((o, name))
             if known is None:
@@ -823,7 +830,7 @@ class Placements:
                 known = (other.object_type, other.footprint, may_stack(info, other))
                 if len(memo) < _MEMO_ENTRIES and len(name) <= _MEMO_NAME_CHARS:
                     memo[(o, name)] = known
-            placed.append(PlacedFootprint(known[0], known[1], p.x, p.y, yaw, known[2]))
+            placed.append(_new(PlacedFootprint, (known[0], known[1], p.x, p.y, yaw, known[2])))
         return FootprintExclusion(o, info.footprint, tuple(placed), self.table_of(key))
 
     def _placed_answer(
@@ -855,7 +862,7 @@ class Placements:
                 if t is None:
                     ignored.append(IgnoredObject(p.object_type, p.x, p.y, "object type not known in this group"))
                     continue
-                in_seats.append(PlacedInSeat(t, j if t in setting else -1, p.x, p.y))
+                in_seats.append(_new(PlacedInSeat, (t, j if t in setting else -1, p.x, p.y)))
                 in_components.append(j)
                 if t == o:
                     own.add(j)

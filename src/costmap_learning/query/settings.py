@@ -516,7 +516,7 @@ def _shared_kernel(
     r2 = radius * radius
     groups = len({f[0] for f in found})
     if rows.points.shape[0] <= FEW_ROWS and groups < _SEQUENTIAL_SUM:
-        return _shared_kernel_few(rows, found, bandwidth, r2)
+        return _shared_kernel_few(rows, found, bandwidth, r2, distinct=groups == len(found))
     columns: list[npt.NDArray[np.float64]] = []
     i = 0
     while i < len(found):
@@ -542,18 +542,26 @@ def _shared_kernel(
 
 
 def _shared_kernel_few(
-    rows: SharedRows, found: Sequence[tuple[int, float, float]], bandwidth: float, r2: float
+    rows: SharedRows,
+    found: Sequence[tuple[int, float, float]],
+    bandwidth: float,
+    r2: float,
+    *,
+    distinct: bool | None = None,
 ) -> npt.NDArray[np.float64]:
     """:func:`_shared_kernel` in plain floats, for few rows and fewer than 8 placed types: the same operations
     in the same order (IEEE arithmetic gives the same bits), with only the final exp left to numpy.
 
     Each placed type's squared distances are taken over all rows (NaN for a row without a mate of that type,
     :attr:`SharedRows.mate_columns`), and those rows are then set as the one-array form has them (``r2``).
-    When every placed type has one placed object (the usual request), up to three types are summed in one
-    pass over the rows, left to right as the one-array form sums them.
+    When every placed type has one placed object (the usual request; ``distinct``, worked out when not
+    given), up to three types are summed in one pass over the rows, left to right as the one-array form sums
+    them.
     """
     columns = rows.mate_columns
-    if len({f[0] for f in found}) == len(found):
+    if distinct is None:
+        distinct = len({f[0] for f in found}) == len(found)
+    if distinct:
         totals = _distinct_totals(columns, found, r2)
     else:
         totals = _nearest_totals(columns, found, r2)
@@ -799,7 +807,7 @@ def shared_answer(
                 (c.mean[0] + dx, c.mean[1] + dy),
                 c.covariance,
                 1.0 / len(free) if equal_weights else score / total,
-                Box(box.x + dx, box.y + dy, box.width, box.height),
+                tuple.__new__(Box, (box.x + dx, box.y + dy, box.width, box.height)),
                 c.orientation,
             )
         )
@@ -809,5 +817,5 @@ def shared_answer(
         best = free[scores.index(max(scores))]  # the first of the highest
         # The distinct (type, component) pairs in order: the order of the relations, which share the rest.
         pairs = sorted({(p.object_type, c) for p, c in zip(placed, placed_components, strict=True)})
-        relations = tuple([Relation(t, c, object_type, best) for t, c in pairs])
+        relations = tuple([tuple.__new__(Relation, (t, c, object_type, best)) for t, c in pairs])
     return SettingsAnswer(step, chosen, relations)
