@@ -87,6 +87,30 @@ def test_the_shared_kernel_over_prepared_rows_equals_the_one_array_form_bit_for_
             assert got is not None and got.tobytes() == expected.tobytes()
 
 
+@pytest.mark.parametrize("n_types", [1, 2, 3, 4, 5, 6, 7])
+def test_the_kernel_over_distinct_placed_types_sums_them_as_the_one_array_form(
+    n_types: int, rng: np.random.Generator
+) -> None:
+    # One placed object of each of 1 to 7 types: summed up to three types a pass over the rows (chunks of
+    # 3, 2 and 1), rows without a mate of a chunk's type redone one term at a time.
+    for _ in range(40):
+        n = int(rng.integers(1, settings_module.FEW_ROWS + 1))
+        types, mates, _ = _random_kernel(rng, n, 7)
+        chosen = rng.permutation(7)[:n_types]
+        placed = [
+            PlacedInSeat(types[u], 0, float(rng.normal(0, 0.2)), float(rng.normal(0, 0.2))) for u in chosen.tolist()
+        ]
+        rows = SharedRows.of(np.zeros((n, 2)), np.zeros(n, dtype=np.int64), (types, mates))
+        bandwidth = float(rng.uniform(0.02, 0.3))
+        expected = _reference_kernel((types, mates), placed, bandwidth)
+        got = _shared_kernel(rows, placed, bandwidth)
+        assert expected is not None and got is not None and got.tobytes() == expected.tobytes()
+        found = sorted((rows.index[p.object_type], p.x, p.y) for p in placed)
+        r2 = settings_module.NEIGHBOUR_RADIUS**2
+        by_type = settings_module._nearest_totals(rows.mate_columns, found, r2)
+        assert settings_module._distinct_totals(rows.mate_columns, found, r2) == by_type
+
+
 def _reference_exclude_blocked(answer: CostmapAnswer, exclusion: FootprintExclusion) -> CostmapAnswer:
     """``exclude_blocked`` with every blocked mean's whole core tested at once, as before the probes."""
     original = footprints_module._core_has_a_free_probe

@@ -206,6 +206,8 @@ class _PreparedGroup:
     seats: PreparedSeats | None = None
     shared_rows: Mapping[str, SharedRows] = field(default_factory=dict)
     """Per shared type of a group with seats, its training rows and their mates, for :func:`shared_answer`."""
+    name: str = ""
+    """``kitchen/human/table/context``, for messages."""
 
 
 def _storage_names(location: str) -> frozenset[str]:
@@ -246,7 +248,8 @@ def _prepare(group: Group) -> _PreparedGroup:
         for t, it in group.items.items():
             if not seats.is_setting(t):
                 shared_rows[t] = SharedRows.of(it.destination.points, it.destination.labels, seats.shared.get(t))
-    return _PreparedGroup(group, items, {t.casefold(): t for t in group.items}, base_order, seats, shared_rows)
+    known = {t.casefold(): t for t in group.items}
+    return _PreparedGroup(group, items, known, base_order, seats, shared_rows, "/".join(group.key))
 
 
 _LEVELS = ("kitchen", "human", "table", "context")
@@ -587,7 +590,8 @@ class Placements:
         out = []
         for p in objects:
             name = p.object_type
-            hit = memo.get((key, name, p.x, p.y))
+            memo_key = (key, name, p.x, p.y)
+            hit = memo.get(memo_key)
             if hit is None:
                 t = types.get((key, name), _UNRESOLVED)
                 if t is _UNRESOLVED or t is None or len(name) > _MEMO_NAME_CHARS or len(memo) >= 65536:
@@ -604,7 +608,7 @@ class Placements:
                             if score > best_score:
                                 best, best_score = k, score
                         hit = (t, best)
-                    memo[(key, name, x, y)] = hit
+                    memo[memo_key] = hit
             out.append(hit)
         return out
 
@@ -868,7 +872,7 @@ class Placements:
                     own.add(j)
             if o in setting:
                 chosen = settings_answer(
-                    seats, o, target.destination, in_seats, seat=seat, equal_weights=equal_weights, group="/".join(key)
+                    seats, o, target.destination, in_seats, seat=seat, equal_weights=equal_weights, group=group.name
                 )
             else:
                 others = [p for p in in_seats if p.object_type != o]
@@ -881,7 +885,7 @@ class Placements:
                     equal_weights=equal_weights,
                     bandwidth=seats.seats.neighbour_bandwidth,
                     rows=group.shared_rows[o],
-                    group="/".join(key),
+                    group=group.name,
                 )
             return _Parts(chosen.step, chosen.components, chosen.relations, tuple(ignored))
         own = set()

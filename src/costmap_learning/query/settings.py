@@ -510,7 +510,7 @@ def _shared_kernel(
     form bit for bit.
     """
     index = rows.index
-    found = sorted((index[p.object_type], p.x, p.y) for p in placed if p.object_type in index)
+    found = sorted([(index[p.object_type], p.x, p.y) for p in placed if p.object_type in index])
     if not found or rows.points.shape[0] == 0:
         return None
     r2 = radius * radius
@@ -748,7 +748,8 @@ def shared_answer(
             "by placed objects of that type"
         )
     weights = None
-    shifts: dict[int, tuple[float, float]] = {j: (0.0, 0.0) for j in free}
+    # Per free component (in the order of ``free``), how far its mean moves.
+    moves: list[tuple[float, float]]
     if placed and rows is not None and rows.has_mates and bandwidth is not None:
         weights = _shared_kernel(rows, placed, bandwidth)
     if weights is not None and rows is not None:
@@ -762,15 +763,17 @@ def shared_answer(
             sum_x = np.bincount(rows.labels, weights * rows.xs, minlength=size).tolist()
             sum_y = np.bincount(rows.labels, weights * rows.ys, minlength=size).tolist()
         scores = []
+        moves = []
         for j in free:
             c = components[j]
             mx, my = c.mean
             e = evidence[j]
             scores.append(e + 1e-12 * c.weight)
-            shifts[j] = (sum_x[j] / e - mx, sum_y[j] / e - my) if e > 0.0 else (0.0, 0.0)
+            moves.append((sum_x[j] / e - mx, sum_y[j] / e - my) if e > 0.0 else (0.0, 0.0))
         step = Step.RELATIONAL
     elif not placed:
         scores = [components[j].weight for j in free]
+        moves = [(0.0, 0.0)] * len(free)
         step = Step.CUT
     else:
         scale = -0.5 / (reach * reach)
@@ -779,6 +782,7 @@ def shared_answer(
             mx, my = components[j].mean
             near = sum(math.exp(scale * ((p.x - mx) ** 2 + (p.y - my) ** 2)) for p in placed)
             scores.append(components[j].weight * (near + 1e-12))
+        moves = [(0.0, 0.0)] * len(free)
         step = Step.RELATIONAL
     total = sum(scores)
     if weights is None and placed and rows is not None and len(rows.points):
@@ -786,20 +790,19 @@ def shared_answer(
         xy = np.array([(p.x, p.y) for p in placed])
         d2 = ((points[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
         near_rows = np.exp(-0.5 * d2 / (local_reach * local_reach)).sum(axis=1)
-        for j in free:
+        for i, j in enumerate(free):
             w = near_rows * (rows.masks[j] if j < rows.size else rows.labels == j)
             evidence = float(w.sum())
             if evidence > 1e-9:
                 local = (w[:, None] * points).sum(axis=0) / evidence
                 share = evidence / (evidence + 1.0)
-                shifts[j] = (
+                moves[i] = (
                     float(local[0] - components[j].mean[0]) * share,
                     float(local[1] - components[j].mean[1]) * share,
                 )
     chosen_list = []
-    for j, score in zip(free, scores, strict=True):  # _shifted, inline: a query's few components
+    for j, score, (dx, dy) in zip(free, scores, moves, strict=True):  # _shifted, inline: a query's few components
         c = components[j]
-        dx, dy = shifts[j]
         box = c.box
         chosen_list.append(
             Component(
