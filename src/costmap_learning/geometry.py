@@ -532,13 +532,30 @@ def blocked_few(
     (a query's component means), without the arrays: the same tests, pair by pair.
     """
     reach = _reach(footprint)
-    out = _overlaps_few(footprint, poses, others, reach) if others.rows else [False] * len(poses)
-    if table is not None:
-        edge = _near_the_edge(footprint, poses, table, reach)
-        if edge:
-            off = _hangs_off(footprint, _as_poses([poses[i] for i in edge]), table)
-            for i, hangs in zip(edge, off.tolist(), strict=True):
-                out[i] = out[i] or hangs
+    if table is None:
+        return _overlaps_few(footprint, poses, others, reach) if others.rows else [False] * len(poses)
+    # _overlaps_few and _near_the_edge in one loop over the poses: each pose's x + iy made once.
+    rows = others.rows
+    d = others.discs
+    inner_x, inner_y = table.length / 2.0 - reach, table.width / 2.0 - reach
+    centre, map2table = table._centre, table._map2table
+    out = []
+    edge = []
+    for i, pose in enumerate(poses):
+        z = complex(pose[0], pose[1])
+        hit = False
+        for j, row in enumerate(rows):
+            if abs(z - row[0]) < reach + row[3] and _one_pair(footprint, pose, row, j < d):
+                hit = True
+                break
+        out.append(hit)
+        local = (z - centre) * map2table
+        if abs(local.real) > inner_x or abs(local.imag) > inner_y:
+            edge.append(i)
+    if edge:
+        off = _hangs_off(footprint, _as_poses([poses[i] for i in edge]), table)
+        for i, hangs in zip(edge, off.tolist(), strict=True):
+            out[i] = out[i] or hangs
     return out
 
 

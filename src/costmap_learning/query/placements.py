@@ -728,7 +728,7 @@ class Placements:
                 self._target_memo[(key, object_type)] = target
         o = target.item.object_type
         objects = parse_placed(placed, max_abs_coordinate=self.max_abs_coordinate)
-        loc = _text(location, "location")
+        loc = "" if location is None else _text(location, "location")
         if loc and loc.casefold() in target.storage_names:
             return self._answer(o, key, Step.STORAGE, target.storage, range(len(target.storage)), equal_weights, (), ())
 

@@ -568,7 +568,8 @@ def _shared_kernel_few(
     scale = 2.0 * bandwidth * bandwidth
     # max(-t / scale) is -min(t) / scale: a division by a positive number, rounded, keeps the order.
     top = -min(totals) / scale
-    return np.asarray(np.exp(np.array([-t / scale - top for t in totals], dtype=np.float64)), dtype=np.float64)
+    weights: npt.NDArray[np.float64] = np.exp(np.array([-t / scale - top for t in totals], dtype=np.float64))
+    return weights
 
 
 _Columns = tuple[tuple[tuple[float, ...], tuple[float, ...], tuple[int, ...]], ...]
