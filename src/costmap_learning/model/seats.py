@@ -780,16 +780,12 @@ class SeatEstimator:
         log_keep = np.log1p(-grid)
         log_background = np.log(grid / area)
         for fold in folds if grid.size > 1 else []:
-            state, held, train = fold.state, fold.held, fold.train
+            state, train = fold.state, fold.train
             k = state.origins.shape[0]
-            seen = np.bincount(t_idx[train], minlength=n_types) > 0
-            test = held[seen[t_idx[held]]]
-            if test.size == 0:
+            frames = _fold_frames(fold, pts, t_idx, n_types)
+            if frames is None:
                 continue
-            rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
-            own = np.einsum("nji,nj->ni", rotations[state.labels], pts[train] - state.origins[state.labels])
-            local_test = np.einsum("kji,mkj->mki", rotations, pts[test][:, None, :] - state.origins[None, :, :])
-            weights = np.maximum(_seat_settings(state.labels, t_idx[train], k, n_types), 0.5)
+            test, own, local_test, weights = frames
             means, per_seat, covariances, counts = self._offsets(
                 own, t_idx[train], state.labels, k, class_of, self.min_spread_
             )
@@ -846,16 +842,12 @@ class SeatEstimator:
         forward, left = (np.array(v) for v in zip(*[(a, b) for a in scales for b in scales if b >= a], strict=True))
         totals = np.zeros((len(floors), forward.size, len(nus)))
         for fold in folds:
-            state, held, train = fold.state, fold.held, fold.train
+            state, train = fold.state, fold.train
             k = state.origins.shape[0]
-            seen = np.bincount(t_idx[train], minlength=n_types) > 0
-            test = held[seen[t_idx[held]]]
-            if test.size == 0:
+            frames = _fold_frames(fold, pts, t_idx, n_types)
+            if frames is None:
                 continue
-            rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
-            own = np.einsum("nji,nj->ni", rotations[state.labels], pts[train] - state.origins[state.labels])
-            local_test = np.einsum("kji,mkj->mki", rotations, pts[test][:, None, :] - state.origins[None, :, :])
-            weights = np.maximum(_seat_settings(state.labels, t_idx[train], k, n_types), 0.5)
+            test, own, local_test, weights = frames
             log_w = np.log(weights / weights.sum())
             by_floor = self._offsets_by_floor(own, t_idx[train], state.labels, k, class_of, floors)
             for f, (means, per_seat, covariances, counts) in enumerate(by_floor):
@@ -1453,6 +1445,27 @@ def _kmeans(
         if inertia < best_inertia:
             best_centres, best_inertia = centres.copy(), inertia
     return best_centres
+
+
+def _fold_frames(
+    fold: _Fold, pts: npt.NDArray[np.float64], t_idx: npt.NDArray[np.int64], n_types: int
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]] | None:
+    """What the spread and background CVs score one inner fold with, or None when it holds out nothing scorable.
+
+    Returns the held-out items whose type the fold's training items have (``test``), the training items in
+    their own seat's frame (``own``, (n, 2)), the test items in every seat's frame (``local_test``, (m, k, 2))
+    and the seats' setting counts floored at 0.5 (``weights``, (k,)).
+    """
+    state, held, train = fold.state, fold.held, fold.train
+    seen = np.bincount(t_idx[train], minlength=n_types) > 0
+    test = held[seen[t_idx[held]]]
+    if test.size == 0:
+        return None
+    rotations = np.stack([_rotation(SIDES[side]) for side in state.sides])
+    own = np.einsum("nji,nj->ni", rotations[state.labels], pts[train] - state.origins[state.labels])
+    local_test = np.einsum("kji,mkj->mki", rotations, pts[test][:, None, :] - state.origins[None, :, :])
+    weights = np.maximum(_seat_settings(state.labels, t_idx[train], state.origins.shape[0], n_types), 0.5)
+    return test, own, local_test, weights
 
 
 def _crowded(state: _State, spacing: float) -> bool:
