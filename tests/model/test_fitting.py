@@ -202,8 +202,19 @@ def test_minimum_sample_size_one_is_refused_before_fitting() -> None:
         fit_from_file(None, Config(fit=FitConfig(minimum_sample_size=1)))
 
 
+@pytest.fixture(scope="module")
+def many_groups_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """150 generated groups: about 6 s of fitting on 2 idle cores (85 ms a group), so that even the longest
+    delay below lands while the groups are fitted (with 40 groups the fit was over before 3 s)."""
+    from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
+
+    path = tmp_path_factory.mktemp("ctrl_c") / "many.csv"
+    generate_demonstrations(large_generator_config(150)).write_csv(path)
+    return path
+
+
 @pytest.mark.parametrize("delay", [0.05, 0.3, 0.8, 1.5, 3.0])
-def test_ctrl_c_during_a_parallel_fit_exits_quietly(tmp_path: Path, delay: float) -> None:
+def test_ctrl_c_during_a_parallel_fit_exits_quietly(tmp_path: Path, many_groups_csv: Path, delay: float) -> None:
     """SIGINT to the whole process group (as Ctrl-C in a terminal) while groups are fitted in workers.
 
     Whenever it lands, while the worker pool starts (the forkserver imports scikit-learn then) or while it
@@ -216,11 +227,7 @@ def test_ctrl_c_during_a_parallel_fit_exits_quietly(tmp_path: Path, delay: float
     import sys
     import time
 
-    from costmap_learning.demonstrations.generator import generate_demonstrations, large_generator_config
-
-    data = tmp_path / "many.csv"
-    generate_demonstrations(large_generator_config(40)).write_csv(data)
-    command = [sys.executable, "-m", "costmap_learning", "fit", str(data), "--no-cache", "-q"]
+    command = [sys.executable, "-m", "costmap_learning", "fit", str(many_groups_csv), "--no-cache", "-q"]
     env = {**os.environ, "COSTMAP_LEARNING_CACHE": str(tmp_path / "cache")}
     err_path = tmp_path / "err.txt"
     with err_path.open("wb") as err:

@@ -8,6 +8,7 @@ in the map, equal to the Python API's over the same fit with the config.
 from __future__ import annotations
 
 import csv
+import math
 import subprocess
 import sys
 import time
@@ -31,6 +32,8 @@ from costmap_learning.srv import GetCostmap, GetCostmapRequest  # noqa: E402
 
 NAMESPACE = "/recorded"
 START_TIMEOUT = 180.0
+CENTRE = (-0.9175, 1.7925)  # the bundled table's centre in the map
+YAW = 0.3
 
 
 @pytest.fixture(scope="module")
@@ -42,13 +45,21 @@ def saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
         reader = csv.DictReader(f)
         fields = list(reader.fieldnames or [])
         rows = [r for r in reader if r["human_name"] == "ALICE" and r["context"] == "BREAKFAST"]
+    # The table is turned by YAW about its centre, and the demonstrations with it (a table turned under
+    # placements that stayed put would leave them hanging off its edges).
+    c, s = math.cos(YAW), math.sin(YAW)
+    for r in rows:
+        dx, dy = float(r["to-x"]) - CENTRE[0], float(r["to-y"]) - CENTRE[1]
+        r["to-x"] = repr(CENTRE[0] + c * dx - s * dy)
+        r["to-y"] = repr(CENTRE[1] + s * dx + c * dy)
+        r["to-orient"] = repr(float(r["to-orient"]) + YAW)
     with data.open("w", newline="") as f:
         writer = csv.DictWriter(f, fields)
         writer.writeheader()
         writer.writerows(rows)
     config_path = root / "config.toml"
     config_path.write_text(
-        "[fit]\nn_jobs = 1\n[tables.rectangular_table]\nx = -0.9175\ny = 1.7925\nyaw = 0.3\n"
+        f"[fit]\nn_jobs = 1\n[tables.rectangular_table]\nx = {CENTRE[0]}\ny = {CENTRE[1]}\nyaw = {YAW}\n"
         "length = 0.805\nwidth = 2.455\n"
     )
     config = load_config(config_path)
