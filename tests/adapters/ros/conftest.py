@@ -120,6 +120,22 @@ def stop_process_group(process: subprocess.Popen[bytes], timeout: float = STOP_T
             pass
 
 
+def wait_for_node(process: subprocess.Popen[bytes], log: Path, service: str, timeout: float) -> None:
+    """Wait until the node ``process`` offers ``service``; fail the test with its ``log`` if it exits or times out."""
+    import rospy
+
+    deadline = time.monotonic() + timeout
+    while True:
+        if process.poll() is not None:
+            pytest.fail(f"the node exited with {process.returncode}:\n{log.read_text(errors='replace')}")
+        try:
+            rospy.wait_for_service(service, timeout=0.5)
+            return
+        except rospy.ROSException:
+            if time.monotonic() > deadline:
+                pytest.fail(f"the node did not start:\n{log.read_text(errors='replace')}")
+
+
 def ros_environment(port: int, home: Path) -> dict[str, str]:
     """Environment for a master on *port* of 127.0.0.1 with ROS_HOME under *home*."""
     env = dict(os.environ)
@@ -204,4 +220,5 @@ def ros_tools() -> SimpleNamespace:
         master_is_up=master_is_up,
         ros_environment=ros_environment,
         stop_process_group=stop_process_group,
+        wait_for_node=wait_for_node,
     )

@@ -11,9 +11,9 @@ import csv
 import math
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -72,6 +72,7 @@ def node(
     roscore: dict[str, str],
     saved: tuple[Path, Path],
     stop_process: Callable[[subprocess.Popen[bytes]], None],
+    ros_tools: SimpleNamespace,
     tmp_path_factory: pytest.TempPathFactory,
 ) -> Iterator[Path]:
     log = tmp_path_factory.mktemp("recorded_log") / "node.log"
@@ -81,16 +82,7 @@ def node(
             command, env=roscore, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
         )
     try:
-        deadline = time.monotonic() + START_TIMEOUT
-        while True:
-            if process.poll() is not None:
-                pytest.fail(f"the node exited with {process.returncode}:\n{log.read_text(errors='replace')}")
-            try:
-                rospy.wait_for_service(f"{NAMESPACE}/get_costmap", timeout=0.5)
-                break
-            except rospy.ROSException:
-                if time.monotonic() > deadline:
-                    pytest.fail(f"the node did not start:\n{log.read_text(errors='replace')}")
+        ros_tools.wait_for_node(process, log, f"{NAMESPACE}/get_costmap", START_TIMEOUT)
         yield log
     finally:
         stop_process(process)

@@ -15,6 +15,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -91,6 +92,7 @@ def node(
     scene: tuple[Path, Path, Path],
     in_table: Placements,
     stop_process: Callable[[subprocess.Popen[bytes]], None],
+    ros_tools: SimpleNamespace,
     tmp_path_factory: pytest.TempPathFactory,
 ) -> Iterator[dict[str, Any]]:
     data, config, cache = scene
@@ -112,16 +114,7 @@ def node(
         )
     state = {"publisher": publisher, "log": log}
     try:
-        deadline = time.monotonic() + START_TIMEOUT
-        while True:
-            if process.poll() is not None:
-                pytest.fail(f"the node exited with {process.returncode}:\n{log.read_text(errors='replace')}")
-            try:
-                rospy.wait_for_service(f"{NAMESPACE}/get_costmap", timeout=0.5)
-                break
-            except rospy.ROSException:
-                if time.monotonic() > deadline:
-                    pytest.fail(f"the node did not start:\n{log.read_text(errors='replace')}")
+        ros_tools.wait_for_node(process, log, f"{NAMESPACE}/get_costmap", START_TIMEOUT)
         yield state
     finally:
         stop_process(process)
@@ -200,6 +193,7 @@ def test_a_node_learning_from_a_store_learns_in_the_table_frame(
     roscore: dict[str, str],
     scene: tuple[Path, Path, Path],
     stop_process: Callable[[subprocess.Popen[bytes]], None],
+    ros_tools: SimpleNamespace,
     tmp_path: Path,
 ) -> None:
     """The live model (``~store``) reads the rows in the table's frame too, and answers in the map."""
@@ -236,16 +230,7 @@ def test_a_node_learning_from_a_store_learns_in_the_table_frame(
             command, env=roscore, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
         )
     try:
-        deadline = time.monotonic() + START_TIMEOUT
-        while True:
-            if process.poll() is not None:
-                pytest.fail(f"the node exited with {process.returncode}:\n{log.read_text(errors='replace')}")
-            try:
-                rospy.wait_for_service(f"{namespace}/get_costmap", timeout=0.5)
-                break
-            except rospy.ROSException:
-                if time.monotonic() > deadline:
-                    pytest.fail(f"the node did not start:\n{log.read_text(errors='replace')}")
+        ros_tools.wait_for_node(process, log, f"{namespace}/get_costmap", START_TIMEOUT)
         proxy = rospy.ServiceProxy(f"{namespace}/get_costmap", GetCostmap)
         response = proxy(
             GetCostmapRequest(object_type="BOWL", context="BREAKFAST", name="ALICE", kitchen="", table_id="")
